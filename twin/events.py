@@ -1,0 +1,116 @@
+"""Events the runtime loop publishes, and a bus that never blocks the loop.
+
+Viewers and recorders subscribe with a bounded queue each. When a subscriber falls behind, its
+oldest events are dropped, so a slow browser or disk can never slow the arm or the trainer.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from twin.types import Heightmaps, Outcome, Primitive, RGBDFrame
+
+
+@dataclass
+class ObservationEvent:
+    step: int
+    episode: int
+    frame: RGBDFrame
+    heightmaps: Heightmaps
+    camera_pose: np.ndarray  # 4x4 camera-to-Base
+
+
+@dataclass
+class DecisionEvent:
+    step: int
+    episode: int
+    primitive: Primitive
+    q_value: float
+    q_maps: dict[str, np.ndarray] = field(default_factory=dict)  # kind -> (R, H, W) scores
+    masks: dict[str, np.ndarray] = field(default_factory=dict)  # kind -> (H, W) bool
+    epsilon: float = 0.0
+    explored: bool = False
+
+
+@dataclass
+class OutcomeEvent:
+    step: int
+    episode: int
+    outcome: Outcome
+    rolling_grasp_success: float | None = None
+    loss: float | None = None
+
+
+@dataclass
+class JointStateEvent:
+    time: float
+    measured: np.ndarray  # (6,) radians
+    commanded: np.ndarray | None = None  # (6,) radians, the ghost
+    gripper_width: float | None = None
+    object_poses: dict[str, np.ndarray] = field(default_factory=dict)  # name -> 4x4 in Base frame
+
+
+@dataclass
+class EpisodeEvent:
+    episode: int
+    completed: bool
+    actions: int
+    reason: str
+
+
+Event = ObservationEvent | DecisionEvent | OutcomeEvent | JointStateEvent | EpisodeEvent
+
+
+class Subscription:
+    """A bounded queue of events for one consumer; the newest events win when it overflows."""
+
+    def __init__(self, maxsize: int) -> None:
+        self._queue: queue.Queue[Event] = queue.Queue(maxsize=maxsize)
+        self.dropped = 0
+
+    def offer(self, event: Event) -> None:
+        while True:
+            try:
+                self._queue.put_nowait(event)
+                return
+            except queue.Full:
+                try:
+                    self._queue.get_nowait()
+                    self.dropped += 1
+                except queue.Empty:
+                    pass
+
+    def get(self, timeout: float | None = None) -> Event | None:
+        """The next event, or None after `timeout` seconds without one."""
+        try:
+            return self._queue.get(timeout=timeout)
+        except queue.Empty:
+            return None
+
+
+class EventBus:
+    """Fan-out of events to subscribers; `publish` costs a few microseconds and never waits."""
+
+    def __init__(self) -> None:
+        self._subscriptions: list[Subscription] = []
+        self._lock = threading.Lock()
+
+    def subscribe(self, maxsize: int = 64) -> Subscription:
+        subscription = Subscription(maxsize)
+        with self._lock:
+            self._subscriptions.append(subscription)
+        return subscription
+
+    def unsubscribe(self, subscription: Subscription) -> None:
+        with self._lock:
+            self._subscriptions.remove(subscription)
+
+    def publish(self, event: Event) -> None:
+        with self._lock:
+            subscriptions = list(self._subscriptions)
+        for subscription in subscriptions:
+            subscription.offer(event)
