@@ -10,7 +10,15 @@ import pytest
 
 from twin.config import load_cell_config, rotation_from_rpy
 from twin.errors import TwinError
-from twin.perception import base_to_pixel, make_heightmaps, pixel_to_base
+from twin.perception import (
+    PUSH_CHANGE_PIXELS,
+    base_to_pixel,
+    changed_pixels,
+    make_heightmaps,
+    pixel_to_base,
+    push_change_threshold,
+    scene_changed,
+)
 from twin.types import CameraIntrinsics, RGBDFrame, Workspace
 
 CELL = load_cell_config()
@@ -205,3 +213,26 @@ def test_bad_inputs_raise_one_line_errors() -> None:
     bad = RGBDFrame(frame.rgb[:10], frame.depth, frame.intrinsics, 0.0)
     with pytest.raises(TwinError, match="frame shapes"):
         make_heightmaps(bad, CELL.camera.pose, WS)
+
+
+def test_changed_pixels_counts_a_moved_box_and_ignores_small_and_huge_changes() -> None:
+    pose = CELL.camera.pose
+    box = Box(0.0, 0.42, (0.025, 0.025, 0.03))
+    moved = Box(0.05, 0.42, (0.025, 0.025, 0.03))  # pushed 5 cm: footprints do not overlap
+    before = make_heightmaps(raycast_frame([box], pose, CELL.camera.intrinsics), pose, WS).depth
+    after = make_heightmaps(raycast_frame([moved], pose, CELL.camera.intrinsics), pose, WS).depth
+    two_footprints = np.count_nonzero(expected_footprint(box)) + np.count_nonzero(expected_footprint(moved))
+    assert changed_pixels(before, after) == pytest.approx(two_footprints, rel=0.1)
+    assert scene_changed(before, after, resolution=(WS.x_max - WS.x_min) / SIZE)
+    assert changed_pixels(before, before + 0.009) == 0  # under 1 cm everywhere: nothing changed
+    assert changed_pixels(before, before + 0.5) == 0  # over 30 cm: a glitch, not the scene
+    assert not scene_changed(before, before + 0.009, resolution=(WS.x_max - WS.x_min) / SIZE)
+    with pytest.raises(TwinError, match="differ"):
+        changed_pixels(before, before[:10])
+
+
+def test_push_threshold_keeps_the_area_across_resolutions() -> None:
+    assert push_change_threshold(0.30 / 224) == PUSH_CHANGE_PIXELS
+    assert push_change_threshold(0.30 / 112) == 75  # pixels 4x the area: a quarter of the count
+    with pytest.raises(TwinError, match="resolution"):
+        push_change_threshold(0.0)
