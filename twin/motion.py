@@ -1,0 +1,313 @@
+"""Push and grasp primitives as joint-trajectory plans, made with the kinematics before anything moves.
+
+A plan is a list of segments: joint trajectories (times from the segment's start, K x 6 radians, the
+first row being where the previous segment ended) and gripper actions. Every Cartesian move is a
+straight tool path: one IK solution per waypoint (seeded with the previous one, so the arm stays on
+one branch), waypoints at most `waypoint_spacing` apart, timed by a smoothstep so the arm starts and
+stops without a jerk. Free moves between far-apart poses (from the park pose to above the target)
+are joint-space moves. Every trajectory passes `SafetyLimits.check_joint_trajectory`, so a plan that
+exists is safe; an unreachable or unsafe primitive raises UnreachableError / SafetyError instead.
+
+Tool orientation: the gripper points straight down (tool z = Base -z) and the jaws close along the
+tool's y axis (the XEG-32's jaws slide along the flange x axis, which is tool0's y axis). A grasp at
+angle phi closes the jaws along (cos phi, sin phi); a push moves the closed gripper 5 cm along phi.
+The gripper is symmetric, so phi and phi + pi are the same primitive: the one nearer the current
+wrist angle (J6) is used.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from twin.config import CellConfig
+from twin.errors import UnreachableError
+from twin.safety import SafetyLimits
+
+GripperAction = Literal["open", "close"]
+
+
+@dataclass(frozen=True)
+class MotionParams:
+    """Heights (metres above the table or a surface), speeds and spacing of the primitives."""
+
+    approach_height: float = 0.08  # pre-grasp / pre-push tcp height above the target point
+    grasp_depth: float = 0.012  # tcp below the top surface at the grasp point
+    min_tcp_height: float = 0.010  # tcp never lower than this above the table (jaw tips below it)
+    push_clearance: float = 0.012  # tcp above the surface under the push's start point
+    push_length: float = 0.05
+    carry_height: float = 0.15  # tcp above the table while carrying to the bin
+    linear_speed: float = 0.40  # peak tool speed on free straight lines (m/s)
+    contact_speed: float = 0.15  # peak tool speed on descents, lifts and pushes (m/s)
+    joint_speed_fraction: float = 0.6  # of the safety speed caps
+    waypoint_spacing: float = 0.008  # m between IK waypoints on straight lines
+    joint_spacing: float = 0.03  # rad between samples of joint-space moves
+    max_branch_jump: float = 0.35  # rad between neighbouring IK waypoints before it counts as a flip
+    grasp_force: float = 1.0  # XEG-32 force level (0, 1]
+
+
+DEFAULT_PARAMS = MotionParams()
+
+
+@dataclass
+class MoveSegment:
+    """A joint trajectory: q[0] is where the arm is when the segment starts, times[0] = 0."""
+
+    name: str
+    times: np.ndarray
+    q: np.ndarray
+
+    @property
+    def duration(self) -> float:
+        return float(self.times[-1])
+
+
+@dataclass
+class GripperSegment:
+    name: str
+    action: GripperAction
+    force: float = 1.0
+
+
+Segment = MoveSegment | GripperSegment
+
+
+@dataclass
+class MotionPlan:
+    """A primitive as segments; `info` keeps the chosen yaw and tool targets for logs and viewers."""
+
+    kind: str
+    segments: list[Segment]
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def duration(self) -> float:
+        """Planned seconds of arm motion (gripper actions excluded)."""
+        return sum(s.duration for s in self.segments if isinstance(s, MoveSegment))
+
+    def index(self, name: str) -> int:
+        return next(i for i, s in enumerate(self.segments) if s.name == name)
+
+    @property
+    def final_q(self) -> np.ndarray:
+        return next(s.q[-1] for s in reversed(self.segments) if isinstance(s, MoveSegment))
+
+
+def tool_down_pose(x: float, y: float, z: float, phi: float) -> np.ndarray:
+    """4x4 tcp pose pointing straight down with the jaws closing along (cos phi, sin phi)."""
+    c, s = np.cos(phi), np.sin(phi)
+    pose = np.eye(4)
+    pose[:3, 0] = (-s, c, 0.0)
+    pose[:3, 1] = (c, s, 0.0)
+    pose[:3, 2] = (0.0, 0.0, -1.0)
+    pose[:3, 3] = (x, y, z)
+    return pose
+
+
+def _smoothstep(count: int) -> tuple[np.ndarray, np.ndarray]:
+    """Uniform times tau in [0, 1] and s(tau) = 3 tau^2 - 2 tau^3 (zero speed at both ends)."""
+    tau = np.linspace(0.0, 1.0, count)
+    return tau, tau * tau * (3.0 - 2.0 * tau)
+
+
+class MotionPlanner:
+    """Turns primitives into safe joint-trajectory plans for one cell (kinematics + limits + config)."""
+
+    def __init__(
+        self,
+        kinematics: Any,
+        limits: SafetyLimits,
+        config: CellConfig,
+        params: MotionParams = DEFAULT_PARAMS,
+    ) -> None:
+        self.kinematics = kinematics
+        self.limits = limits
+        self.config = config
+        self.params = params
+        self.workspace = config.workspace.bounds
+
+    # -- primitives -------------------------------------------------------------------------------
+
+    def plan_grasp(self, x: float, y: float, z: float, phi: float, q_current: np.ndarray) -> MotionPlan:
+        """Open, move above (x, y), descend, close, lift, carry to above the bin, release.
+
+        z is the surface height (Base frame) at the grasp point, e.g. from the depth heightmap.
+        """
+        p = self.params
+        self._check_in_workspace(x, y)
+        table = self.workspace.table_z
+        grasp_z = max(z - p.grasp_depth, table + p.min_tcp_height)
+        above_z = grasp_z + p.approach_height
+        carry_z = max(table + p.carry_height, above_z)
+        yaw, q_above = self._choose_yaw(x, y, above_z, phi, q_current)
+        bin_x, bin_y = self.config.bin.center
+        targets = {
+            "above": (x, y, above_z),
+            "grasp": (x, y, grasp_z),
+            "lift": (x, y, carry_z),
+            "bin": (bin_x, bin_y, carry_z),
+        }
+        approach = self._joint_move("approach", q_current, q_above)
+        descend = self._line("descend", q_above, targets["above"], targets["grasp"], yaw, p.contact_speed)
+        lift = self._line("lift", descend.q[-1], targets["grasp"], targets["lift"], yaw, p.contact_speed)
+        carry = self._line("carry", lift.q[-1], targets["lift"], targets["bin"], yaw, p.linear_speed)
+        segments: list[Segment] = [
+            GripperSegment("open", "open"),
+            approach,
+            descend,
+            GripperSegment("close", "close", p.grasp_force),
+            lift,
+            carry,
+            GripperSegment("release", "open"),
+        ]
+        return MotionPlan("grasp", segments, {"yaw": yaw, "targets": targets})
+
+    def plan_push(self, x: float, y: float, z: float, phi: float, q_current: np.ndarray) -> MotionPlan:
+        """Close, move above (x, y), descend beside the object, push along phi, rise.
+
+        The push ends at most `push_length` along phi and never outside the workspace (as VPG, the
+        end point is clipped to the workspace rectangle).
+        """
+        p = self.params
+        self._check_in_workspace(x, y)
+        ws = self.workspace
+        push_z = max(z, ws.table_z) + p.push_clearance
+        push_z = max(push_z, ws.table_z + p.min_tcp_height)
+        end_x = float(np.clip(x + p.push_length * np.cos(phi), ws.x_min, ws.x_max))
+        end_y = float(np.clip(y + p.push_length * np.sin(phi), ws.y_min, ws.y_max))
+        above_z = push_z + p.approach_height
+        yaw, q_above = self._choose_yaw(x, y, above_z, phi, q_current)
+        targets = {
+            "above": (x, y, above_z),
+            "start": (x, y, push_z),
+            "end": (end_x, end_y, push_z),
+            "retreat": (end_x, end_y, above_z),
+        }
+        approach = self._joint_move("approach", q_current, q_above)
+        descend = self._line("descend", q_above, targets["above"], targets["start"], yaw, p.contact_speed)
+        push = self._line("push", descend.q[-1], targets["start"], targets["end"], yaw, p.contact_speed)
+        retreat = self._line("retreat", push.q[-1], targets["end"], targets["retreat"], yaw, p.contact_speed)
+        segments: list[Segment] = [
+            GripperSegment("close", "close", p.grasp_force),
+            approach,
+            descend,
+            push,
+            retreat,
+        ]
+        length = float(np.hypot(end_x - x, end_y - y))
+        return MotionPlan("push", segments, {"yaw": yaw, "targets": targets, "push_length": length})
+
+    def plan_joint_move(self, q_current: np.ndarray, q_target: np.ndarray, name: str = "move") -> MotionPlan:
+        """A single safe joint-space move (parking, homing)."""
+        self.limits.check_joint_limits(np.asarray(q_target, dtype=float))
+        return MotionPlan("move", [self._joint_move(name, q_current, q_target)])
+
+    # -- building blocks ----------------------------------------------------------------------------
+
+    def _check_in_workspace(self, x: float, y: float) -> None:
+        ws = self.workspace
+        if not ws.contains_xy(x, y):
+            raise UnreachableError(
+                f"primitive at x = {x:.3f}, y = {y:.3f} m is outside the workspace "
+                f"x {ws.x_min:.3f}..{ws.x_max:.3f}, y {ws.y_min:.3f}..{ws.y_max:.3f} m"
+            )
+
+    def _choose_yaw(
+        self, x: float, y: float, z: float, phi: float, q_current: np.ndarray
+    ) -> tuple[float, np.ndarray]:
+        """phi or phi + pi, whichever the wrist (J6) reaches with less turning; with its IK solution."""
+        solutions: list[tuple[float, float, np.ndarray]] = []
+        failure: UnreachableError | None = None
+        for yaw in (phi, phi + np.pi):
+            yaw = float(np.arctan2(np.sin(yaw), np.cos(yaw)))
+            try:
+                q = self.kinematics.ik(tool_down_pose(x, y, z, yaw), frame="tcp", q_current=q_current)
+            except UnreachableError as error:
+                failure = error
+                continue
+            solutions.append((abs(q[5] - q_current[5]), yaw, np.asarray(q, dtype=float)))
+        if not solutions:
+            raise UnreachableError(f"no IK solution above ({x:.3f}, {y:.3f}, {z:.3f}): {failure}")
+        _, yaw, q = min(solutions, key=lambda item: item[0])
+        return yaw, q
+
+    def _joint_move(self, name: str, q_start: np.ndarray, q_end: np.ndarray) -> MoveSegment:
+        p = self.params
+        q_start = np.asarray(q_start, dtype=float)
+        delta = np.asarray(q_end, dtype=float) - q_start
+        count = max(2, int(np.ceil(np.max(np.abs(delta)) / p.joint_spacing)) + 1)
+        _, s = _smoothstep(count)
+        q = q_start + s[:, None] * delta
+        # smoothstep peaks at 1.5x the mean speed
+        caps = self.limits.max_speed * p.joint_speed_fraction
+        duration = max(0.1, float(np.max(1.5 * np.abs(delta) / caps)))
+        times = self._retime(np.linspace(0.0, duration, count), q)
+        self.limits.check_joint_trajectory(times, q)
+        return MoveSegment(name, times, q)
+
+    def _line(
+        self,
+        name: str,
+        q_start: np.ndarray,
+        start: tuple[float, float, float],
+        end: tuple[float, float, float],
+        yaw: float,
+        speed: float,
+    ) -> MoveSegment:
+        """A straight tcp path from start to end (the arm is at q_start == IK(start) already)."""
+        p = self.params
+        start_v, end_v = np.asarray(start, dtype=float), np.asarray(end, dtype=float)
+        length = float(np.linalg.norm(end_v - start_v))
+        count = max(2, int(np.ceil(1.5 * length / p.waypoint_spacing)) + 1)
+        _, s = _smoothstep(count)
+        q = np.empty((count, 6))
+        q[0] = q_start
+        for k in range(1, count):
+            point = start_v + s[k] * (end_v - start_v)
+            q[k] = self.kinematics.ik(tool_down_pose(*point, yaw), frame="tcp", q_current=q[k - 1])
+            jump = float(np.max(np.abs(q[k] - q[k - 1])))
+            if jump > p.max_branch_jump:
+                raise UnreachableError(
+                    f"{name}: the straight path through {np.round(point, 3).tolist()} needs a "
+                    f"{np.degrees(jump):.0f} deg joint jump (IK branch change); no straight tool path"
+                )
+        duration = max(0.1, 1.5 * length / speed)
+        times = self._retime(np.linspace(0.0, duration, count), q)
+        self.limits.check_joint_trajectory(times, q)
+        return MoveSegment(name, times, q)
+
+    def _retime(self, times: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """Stretch times uniformly until no joint exceeds its share of the speed cap."""
+        caps = self.limits.max_speed * self.params.joint_speed_fraction
+        speeds = np.abs(np.diff(q, axis=0)) / np.diff(times)[:, None]
+        ratio = float(np.max(speeds / caps)) if len(q) > 1 else 0.0
+        return times * ratio if ratio > 1.0 else times
+
+
+def plan_grasp(
+    x: float, y: float, z: float, phi: float, *, planner: MotionPlanner, q_current: np.ndarray
+) -> MotionPlan:
+    """Module-level form of MotionPlanner.plan_grasp (raises UnreachableError / SafetyError)."""
+    return planner.plan_grasp(x, y, z, phi, q_current)
+
+
+def plan_push(
+    x: float, y: float, z: float, phi: float, *, planner: MotionPlanner, q_current: np.ndarray
+) -> MotionPlan:
+    """Module-level form of MotionPlanner.plan_push (raises UnreachableError / SafetyError)."""
+    return planner.plan_push(x, y, z, phi, q_current)
+
+
+__all__ = [
+    "DEFAULT_PARAMS",
+    "GripperSegment",
+    "MotionParams",
+    "MotionPlan",
+    "MotionPlanner",
+    "MoveSegment",
+    "plan_grasp",
+    "plan_push",
+    "tool_down_pose",
+]

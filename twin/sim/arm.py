@@ -1,0 +1,197 @@
+"""The simulated RA605 + XEG-32: a twin.interfaces.Robot that moves only through MuJoCo physics.
+
+Nothing is teleported: a joint trajectory becomes position-actuator targets, interpolated linearly
+in time between its waypoints and updated every physics step, and the arm follows them with the
+actuators' gains and force limits. The jaws close with the gripper actuator's force limit (scaled by
+the force level) and stop on whatever they hold, so the measured gap is the grasp sensor, as on the
+real XEG-32. While anything moves, `on_state` receives a JointStateEvent at `state_rate_hz` of
+simulated time (measured and commanded joints, jaw gap, object poses) so viewers can animate it.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from twin.description import ARM_ACTUATORS, GRIPPER_ACTUATOR, jaw_gap
+from twin.errors import TwinError
+from twin.events import JointStateEvent
+
+JAW_JOINTS = ("jaw_left", "jaw_right")
+
+
+def _named_id(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:
+    """Id of `name`, also when the robot was attached into the world under a prefix."""
+    exact = mujoco.mj_name2id(model, kind, name)
+    if exact >= 0:
+        return exact
+    count = {mujoco.mjtObj.mjOBJ_ACTUATOR: model.nu, mujoco.mjtObj.mjOBJ_JOINT: model.njnt}[kind]
+    matches = [i for i in range(count) if (mujoco.mj_id2name(model, kind, i) or "").endswith(name)]
+    if len(matches) != 1:
+        raise TwinError(f"the MuJoCo model has {len(matches)} objects named like {name!r}; expected one")
+    return matches[0]
+
+
+class _ModelIndex:
+    """Actuator and joint addresses of the arm in one compiled model."""
+
+    def __init__(self, model: mujoco.MjModel) -> None:
+        actuator = mujoco.mjtObj.mjOBJ_ACTUATOR
+        joint = mujoco.mjtObj.mjOBJ_JOINT
+        self.arm_actuators = np.array([_named_id(model, actuator, n) for n in ARM_ACTUATORS])
+        self.gripper_actuator = _named_id(model, actuator, GRIPPER_ACTUATOR)
+        arm_joints = [int(model.actuator_trnid[a, 0]) for a in self.arm_actuators]
+        self.arm_qpos = np.array([model.jnt_qposadr[j] for j in arm_joints])
+        self.arm_dof = np.array([model.jnt_dofadr[j] for j in arm_joints])
+        jaws = [_named_id(model, joint, n) for n in JAW_JOINTS]
+        self.jaw_qpos = np.array([model.jnt_qposadr[j] for j in jaws])
+        self.jaw_dof = np.array([model.jnt_dofadr[j] for j in jaws])
+        self.gripper_forcerange = model.actuator_forcerange[self.gripper_actuator].copy()
+        self.gripper_open_ctrl = float(model.actuator_ctrlrange[self.gripper_actuator, 1])
+        self.gripper_closed_ctrl = float(model.actuator_ctrlrange[self.gripper_actuator, 0])
+
+
+class SimArm:
+    """The Robot interface on a SimWorld (anything with .model, .data and .object_poses())."""
+
+    def __init__(
+        self,
+        world: Any,
+        on_state: Callable[[JointStateEvent], None] | None = None,
+        state_rate_hz: float = 50.0,
+        settle_tolerance: float = 2e-3,
+        max_settle_s: float = 1.0,
+        gripper_timeout_s: float = 1.5,
+    ) -> None:
+        self.world = world
+        self.on_state = on_state
+        self.state_period = 1.0 / state_rate_hz
+        self.settle_tolerance = settle_tolerance
+        self.max_settle_s = max_settle_s
+        self.gripper_timeout_s = gripper_timeout_s
+        self._stop = threading.Event()
+        self._index: _ModelIndex | None = None
+        self._indexed_model: mujoco.MjModel | None = None
+        self._next_state_time = -np.inf
+
+    # -- the Robot interface ------------------------------------------------------------------------
+
+    def joint_positions(self) -> np.ndarray:
+        return self.world.data.qpos[self._ids.arm_qpos].copy()
+
+    def follow_trajectory(self, times: np.ndarray, positions: np.ndarray) -> None:
+        """Track positions (K, 6) at times (K,) s from now; returns after the arm settles on the end.
+
+        Before times[0] the targets move from the current command to positions[0].
+        """
+        model, data, ids = self.world.model, self.world.data, self._ids
+        times = np.asarray(times, dtype=float)
+        positions = np.asarray(positions, dtype=float)
+        if positions.ndim != 2 or positions.shape[1] != 6 or len(times) != len(positions):
+            raise TwinError(f"trajectory must be K times and K x 6 joints; got {times.shape}, "
+                            f"{positions.shape}")
+        self._stop.clear()
+        if times[0] > 0:
+            times = np.concatenate([[0.0], times])
+            positions = np.vstack([data.ctrl[ids.arm_actuators][None, :], positions])
+        dt = model.opt.timestep
+        step_times = np.arange(1, int(np.ceil(times[-1] / dt)) + 1) * dt
+        targets = np.column_stack([np.interp(step_times, times, positions[:, j]) for j in range(6)])
+        for target in targets:
+            if self._stop.is_set():
+                self._hold_here()
+                return
+            data.ctrl[ids.arm_actuators] = target
+            self._step()
+        self._settle(positions[-1])
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def gripper_open(self) -> None:
+        ids = self._ids
+        self.world.model.actuator_forcerange[ids.gripper_actuator] = ids.gripper_forcerange
+        self._drive_jaws(ids.gripper_open_ctrl)
+
+    def gripper_close(self, force: float = 1.0) -> float:
+        if not 0.0 < force <= 1.0:
+            raise TwinError(f"gripper force level {force!r} is not in (0, 1]")
+        ids = self._ids
+        self.world.model.actuator_forcerange[ids.gripper_actuator] = ids.gripper_forcerange * force
+        self._drive_jaws(ids.gripper_closed_ctrl)
+        return self.gripper_width()
+
+    def gripper_width(self) -> float:
+        opening = float(np.mean(self.world.data.qpos[self._ids.jaw_qpos]))
+        return float(jaw_gap(opening))
+
+    # -- helpers ---------------------------------------------------------------------------------------
+
+    @property
+    def _ids(self) -> _ModelIndex:
+        """Addresses for the world's current model (a world reset may recompile it)."""
+        if self._indexed_model is not self.world.model:
+            self._index = _ModelIndex(self.world.model)
+            self._indexed_model = self.world.model
+            self._next_state_time = -np.inf
+        assert self._index is not None
+        return self._index
+
+    def commanded_positions(self) -> np.ndarray:
+        """The actuator targets now (the 'ghost' arm)."""
+        return self.world.data.ctrl[self._ids.arm_actuators].copy()
+
+    def _step(self) -> None:
+        mujoco.mj_step(self.world.model, self.world.data)
+        if self.on_state is not None and self.world.data.time >= self._next_state_time:
+            self._next_state_time = self.world.data.time + self.state_period
+            self.publish_state()
+
+    def publish_state(self) -> None:
+        """Send one JointStateEvent now (also used by the runtime after a reset)."""
+        if self.on_state is None:
+            return
+        self.on_state(
+            JointStateEvent(
+                time=float(self.world.data.time),
+                measured=self.joint_positions(),
+                commanded=self.commanded_positions(),
+                gripper_width=self.gripper_width(),
+                object_poses=self.world.object_poses(),
+            )
+        )
+
+    def _settle(self, target: np.ndarray) -> None:
+        """Hold the final target until the joints are within tolerance and nearly still."""
+        data, ids = self.world.data, self._ids
+        deadline = data.time + self.max_settle_s
+        while data.time < deadline and not self._stop.is_set():
+            error = np.max(np.abs(data.qpos[ids.arm_qpos] - target))
+            speed = np.max(np.abs(data.qvel[ids.arm_dof]))
+            if error < self.settle_tolerance and speed < 0.02:
+                return
+            self._step()
+
+    def _hold_here(self) -> None:
+        data, ids = self.world.data, self._ids
+        data.ctrl[ids.arm_actuators] = data.qpos[ids.arm_qpos]
+
+    def _drive_jaws(self, ctrl: float) -> None:
+        """Command the jaws and step until they stop moving (on an object or at the end stop)."""
+        data, ids = self.world.data, self._ids
+        data.ctrl[ids.gripper_actuator] = ctrl
+        start = data.time
+        still_since: float | None = None
+        while data.time - start < self.gripper_timeout_s and not self._stop.is_set():
+            self._step()
+            moving = np.max(np.abs(data.qvel[ids.jaw_dof])) > 2e-3
+            if moving or data.time - start < 0.05:
+                still_since = None
+            elif still_since is None:
+                still_since = data.time
+            elif data.time - still_since >= 0.05:
+                return
