@@ -1,0 +1,1 @@
+"""Hand-eye calibration of the fixed RGB-D camera against the arm (board on the gripper)."""
