@@ -176,7 +176,8 @@ def _field(data: dict, key: str, kind: type | tuple[type, ...]) -> Any:
     if key not in data:
         raise ConfigError(f"missing field {key!r}")
     if not isinstance(data[key], kind):
-        raise ConfigError(f"field {key!r} = {data[key]!r}: expected {getattr(kind, '__name__', kind)}")
+        expected = "a number" if isinstance(kind, tuple) else f"a JSON {kind.__name__}"
+        raise ConfigError(f"field {key!r} = {data[key]!r}: expected {expected}")
     return data[key]
 
 
