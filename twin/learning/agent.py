@@ -1,0 +1,130 @@
+"""LearnedPolicy: the Q-networks as a twin.policies.Policy, registered as "learned".
+
+decide(): Q-maps for both primitives at all rotations (one batch each), masks from
+twin.perception.masks, epsilon-greedy over the primitive type (VPG: with probability epsilon the
+primitive is random), then the argmax pixel and rotation of that primitive's Q under its mask. A
+masked-out pixel is never chosen. When a Learner is attached the policy also trains (the training
+loop and `twin run --train`).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from twin import DATA_DIR
+from twin.learning.config import LearningConfig
+from twin.learning.device import autocast, pick_device, prepare_model
+from twin.learning.network import PRIMITIVES, PushGraspNet
+from twin.policies import register_policy
+from twin.policies.base import Decision
+from twin.types import Heightmaps, Outcome, Primitive
+
+DEFAULT_MODEL = DATA_DIR / "models" / "default" / "checkpoint.pt"
+
+
+def action_masks(heightmaps: Heightmaps, mask: str) -> dict[str, np.ndarray]:
+    """Where each primitive may act: the paper's masks (twin.perception.masks); an empty mask falls
+    back to the whole map so the policy can always act."""
+    if mask == "none":  # VPG: every pixel
+        everywhere = np.ones(heightmaps.depth.shape, dtype=bool)
+        return {"grasp": everywhere, "push": everywhere.copy()}
+    from twin.perception.masks import grasp_mask, push_mask
+
+    push_kind = "centre" if mask.startswith("centre") else mask
+    masks = {"grasp": np.asarray(grasp_mask(heightmaps.depth, kind=mask), dtype=bool),
+             "push": np.asarray(push_mask(heightmaps.depth, kind=push_kind), dtype=bool)}
+    for kind, allowed in masks.items():
+        if not allowed.any():
+            masks[kind] = np.ones_like(allowed)
+    return masks
+
+
+def best_action(q: np.ndarray, allowed: np.ndarray) -> tuple[float, int, int, int]:
+    """(Q, rotation, row, col) of the highest Q over all rotations at allowed pixels."""
+    masked = np.where(allowed[None], q, -np.inf)
+    rotation, row, col = np.unravel_index(int(np.argmax(masked)), masked.shape)
+    return float(masked[rotation, row, col]), int(rotation), int(row), int(col)
+
+
+def choose(q_maps: dict[str, np.ndarray], masks: dict[str, np.ndarray],
+           explore_kind: str | None) -> tuple[str, float, int, int, int]:
+    """The primitive (random when explore_kind is given, else the best) and its masked argmax."""
+    best = {kind: best_action(q_maps[kind], masks[kind]) for kind in PRIMITIVES}
+    kind = explore_kind or max(PRIMITIVES, key=lambda k: best[k][0])
+    return (kind, *best[kind])
+
+
+class LearnedPolicy:
+    """Heightmaps -> masked Q-maps -> primitive; optionally learning from each outcome."""
+
+    def __init__(self, net: PushGraspNet, config: LearningConfig, rng: np.random.Generator,
+                 device: torch.device | None = None, epsilon: float | None = None) -> None:
+        self.config = config
+        self.device = device or pick_device()
+        self.net = prepare_model(net, self.device, config.precision)
+        self.rng = rng
+        self.epsilon = config.epsilon if epsilon is None else epsilon
+        self.learner = None  # a twin.learning.learner.Learner when training
+        self.last_heightmaps: Heightmaps | None = None
+
+    def q_maps(self, heightmaps: Heightmaps) -> dict[str, np.ndarray]:
+        color, depth = heightmaps_to_tensors(heightmaps, self.device)
+        was_training = self.net.training
+        self.net.eval()
+        with torch.no_grad(), autocast(self.device, self.config.precision):
+            out = self.net(color, depth)
+        self.net.train(was_training)
+        return {kind: q[0].float().cpu().numpy() for kind, q in out.items()}
+
+    def decide(self, heightmaps: Heightmaps) -> Decision:
+        q_maps = self.q_maps(heightmaps)
+        masks = action_masks(heightmaps, self.config.mask)
+        if self.learner is not None:
+            self.learner.finish_pending(q_maps, masks)
+        explored = bool(self.rng.random() < self.epsilon)
+        explore_kind = PRIMITIVES[int(self.rng.integers(len(PRIMITIVES)))] if explored else None
+        kind, q_value, rotation, row, col = choose(q_maps, masks, explore_kind)
+        from twin.perception import pixel_to_base
+
+        position = pixel_to_base(row, col, heightmaps)
+        angle = 2 * math.pi * rotation / self.config.num_rotations
+        primitive = Primitive(kind=kind, position=tuple(float(v) for v in position), angle=angle,
+                              pixel=(row, col), rotation=rotation)
+        self.last_heightmaps = heightmaps
+        return Decision(primitive=primitive, q_value=q_value, q_maps=q_maps, masks=masks,
+                        explored=explored, epsilon=self.epsilon)
+
+    def observe_outcome(self, decision: Decision, outcome: Outcome, next_heightmaps: Heightmaps,
+                        terminal: bool = False) -> None:
+        if self.learner is not None and self.last_heightmaps is not None:
+            self.learner.record(self.last_heightmaps, decision, outcome, next_heightmaps, terminal)
+
+
+def heightmaps_to_tensors(heightmaps: Heightmaps, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    """(1, 3, H, W) colour in [0, 1] and (1, 1, H, W) depth in metres."""
+    color = torch.from_numpy(np.ascontiguousarray(heightmaps.color)).to(device).permute(2, 0, 1)
+    depth = torch.from_numpy(np.ascontiguousarray(heightmaps.depth, dtype=np.float32)).to(device)
+    return color[None].float() / 255.0, depth[None, None]
+
+
+def load_policy(checkpoint: str | Path | None = None, mask: str | None = None,
+                epsilon: float = 0.0, seed: int = 0, device: str | None = None) -> LearnedPolicy:
+    """A greedy (epsilon 0 unless asked) policy from a `twin train` checkpoint."""
+    from twin.learning.checkpoint import load_checkpoint
+
+    payload = load_checkpoint(Path(checkpoint) if checkpoint else DEFAULT_MODEL)
+    config = LearningConfig.from_dict(payload["config"])
+    if mask is not None:
+        config = LearningConfig.from_dict({**config.to_dict(), "mask": mask})
+    net = PushGraspNet(config.backbone, config.num_rotations)
+    net.load_state_dict(payload["model"])
+    return LearnedPolicy(net, config, np.random.default_rng(seed), pick_device(device), epsilon=epsilon)
+
+
+@register_policy("learned")
+def make_learned_policy(checkpoint: str | Path | None = None, seed: int = 0, **_: object) -> LearnedPolicy:
+    return load_policy(checkpoint, seed=seed)

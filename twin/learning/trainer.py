@@ -1,0 +1,265 @@
+"""The training loop of `twin train`: act, learn, log, checkpoint, once per step.
+
+Run folder layout:
+  run.json              settings, learning config, versions (written once)
+  checkpoint.pt         model, optimiser, replay records, all RNG states, counters (every step, atomic)
+  observations/         the heightmaps the replay refers to (one immutable file each)
+  transitions.jsonl     one row per step: action, pixel, rotation, Q, reward, outcome, loss, ...
+  learning_curve.png    rolling grasp success against steps
+
+Exact resume: the checkpoint is written after the step's log row, so a kill at any moment loses at
+most the step in flight; on resume the log is cut back to the checkpoint's step count, the RNG
+states are restored, and the simulated scene is rebuilt by resetting the episode with its recorded
+seed and replaying the episode's recorded primitives (the env is deterministic for a seed and an
+action sequence), so the run continues exactly as if it had never stopped.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from twin.config import load_cell_config
+from twin.errors import ConfigError
+from twin.learning.agent import LearnedPolicy
+from twin.learning.checkpoint import capture_rng_states, load_checkpoint, restore_rng_states, save_checkpoint
+from twin.learning.config import LearningConfig
+from twin.learning.curves import WINDOW, rolling_grasp_success, save_learning_curve, steps_to_threshold
+from twin.learning.learner import Learner
+from twin.learning.network import PushGraspNet
+from twin.learning.observations import ObservationStore
+from twin.types import Primitive, Workspace
+
+CHECKPOINT = "checkpoint.pt"
+TRANSITIONS = "transitions.jsonl"
+CURVE = "learning_curve.png"
+RUN_INFO = "run.json"
+
+
+@dataclass(frozen=True)
+class TrainSettings:
+    scenario: str
+    steps: int
+    seed: int
+    cell: str | None = None
+    camera_noise: bool = True
+    curve_every: int = 50
+
+
+@dataclass
+class TrainState:
+    """Loop counters that the checkpoint carries besides the learner."""
+
+    step: int = 0
+    episode: int = 0
+    in_episode: bool = False
+    episode_actions: list[dict] = field(default_factory=list)
+    grasp_steps: list[int] = field(default_factory=list)
+    grasp_successes: list[bool] = field(default_factory=list)
+
+
+def episode_seed(run_seed: int, episode: int) -> int:
+    return int(np.random.SeedSequence([run_seed, episode]).generate_state(1)[0])
+
+
+def write_json_atomic(path: Path, data: Any) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+    with os.fdopen(fd, "w") as handle:
+        json.dump(data, handle, indent=2)
+    os.replace(tmp, path)
+
+
+def workspace_of(settings: TrainSettings) -> Workspace:
+    return load_cell_config(settings.cell).workspace.bounds
+
+
+def primitive_to_dict(primitive: Primitive) -> dict:
+    return {"kind": primitive.kind, "position": list(primitive.position), "angle": primitive.angle,
+            "pixel": list(primitive.pixel) if primitive.pixel else None, "rotation": primitive.rotation}
+
+
+def primitive_from_dict(row: dict) -> Primitive:
+    return Primitive(kind=row["kind"], position=tuple(row["position"]), angle=row["angle"],
+                     pixel=tuple(row["pixel"]) if row["pixel"] else None, rotation=row["rotation"])
+
+
+def machine_info() -> dict:
+    return {"machine": platform.machine(), "processor": platform.processor() or platform.machine(),
+            "cpus": os.cpu_count(), "torch": torch.__version__, "python": platform.python_version(),
+            "torch_threads": torch.get_num_threads()}
+
+
+class Trainer:
+    """Owns one run folder; `new` starts a run, `resume` continues one exactly."""
+
+    def __init__(self, run_dir: Path, env: Any, policy: LearnedPolicy, learner: Learner,
+                 settings: TrainSettings, state: TrainState) -> None:
+        self.run_dir = Path(run_dir)
+        self.env = env
+        self.policy = policy
+        self.learner = learner
+        self.settings = settings
+        self.state = state
+        self.observation = None  # heightmaps of the current state, None between episodes
+
+    @classmethod
+    def new(cls, run_dir: Path, make_env: Callable[[TrainSettings], Any], settings: TrainSettings,
+            config: LearningConfig) -> Trainer:
+        run_dir = Path(run_dir)
+        if (run_dir / CHECKPOINT).exists():
+            raise ConfigError(f"{run_dir} already holds a run; use --resume {run_dir} or another --out")
+        run_dir.mkdir(parents=True, exist_ok=True)
+        torch.manual_seed(settings.seed)
+        np.random.seed(settings.seed % 2**32)
+        import random
+
+        random.seed(settings.seed)
+        env = make_env(settings)
+        policy = LearnedPolicy(PushGraspNet(config.backbone, config.num_rotations), config,
+                               np.random.default_rng(settings.seed))
+        learner = Learner(policy, ObservationStore(run_dir / "observations", workspace_of(settings)))
+        write_json_atomic(run_dir / RUN_INFO, {"settings": asdict(settings), "config": config.to_dict(),
+                                               "machine": machine_info()})
+        (run_dir / TRANSITIONS).write_text("")
+        return cls(run_dir, env, policy, learner, settings, TrainState())
+
+    @classmethod
+    def resume(cls, run_dir: Path, make_env: Callable[[TrainSettings], Any],
+               steps: int | None = None) -> Trainer:
+        run_dir = Path(run_dir)
+        payload = load_checkpoint(run_dir / CHECKPOINT)
+        settings = TrainSettings(**payload["settings"])
+        if steps is not None:
+            settings = TrainSettings(**{**asdict(settings), "steps": steps})
+        config = LearningConfig.from_dict(payload["config"])
+        env = make_env(settings)
+        net = PushGraspNet(config.backbone, config.num_rotations)
+        net.load_state_dict(payload["model"])
+        policy = LearnedPolicy(net, config, np.random.default_rng(settings.seed))
+        learner = Learner(policy, ObservationStore(run_dir / "observations", workspace_of(settings)))
+        learner.load_state_dict(payload["learner"])
+        state = TrainState(**payload["state"])
+        trainer = cls(run_dir, env, policy, learner, settings, state)
+        trainer._truncate_log(state.step)
+        if state.in_episode:
+            env.reset(settings.scenario, seed=episode_seed(settings.seed, state.episode))
+            for action in state.episode_actions:
+                env.step(primitive_from_dict(action))
+            obs_id = payload["learner"]["last_next_id"]
+            trainer.observation = learner.store.get(obs_id)
+            learner.adopt_next_observation(trainer.observation, obs_id)
+        restore_rng_states(payload["rng"], policy.rng)
+        return trainer
+
+    # -- the loop --------------------------------------------------------------------------------
+    def run(self, progress: bool = True) -> dict:
+        from tqdm import tqdm
+
+        bar = tqdm(total=self.settings.steps, initial=self.state.step, disable=not progress,
+                   desc=f"train {self.policy.config.mask}", unit="step", dynamic_ncols=True)
+        with open(self.run_dir / TRANSITIONS, "a") as log:
+            while self.state.step < self.settings.steps:
+                row = self.train_step()
+                log.write(json.dumps(row) + "\n")
+                log.flush()
+                self.save()
+                if self.state.step % self.settings.curve_every == 0:
+                    self.save_curve()
+                bar.update(1)
+                rate = self.rolling_success()
+                bar.set_postfix(grasp="-" if rate is None else f"{rate:.0%}",
+                                eps=f"{self.policy.epsilon:.2f}")
+        bar.close()
+        self.save_curve()
+        return self.summary()
+
+    def train_step(self) -> dict:
+        started = time.perf_counter()
+        state = self.state
+        if not state.in_episode:
+            observation = self.env.reset(self.settings.scenario,
+                                         seed=episode_seed(self.settings.seed, state.episode))
+            self.observation = observation.heightmaps
+            state.in_episode = True
+            state.episode_actions = []
+        self.learner.last_loss = None
+        decision = self.policy.decide(self.observation)
+        result = self.env.step(decision.primitive)
+        outcome = result.outcome
+        self.policy.observe_outcome(decision, outcome, result.observation.heightmaps, terminal=result.done)
+        primitive = decision.primitive
+        if primitive.kind == "grasp":
+            state.grasp_steps.append(state.step)
+            state.grasp_successes.append(bool(outcome.success))
+        row = {
+            "step": state.step, "episode": state.episode, "kind": primitive.kind,
+            "row": primitive.pixel[0], "col": primitive.pixel[1], "rotation": primitive.rotation,
+            "angle": round(primitive.angle, 6), "position": [round(v, 5) for v in primitive.position],
+            "q": decision.q_value, "reward": outcome.reward, "success": bool(outcome.success),
+            "refused": bool(outcome.refused), "reason": outcome.reason, "explored": decision.explored,
+            "epsilon": decision.epsilon, "loss": self.learner.last_loss,
+            "grasp_success_rolling": self.rolling_success(), "done": bool(result.done),
+            "done_reason": result.done_reason or "", "wall_s": round(time.perf_counter() - started, 4),
+        }
+        state.episode_actions.append(primitive_to_dict(primitive))
+        state.step += 1
+        if result.done:
+            state.episode += 1
+            state.in_episode = False
+            self.observation = None
+        else:
+            self.observation = result.observation.heightmaps
+        return row
+
+    # -- persistence -----------------------------------------------------------------------------
+    def save(self) -> None:
+        save_checkpoint(self.run_dir / CHECKPOINT, {
+            "model": self.policy.net.state_dict(),
+            "config": self.policy.config.to_dict(),
+            "settings": asdict(self.settings),
+            "learner": self.learner.state_dict(),
+            "state": asdict(self.state),
+            "rng": capture_rng_states(self.policy.rng),
+        })
+
+    def _truncate_log(self, rows: int) -> None:
+        path = self.run_dir / TRANSITIONS
+        lines = path.read_text().splitlines(keepends=True) if path.exists() else []
+        complete = [line for line in lines if line.endswith("\n")][:rows]
+        if len(complete) < rows:
+            raise ConfigError(f"{path} has {len(complete)} rows but the checkpoint is at step {rows}")
+        fd, tmp = tempfile.mkstemp(dir=self.run_dir, suffix=".tmp")
+        with os.fdopen(fd, "w") as handle:
+            handle.writelines(complete)
+        os.replace(tmp, path)
+
+    def rolling_success(self) -> float | None:
+        if not self.state.grasp_successes:
+            return None
+        _, rates, _ = rolling_grasp_success(self.state.grasp_steps, self.state.grasp_successes)
+        return float(rates[-1])
+
+    def save_curve(self) -> None:
+        label = f"{self.policy.config.mask} mask, seed {self.settings.seed}"
+        curve = {label: (self.state.grasp_steps, self.state.grasp_successes)}
+        save_learning_curve(self.run_dir / CURVE, curve,
+                            title=f"{self.settings.scenario}, {self.policy.config.backbone} backbone")
+
+    def summary(self) -> dict:
+        return {
+            "steps": self.state.step, "episodes": self.state.episode,
+            "grasp_attempts": len(self.state.grasp_successes),
+            "grasp_success_rolling": self.rolling_success(),
+            "steps_to_80": steps_to_threshold(self.state.grasp_steps, self.state.grasp_successes),
+            "window": WINDOW,
+        }
