@@ -1,0 +1,53 @@
+"""HIWIN controller poses <-> 4x4 transforms.
+
+The HRSS controller reports and accepts a Cartesian pose as X Y Z in millimetres and A B C in
+degrees, read as R = Rz(C) Ry(B) Rx(A) (HIWIN's SDK sample Home pose matched this order). The rest of
+the project works in metres and 4x4 homogeneous matrices in the Base frame.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from twin.config import rotation_from_rpy
+
+_GIMBAL_EPS = 1e-9
+
+
+def xyzabc_to_matrix(xyz_mm: Sequence[float], abc_deg: Sequence[float]) -> np.ndarray:
+    """4x4 transform (metres) from HIWIN X Y Z (mm) and A B C (deg), R = Rz(C) Ry(B) Rx(A)."""
+    xyz = np.asarray(xyz_mm, dtype=float)
+    abc = np.asarray(abc_deg, dtype=float)
+    if xyz.shape != (3,) or abc.shape != (3,) or not (np.all(np.isfinite(xyz)) and np.all(np.isfinite(abc))):
+        raise ValueError(
+            f"pose X Y Z = {list(xyz_mm)}, A B C = {list(abc_deg)}: expected 3 + 3 finite numbers"
+        )
+    pose = np.eye(4)
+    pose[:3, :3] = rotation_from_rpy(np.radians(abc))
+    pose[:3, 3] = xyz / 1000.0
+    return pose
+
+
+def matrix_to_xyzabc(pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(X Y Z mm, A B C deg) of a 4x4 transform in metres; A and C in (-180, 180], B in [-90, 90].
+
+    At B = +-90 deg (gimbal lock) only C - A (or C + A) is defined: A is then reported as 0.
+    """
+    pose = np.asarray(pose, dtype=float)
+    if pose.shape != (4, 4):
+        raise ValueError(f"pose of shape {pose.shape}: expected a 4x4 matrix")
+    rot = pose[:3, :3]
+    cos_b = math.hypot(rot[0, 0], rot[1, 0])
+    b = math.atan2(-rot[2, 0], cos_b)
+    if cos_b > _GIMBAL_EPS:
+        a = math.atan2(rot[2, 1], rot[2, 2])
+        c = math.atan2(rot[1, 0], rot[0, 0])
+    else:
+        a = 0.0
+        c = math.atan2(-rot[0, 1], rot[1, 1])
+    abc = np.degrees([a, b, c])
+    abc[np.isclose(abc, -180.0, atol=1e-9)] = 180.0
+    return pose[:3, 3] * 1000.0, abc
