@@ -30,7 +30,7 @@ def test_rpy_is_z_y_x():
     ("edit", "message"),
     [
         (lambda t: t.replace("fx = 617.0", "fx = \"wide\""), "camera.fx = 'wide': expected a number"),
-        (lambda t: t.replace("tcp_offset = 0.080", "tcp_offst = 0.080"), "unknown key 'tcp_offst'"),
+        (lambda t: t.replace("tcp_offset = 0.105", "tcp_offst = 0.105"), "unknown key 'tcp_offst'"),
         (lambda t: t.replace("position = [0.0, 0.42, 0.225]", "position = [0.0, 0.42]"), "expected 3"),
         (lambda t: t.replace("heightmap_size = 224", ""), "missing key 'heightmap_size'"),
         (lambda t: t + "\n[[broken", "not valid TOML"),
