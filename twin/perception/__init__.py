@@ -2,13 +2,29 @@
 
 from twin.perception.change import PUSH_CHANGE_PIXELS, changed_pixels, push_change_threshold, scene_changed
 from twin.perception.heightmap import base_to_pixel, make_heightmaps, pixel_to_base
+from twin.perception.masks import (
+    MASK_KINDS,
+    grasp_mask,
+    object_centres,
+    object_mask,
+    push_mask,
+    segment_objects,
+    workspace_is_empty,
+)
 
 __all__ = [
+    "MASK_KINDS",
     "PUSH_CHANGE_PIXELS",
     "base_to_pixel",
     "changed_pixels",
+    "grasp_mask",
     "make_heightmaps",
+    "object_centres",
+    "object_mask",
     "pixel_to_base",
     "push_change_threshold",
+    "push_mask",
     "scene_changed",
+    "segment_objects",
+    "workspace_is_empty",
 ]
