@@ -1,0 +1,81 @@
+"""Named, seeded scenes for the simulated cell: the paper's six test scenarios, the packed
+arrangements and the random training scenes.
+
+- static-easy / static-medium / static-hard: 4 / 6 / 10 random objects dropped and settled.
+- dynamic-easy / dynamic-medium / dynamic-hard: the same counts, but objects move between actions:
+  each is nudged with some probability (a random horizontal velocity, then physics until rest), and
+  more cylinders lie on their side so that they roll.
+- packed-<name>: a shipped arrangement (twin/data/arrangements/<name>.json) of touching objects.
+- random-N, N = 1..16: N random objects, for training.
+
+A scenario plus a seed fixes the scene bit for bit (twin.sim.world.SimWorld.reset).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from twin.errors import ConfigError
+from twin.sim.arrangements import list_arrangements, load_arrangement
+from twin.sim.objects import ObjectSpec, Shape, random_objects
+
+MAX_RANDOM_OBJECTS = 16
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """How to build a scene and whether (and how hard) objects move between actions."""
+
+    name: str
+    description: str
+    num_objects: int
+    dynamic: bool = False
+    arrangement: str | None = None  # a shipped arrangement's name; None = random objects
+    lying_probability: float = 0.3  # chance that a random cylinder lies on its side
+    shape_weights: tuple[tuple[Shape, float], ...] = ()  # relative shape odds (uniform if empty)
+    perturb_probability: float = 0.0  # chance per object of a nudge between actions
+    perturb_speed: tuple[float, float] = (0.0, 0.0)  # nudge speed range, m/s
+
+    def draw_objects(self, rng: np.random.Generator) -> list[ObjectSpec]:
+        """The random objects of this scenario (not for arrangements)."""
+        return random_objects(self.num_objects, rng, dict(self.shape_weights) or None, self.lying_probability)
+
+
+_COUNTS = {"easy": 4, "medium": 6, "hard": 10}
+# Dynamic scenes: more cylinders (and lying ones) so that rolling happens; a harder level nudges
+# more objects. A nudge of 0.15..0.4 m/s slides a block ~0.2..1.6 cm on wood (mu 0.5).
+_DYNAMIC_PERTURB = {"easy": 0.25, "medium": 0.35, "hard": 0.5}
+_ROLLING_WEIGHTS: tuple[tuple[Shape, float], ...] = (
+    ("cube", 1.0), ("cuboid", 1.0), ("cylinder", 2.0), ("prism", 1.0), ("arch", 1.0))
+
+
+def _build_registry() -> dict[str, Scenario]:
+    scenarios: dict[str, Scenario] = {}
+    for level, count in _COUNTS.items():
+        scenarios[f"static-{level}"] = Scenario(
+            f"static-{level}", f"{count} random objects, still between actions", count)
+        scenarios[f"dynamic-{level}"] = Scenario(
+            f"dynamic-{level}", f"{count} random objects, nudged and rolling between actions", count,
+            dynamic=True, lying_probability=0.7, shape_weights=_ROLLING_WEIGHTS,
+            perturb_probability=_DYNAMIC_PERTURB[level], perturb_speed=(0.15, 0.4))
+    for name in list_arrangements():
+        arrangement = load_arrangement(name)
+        scenarios[f"packed-{name}"] = Scenario(
+            f"packed-{name}", arrangement.description or f"arrangement {name}", len(arrangement.objects),
+            arrangement=name)
+    for n in range(1, MAX_RANDOM_OBJECTS + 1):
+        scenarios[f"random-{n}"] = Scenario(f"random-{n}", f"{n} random objects (training)", n)
+    return scenarios
+
+
+SCENARIOS: dict[str, Scenario] = _build_registry()
+
+
+def get_scenario(name: str) -> Scenario:
+    """The scenario called `name`; ConfigError listing the valid names otherwise."""
+    try:
+        return SCENARIOS[name]
+    except KeyError:
+        raise ConfigError(f"unknown scenario {name!r}; valid: {', '.join(SCENARIOS)}") from None
