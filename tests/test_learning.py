@@ -1,0 +1,179 @@
+"""Labels, the loss at the executed pixel, prioritised replay, masked action choice, and a short
+training run on an easy synthetic task that must learn which gripper angles work."""
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+import torch
+
+import twin.learning.agent as agent
+from twin.config import load_cell_config
+from twin.learning.agent import choose
+from twin.learning.config import LearningConfig
+from twin.learning.labels import executed_rotations, has_future, masked_max, pixel_loss, target_value
+from twin.learning.replay import PrioritisedReplay, Transition
+from twin.learning.trainer import Trainer, TrainSettings
+from twin.types import Heightmaps, Outcome
+
+torch.set_num_threads(1)
+
+
+def test_label_on_a_hand_computed_case():
+    # Next state: best push Q 0.7 (inside its mask), best grasp Q 0.9 but only outside its mask,
+    # 0.6 inside. y = r + gamma * max = 0.5 + 0.5 * 0.7 = 0.85.
+    push = np.zeros((16, 8, 8))
+    grasp = np.zeros((16, 8, 8))
+    push[3, 2, 2] = 0.7
+    grasp[5, 0, 0] = 0.9
+    grasp[9, 4, 4] = 0.6
+    masks = {"push": np.zeros((8, 8), bool), "grasp": np.zeros((8, 8), bool)}
+    masks["push"][2, 2] = True
+    masks["grasp"][4, 4] = True
+    future = masked_max({"push": push, "grasp": grasp}, masks)
+    assert future == pytest.approx(0.7)
+    assert target_value(0.5, 0.5, future) == pytest.approx(0.85)
+    assert target_value(1.0, 0.5, None) == 1.0
+    assert has_future(success=True, terminal=False)
+    assert not has_future(success=False, terminal=False)  # nothing changed: VPG gives no future
+    assert not has_future(success=True, terminal=True)
+
+
+def test_grasp_trains_the_opposite_rotation_too():
+    assert executed_rotations("grasp", 3, 16) == [3, 11]
+    assert executed_rotations("grasp", 12, 16) == [12, 4]
+    assert executed_rotations("push", 3, 16) == [3]
+
+
+def test_loss_touches_only_the_executed_pixel():
+    q = torch.rand(2, 32, 32, requires_grad=True)
+    loss = pixel_loss(q, (7, 19), label=1.0)
+    (grad,) = torch.autograd.grad(loss, q)
+    nonzero = torch.nonzero(grad)
+    assert {tuple(i) for i in nonzero.tolist()} == {(0, 7, 19), (1, 7, 19)}
+    # Huber: |error| < 1 -> gradient = error
+    expected = (q[:, 7, 19] - 1.0).detach()
+    torch.testing.assert_close(grad[:, 7, 19], expected)
+
+
+def _transition(step, kind, success, predicted, label):
+    return Transition(step=step, kind=kind, pixel=(1, 1), rotation=0, reward=float(success), success=success,
+                      terminal=False, state_id=step, next_id=step + 1, predicted=predicted, label=label)
+
+
+def test_replay_draws_the_opposite_outcome_of_the_same_primitive_biased_to_surprise():
+    replay = PrioritisedReplay()
+    for i in range(10):  # failed grasps with surprise i / 10
+        replay.add(_transition(i, "grasp", False, predicted=i / 10, label=0.0))
+    replay.add(_transition(10, "grasp", True, predicted=1.0, label=1.0))
+    replay.add(_transition(11, "push", False, predicted=0.0, label=0.0))
+    rng = np.random.default_rng(0)
+    draws = [replay.sample("grasp", True, rng) for _ in range(2000)]
+    assert all(t.kind == "grasp" and not t.success for t in draws)
+    counts = np.bincount([t.step for t in draws], minlength=10)
+    # power(2) on the ascending surprise rank: the upper half is drawn 3x as often as the lower half
+    assert counts[5:].sum() > 2.5 * counts[:5].sum()
+    assert counts[8] > 4 * counts[1]
+    assert replay.sample("push", False, rng) is None  # no successful push yet
+
+
+def test_a_masked_out_pixel_is_never_chosen():
+    rng = np.random.default_rng(3)
+    q = {"push": rng.random((16, 20, 20)), "grasp": rng.random((16, 20, 20))}
+    q["grasp"][:, 0, 0] = 10.0  # the global best, but masked out
+    masks = {"push": np.zeros((20, 20), bool), "grasp": np.zeros((20, 20), bool)}
+    masks["push"][5:7, 5:7] = True
+    masks["grasp"][10, 12] = True
+    masks["grasp"][3, 15] = True
+    for explore in (None, "push", "grasp"):
+        kind, _, rotation, row, col = choose(q, masks, explore)
+        assert masks[kind][row, col]
+    kind, value, rotation, row, col = choose(q, masks, "grasp")
+    assert value == q["grasp"][:, [10, 3], [12, 15]].max()
+
+
+# -- a short run on an easy scene -------------------------------------------------------------
+SIZE = 64
+GOOD_BINS = {3, 4, 5, 11, 12, 13}  # jaws closing across a bar that lies along x
+
+
+@dataclass
+class _Obs:
+    heightmaps: Heightmaps
+
+
+@dataclass
+class _Result:
+    outcome: Outcome
+    observation: _Obs
+    done: bool
+    done_reason: str
+
+
+class BarEnv:
+    """One 24 x 8 px bar along x at a random place; a grasp succeeds only on the bar with the jaws
+    closing across it. Synthetic on purpose: only the angle decides, so success is not luck."""
+
+    def __init__(self) -> None:
+        self.workspace = load_cell_config().workspace.bounds
+
+    def _heightmaps(self, bar: bool) -> Heightmaps:
+        depth = np.zeros((SIZE, SIZE), np.float32)
+        color = np.zeros((SIZE, SIZE, 3), np.uint8)
+        if bar:
+            r, c = self.centre
+            depth[r - 4:r + 4, c - 12:c + 12] = 0.02
+            color[r - 4:r + 4, c - 12:c + 12] = (200, 60, 40)
+        return Heightmaps(color, depth, self.workspace)
+
+    def reset(self, scenario: str, seed: int) -> _Obs:
+        rng = np.random.default_rng(seed)
+        self.centre = (int(rng.integers(14, SIZE - 14)), int(rng.integers(18, SIZE - 18)))
+        self.actions = 0
+        self.current = _Obs(self._heightmaps(True))
+        return self.current
+
+    def step(self, primitive) -> _Result:
+        self.actions += 1
+        on_bar = self.current.heightmaps.depth[primitive.pixel] > 0
+        success = primitive.kind == "grasp" and bool(on_bar) and primitive.rotation in GOOD_BINS
+        done = success or self.actions >= 10
+        observation = _Obs(self._heightmaps(False)) if success else self.current
+        outcome = Outcome(primitive=primitive, success=success, reward=float(success))
+        return _Result(outcome, observation, done, "empty" if success else "")
+
+
+@pytest.fixture
+def object_pixel_masks(monkeypatch):
+    """Binary masks (object pixels) computed here so the test does not depend on twin.perception."""
+
+    def masks(heightmaps, mask):
+        objects = heightmaps.depth > 0
+        if not objects.any():
+            objects = np.ones_like(objects)
+        return {"grasp": objects, "push": objects.copy()}
+
+    monkeypatch.setattr(agent, "action_masks", masks)
+
+
+def test_short_run_learns_that_grasps_across_the_bar_succeed(tmp_path, object_pixel_masks):
+    config = LearningConfig(mask="binary", optimiser="adam", lr=1e-3, precision="fp32")
+    trainer = Trainer.new(tmp_path, lambda settings: BarEnv(), TrainSettings("bar", 150, 0, curve_every=1000),
+                          config)
+    summary = trainer.run(progress=False)
+    assert summary["steps"] == 150
+    env = BarEnv()
+    margins, best_is_good = [], []
+    for seed in range(100, 108):  # unseen bar positions
+        observation = env.reset("bar", seed)
+        q = trainer.policy.q_maps(observation.heightmaps)["grasp"]
+        r, c = env.centre
+        good = [q[k, r, c] for k in GOOD_BINS]
+        bad = [q[k, r, c] for k in range(16) if k not in GOOD_BINS]
+        margins.append(np.mean(good) - np.mean(bad))
+        best_is_good.append(int(np.argmax(q[:, r, c])) in GOOD_BINS)
+    assert min(margins) > 0.1, margins
+    assert sum(best_is_good) >= 7, best_is_good
+    rows = (tmp_path / "transitions.jsonl").read_text().splitlines()
+    assert len(rows) == 150
+    assert (tmp_path / "learning_curve.png").stat().st_size > 1000
