@@ -7,7 +7,7 @@ controller Base frame (0.375 m above base_link, same axes); joints are radians J
 IK is damped least squares on the SE(3) log error (Pinocchio's log6/Jlog6), clamping to the joint
 limits at each step. It starts from q_current (the arm's branch: the nearest solution in practice);
 only when that fails does it try a fixed set of branch seeds (shoulder front/back, elbow up/down,
-wrist flip) and returns the converged solution nearest q_current. A pose it cannot reach raises
+wrist flip), nearest q_current first, and returns the first that converges. A pose it cannot reach raises
 UnreachableError saying which limit stops it and by how much, never a nearest-miss solution.
 """
 
@@ -43,6 +43,11 @@ _UPPER_ARM = 0.340
 _FOREARM = math.hypot(0.040, 0.338)
 _SHOULDER_OFFSET = 0.030  # joint_2 sits 30 mm forward of the J1 axis
 _WRIST_IN_LINK_6 = np.array([0.0, -0.0865, 0.0])  # link_5's origin, on joint_6's axis
+TABLE_SEEDS = 8  # table samples tried when q_current does not converge ...
+TABLE_TRIES_AFTER_SOLUTION = 2  # ... and after the first solution this many more: nearest q_current wins
+STALL_WINDOW = 8  # iterations between progress checks in damped least squares ...
+STALL_RATIO = 0.25  # ... which stops when the squared error did not shrink by this factor
+TABLE_ROTATION_WEIGHT = 0.1  # m per unit of Frobenius rotation distance in the seed metric
 _BOX_CORNERS = np.array(list(itertools.product((-1.0, 1.0), repeat=3)))
 _AXIS_OFFSETS = np.vstack([np.eye(3), -np.eye(3)])
 
@@ -50,7 +55,13 @@ _AXIS_OFFSETS = np.vstack([np.eye(3), -np.eye(3)])
 class Kinematics:
     """The arm's kinematics in the Base frame for a given tcp offset (flange to jaw-tip centre, m)."""
 
-    def __init__(self, tcp_offset: float = DEFAULT_TCP_OFFSET, max_iterations: int = 60) -> None:
+    def __init__(
+        self,
+        tcp_offset: float = DEFAULT_TCP_OFFSET,
+        max_iterations: int = 40,
+        seed_table_size: int = 4096,
+        seed: int = 0,
+    ) -> None:
         self.tcp_offset = float(tcp_offset)
         self.max_iterations = max_iterations
         full = pin.buildModelFromXML(urdf_xml(self.tcp_offset))
@@ -68,6 +79,7 @@ class Kinematics:
         self._frame_ids = {name: self.model.getFrameId(name) for name in FRAMES}
         self._base_link_from_base = pin.SE3(np.eye(3), np.array([0.0, 0.0, BASE_HEIGHT]))
         self._seeds = self._branch_seeds()
+        self._build_seed_table(seed_table_size, seed)
         self._build_link_points()
 
     # -- forward kinematics ----------------------------------------------------------------------
@@ -121,11 +133,24 @@ class Kinematics:
         q = self._solve(fid, desired, start, bounded=True)
         if q is not None:
             return self._nearest_equivalent(q, start)
-        solutions = []
-        for seed in self._seeds_for(desired, fid):
+        solutions, tries_left = [], TABLE_SEEDS
+        for seed in self._table_seeds(fid, desired):
             q = self._solve(fid, desired, seed, bounded=True)
+            tries_left -= 1
             if q is not None:
                 solutions.append(self._nearest_equivalent(q, start))
+                tries_left = min(tries_left, TABLE_TRIES_AFTER_SOLUTION)
+            if tries_left == 0:
+                break
+        if not solutions:
+            branch = sorted(
+                self._seeds_for(desired, fid), key=lambda seed: float(np.sum((seed - start) ** 2))
+            )
+            for seed in branch:  # nearest branch first
+                q = self._solve(fid, desired, seed, bounded=True)
+                if q is not None:
+                    solutions.append(self._nearest_equivalent(q, start))
+                    break
         if solutions:
             return min(solutions, key=lambda s: float(np.sum((s - start) ** 2)))
         raise UnreachableError(self._why_unreachable(fid, desired, frame, start))
@@ -134,13 +159,19 @@ class Kinematics:
         """Damped least squares from one seed; None when it does not converge."""
         model, data = self.model, self.data
         q = seed.copy()
-        for _ in range(self.max_iterations):
+        checkpoint = math.inf
+        for iteration in range(self.max_iterations):
             pin.forwardKinematics(model, data, q)
             current = pin.updateFramePlacement(model, data, fid)
             error_pose = current.actInv(desired)
             err = pin.log6(error_pose).vector
             if np.dot(err[:3], err[:3]) < POSITION_TOL**2 and np.dot(err[3:], err[3:]) < ROTATION_TOL**2:
                 return q
+            if iteration % STALL_WINDOW == 0:  # converging runs shrink the error fast: give up on a stall
+                size = float(np.dot(err, err))
+                if size > STALL_RATIO * checkpoint:
+                    return None
+                checkpoint = size
             jac = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL)
             jac = pin.Jlog6(error_pose.inverse()) @ jac
             damping = 1e-6 + 1e-3 * float(np.dot(err, err))
@@ -166,6 +197,32 @@ class Kinematics:
                         q[i] = candidate
                     break
         return q
+
+    def _build_seed_table(self, size: int, seed: int) -> None:
+        """Random joint samples within the limits (seeded: IK is reproducible), with where each puts
+        the wrist centre and how it turns link_6: IK seeds from the samples nearest a target."""
+        rng = np.random.default_rng(seed)
+        self._table_q = rng.uniform(self.lower, self.upper, size=(size, 6))
+        wrists, rotations = np.empty((size, 3)), np.empty((size, 9))
+        for i, q in enumerate(self._table_q):
+            pin.forwardKinematics(self.model, self.data, q)
+            placement = self.data.oMi[6]
+            wrists[i] = placement.act(_WRIST_IN_LINK_6)
+            rotations[i] = placement.rotation.ravel()
+        self._table_wrist, self._table_rot = wrists, rotations
+
+    def _table_seeds(self, fid: int, desired: pin.SE3) -> np.ndarray:
+        """The table samples nearest the target: wrist centre distance (m) plus a rotation term."""
+        frame = self.model.frames[fid]
+        if frame.parentJoint != 6:
+            return self._table_q[:0]
+        joint_pose = desired * frame.placement.inverse()
+        wrist = joint_pose.act(_WRIST_IN_LINK_6)
+        cost = np.sum((self._table_wrist - wrist) ** 2, axis=1) + TABLE_ROTATION_WEIGHT**2 * np.sum(
+            (self._table_rot - joint_pose.rotation.ravel()) ** 2, axis=1
+        )
+        nearest = np.argpartition(cost, TABLE_SEEDS)[:TABLE_SEEDS]
+        return self._table_q[nearest[np.argsort(cost[nearest])]]
 
     def _branch_seeds(self) -> list[np.ndarray]:
         """Joint seeds covering the arm's branches: elbow up/down, wrist flip (J1 filled per target)."""

@@ -51,3 +51,16 @@ def matrix_to_xyzabc(pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     abc = np.degrees([a, b, c])
     abc[np.isclose(abc, -180.0, atol=1e-9)] = 180.0
     return pose[:3, 3] * 1000.0, abc
+
+
+def top_down_pose(position: Sequence[float], phi: float) -> np.ndarray:
+    """4x4 tool pose (tool0/tcp convention: z = approach) pointing straight down at a Base-frame
+    position, with the jaws closing along (cos phi, sin phi) in the Base xy-plane (tool y axis).
+    At phi = 0 this is the orientation of the home pose (A 180, B 0, C 90)."""
+    c, s = math.cos(phi), math.sin(phi)
+    pose = np.eye(4)
+    pose[:3, 0] = (-s, c, 0.0)
+    pose[:3, 1] = (c, s, 0.0)
+    pose[:3, 2] = (0.0, 0.0, -1.0)
+    pose[:3, 3] = position
+    return pose
