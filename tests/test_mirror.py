@@ -1,0 +1,79 @@
+"""The twin mirror follows the measured joints at >= 100 Hz, and a dead link or a diverging arm
+stops it with a reason instead of mirroring zeros."""
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from twin.config import load_cell_config
+from twin.real.mirror import TwinMirror
+from twin.sim.world import SimWorld
+
+
+@pytest.fixture(scope="module")
+def world():
+    return SimWorld(load_cell_config(), seed=0)
+
+
+class _Arm:
+    """Joints that sweep J1 over time; `fail` makes the next read raise like a dead link."""
+
+    def __init__(self):
+        self.start, self.fail = time.monotonic(), False
+
+    def read(self) -> np.ndarray:
+        if self.fail:
+            raise ConnectionError("controller stopped answering")
+        return np.array([0.3 * np.sin(time.monotonic() - self.start), 0.1, 0.2, 0.0, -1.2, 0.0])
+
+
+def _mirror(world, arm, faults, **kwargs):
+    return TwinMirror(arm.read, world.model, world.data, world.arm_qpos_adr, faults.append, **kwargs)
+
+
+def test_follows_the_arm_at_over_100_hz_with_small_lag(world):
+    arm, faults = _Arm(), []
+    mirror = _mirror(world, arm, faults, rate_hz=200).start()
+    time.sleep(0.6)
+    mirror.stop()
+    stats = mirror.stats()
+    assert faults == []
+    assert stats.rate_hz >= 100
+    assert stats.lag_p99_ms < 20
+    np.testing.assert_allclose(world.data.qpos[world.arm_qpos_adr][1:], [0.1, 0.2, 0.0, -1.2, 0.0])
+    assert world.data.qpos[world.arm_qpos_adr][0] == mirror.measured[0]
+
+
+def test_a_dead_link_faults_once_and_keeps_the_last_real_joints(world):
+    arm, faults = _Arm(), []
+    mirror = _mirror(world, arm, faults).start()
+    time.sleep(0.1)
+    last = mirror.measured.copy()
+    arm.fail = True
+    deadline = time.monotonic() + 1.0
+    while not faults and time.monotonic() < deadline:
+        time.sleep(0.005)
+    mirror.stop()
+    assert len(faults) == 1 and "controller stopped answering" in faults[0]
+    np.testing.assert_allclose(world.data.qpos[world.arm_qpos_adr], last)
+    assert np.any(world.data.qpos[world.arm_qpos_adr] != 0)
+
+
+def test_divergence_from_the_command_beyond_the_threshold_faults(world):
+    arm, faults = _Arm(), []
+    commanded = {"q": None}
+    mirror = _mirror(world, arm, faults, commanded=lambda: commanded["q"], divergence_deg=5.0,
+                     divergence_s=0.1).start()
+    time.sleep(0.1)
+    commanded["q"] = mirror.measured + np.radians([0, 0, 0, 0, 0, 2.0])  # 2 deg: tolerated
+    time.sleep(0.3)
+    assert faults == []
+    commanded["q"] = mirror.measured + np.radians([0, 0, 0, 0, 0, 20.0])
+    done = threading.Event()
+    deadline = time.monotonic() + 1.0
+    while not faults and time.monotonic() < deadline:
+        done.wait(0.005)
+    mirror.stop()
+    assert len(faults) == 1 and "diverged" in faults[0]
