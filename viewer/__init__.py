@@ -1,0 +1,4 @@
+"""Watching the twin: the live Viser viewer and the Rerun recording, fed from the run's events.
+
+Entry point for the runtime: `viewer.sinks.start_sinks(args, bus, control, world)`.
+"""

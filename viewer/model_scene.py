@@ -1,0 +1,199 @@
+"""A MuJoCo model posed from joint states, and its bodies drawn as Viser scene nodes.
+
+`ModelPose` owns a private MjData on the twin's model: a joint-state event sets its qpos (arm
+joints, jaws, free objects) and `mj_kinematics` gives every body's pose, so the viewer never reads
+the simulation's own MjData while physics steps it. `BodyNodes` puts each body's visible geoms
+under one Viser frame and moves only the frames whose pose changed.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import mujoco
+import numpy as np
+import viser
+
+from twin.config import CellConfig
+from twin.description import JAW_CLOSED_GAP, JAW_JOINTS, JAW_TRAVEL, JOINT_NAMES, jaw_opening
+from viewer.mjgeometry import find_by_suffix, subtree_bodies, visible_geom_meshes
+
+POSE_TOLERANCE = 1e-5  # metres / quaternion units below which a body is not re-sent
+
+
+def clipped_jaw_opening(gap: float) -> float:
+    """Per-jaw slide (metres) for a measured jaw gap, clipped to the jaws' travel (a measured gap
+    can sit a hair outside it while physics squeezes the jaws)."""
+    return jaw_opening(float(np.clip(gap, JAW_CLOSED_GAP, JAW_CLOSED_GAP + 2 * JAW_TRAVEL)))
+
+
+def pose_to_position_wxyz(pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """4x4 transform -> (position (3,), quaternion wxyz (4,))."""
+    quat = np.empty(4)
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(pose[:3, :3], dtype=float).ravel())
+    return np.array(pose[:3, 3], dtype=float), quat
+
+
+def position_wxyz_to_pose(position: np.ndarray, wxyz: np.ndarray) -> np.ndarray:
+    pose = np.eye(4)
+    rotation = np.empty(9)
+    mujoco.mju_quat2Mat(rotation, np.asarray(wxyz, dtype=float))
+    pose[:3, :3] = rotation.reshape(3, 3)
+    pose[:3, 3] = position
+    return pose
+
+
+class ModelPose:
+    """Joint state -> body poses on a private MjData of `model`."""
+
+    def __init__(self, model: mujoco.MjModel, initial_qpos: np.ndarray | None = None) -> None:
+        self.model = model
+        self.data = mujoco.MjData(model)
+        if initial_qpos is not None and initial_qpos.shape == self.data.qpos.shape:
+            self.data.qpos[:] = initial_qpos
+        self.base_body = find_by_suffix(model, mujoco.mjtObj.mjOBJ_BODY, "base_link")
+        self.robot_bodies = subtree_bodies(model, self.base_body) if self.base_body >= 0 else set()
+        self.arm_qpos = self._joint_qpos(JOINT_NAMES)
+        self.jaw_qpos = self._joint_qpos(JAW_JOINTS)
+        tcp = find_by_suffix(model, mujoco.mjtObj.mjOBJ_SITE, "tcp")
+        self.tcp_site = tcp
+        self.tool_bodies = subtree_bodies(model, int(model.site_bodyid[tcp])) if tcp >= 0 else set()
+        self.free_bodies = {}  # body id -> qpos address of its free joint
+        for joint in range(model.njnt):
+            if model.jnt_type[joint] == mujoco.mjtJoint.mjJNT_FREE:
+                self.free_bodies[int(model.jnt_bodyid[joint])] = int(model.jnt_qposadr[joint])
+        self._body_by_name = {
+            mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, body): body for body in self.free_bodies
+        }
+        mujoco.mj_kinematics(model, self.data)
+
+    def _joint_qpos(self, names: tuple[str, ...]) -> np.ndarray:
+        ids = [find_by_suffix(self.model, mujoco.mjtObj.mjOBJ_JOINT, name) for name in names]
+        return np.array([self.model.jnt_qposadr[j] for j in ids if j >= 0], dtype=int)
+
+    def object_body(self, name: str) -> int:
+        """Body id of a free object named `name` (exactly, or with a model prefix), or -1."""
+        if name in self._body_by_name:
+            return self._body_by_name[name]
+        for body_name, body in self._body_by_name.items():
+            if body_name and body_name.endswith(name) and body_name[-len(name) - 1] in "/_:":
+                return body
+        return -1
+
+    def set_state(
+        self,
+        joints: np.ndarray | None = None,
+        gripper_width: float | None = None,
+        object_poses: dict[str, np.ndarray] | None = None,
+    ) -> None:
+        """Set what is given (arm joints in radians, jaw gap in metres, object 4x4 poses) and
+        recompute every body pose."""
+        if joints is not None and self.arm_qpos.size:
+            self.data.qpos[self.arm_qpos] = np.asarray(joints, dtype=float)[: self.arm_qpos.size]
+        if gripper_width is not None and self.jaw_qpos.size:
+            self.data.qpos[self.jaw_qpos] = clipped_jaw_opening(gripper_width)
+        for name, pose in (object_poses or {}).items():
+            body = self.object_body(name)
+            if body >= 0:
+                adr = self.free_bodies[body]
+                position, wxyz = pose_to_position_wxyz(np.asarray(pose, dtype=float))
+                self.data.qpos[adr : adr + 3] = position
+                self.data.qpos[adr + 3 : adr + 7] = wxyz
+        mujoco.mj_kinematics(self.model, self.data)
+
+    def body_pose(self, body: int) -> np.ndarray:
+        return position_wxyz_to_pose(self.data.xpos[body], self.data.xquat[body])
+
+    def site_pose(self, site: int) -> np.ndarray:
+        pose = np.eye(4)
+        pose[:3, :3] = self.data.site_xmat[site].reshape(3, 3)
+        pose[:3, 3] = self.data.site_xpos[site]
+        return pose
+
+
+def _node_name(model: mujoco.MjModel, body: int) -> str:
+    name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, body) or f"body_{body}"
+    return name.replace("/", "_") if body else "world"
+
+
+class BodyNodes:
+    """The visible geoms of some bodies of a model as Viser meshes under one frame per body."""
+
+    def __init__(
+        self,
+        scene: viser.SceneApi,
+        root: str,
+        model: mujoco.MjModel,
+        bodies: set[int] | None = None,
+        color: tuple[int, int, int] | None = None,
+        opacity: float | None = None,
+    ) -> None:
+        self.root = root
+        self.frames: dict[int, viser.FrameHandle] = {}
+        self._sent: dict[int, np.ndarray] = {}
+        self._root = scene.add_frame(root, show_axes=False)
+        self._meshes: list[viser.MeshHandle] = []
+        for mesh in visible_geom_meshes(model, bodies):
+            frame = self.frames.get(mesh.body_id)
+            if frame is None:
+                frame = scene.add_frame(f"{root}/{_node_name(model, mesh.body_id)}", show_axes=False)
+                self.frames[mesh.body_id] = frame
+            rgb = tuple(int(round(255 * c)) for c in mesh.rgba[:3])
+            alpha = mesh.rgba[3] if opacity is None else opacity * mesh.rgba[3]
+            handle = scene.add_mesh_simple(
+                f"{frame.name}/{mesh.name.replace('/', '_')}",
+                mesh.vertices,
+                mesh.faces,
+                color=color or rgb,
+                opacity=None if alpha >= 0.999 else float(alpha),
+                position=mesh.position,
+                wxyz=mesh.wxyz,
+                cast_shadow=opacity is None,
+                receive_shadow=opacity is None,
+            )
+            self._meshes.append(handle)
+
+    def update(self, xpos: np.ndarray, xquat: np.ndarray) -> int:
+        """Move the frames to these body poses (world frame); returns how many were re-sent."""
+        sent = 0
+        for body, frame in self.frames.items():
+            pose = np.concatenate([xpos[body], xquat[body]])
+            previous = self._sent.get(body)
+            if previous is not None and np.max(np.abs(previous - pose)) < POSE_TOLERANCE:
+                continue
+            frame.position = pose[:3]
+            frame.wxyz = pose[3:]
+            self._sent[body] = pose
+            sent += 1
+        return sent
+
+    @property
+    def visible(self) -> bool:
+        return self._root.visible
+
+    @visible.setter
+    def visible(self, value: bool) -> None:
+        self._root.visible = value
+
+    def set_color(self, color: tuple[int, int, int]) -> None:
+        for mesh in self._meshes:
+            mesh.color = color
+
+    def remove(self) -> None:
+        for handle in [*self._meshes, *self.frames.values(), self._root]:
+            handle.remove()
+
+
+def drawable_model(world: Any, config: CellConfig) -> tuple[mujoco.MjModel, np.ndarray | None]:
+    """The model to draw: the SimWorld's (objects, table, bin included), or in real mode the robot
+    from twin.description with its base_link at the table top."""
+    if world is not None:
+        model, data = world.model, world.data
+        qpos = np.array(data.qpos) if data.qpos.shape[0] == model.nq else None
+        return model, qpos
+    from twin.description import robot_spec
+
+    spec = mujoco.MjSpec()
+    frame = spec.worldbody.add_frame(pos=[0.0, 0.0, config.workspace.table_z])
+    frame.attach_body(robot_spec(config.robot.tcp_offset).worldbody.first_body(), "", "")
+    return spec.compile(), None

@@ -1,0 +1,111 @@
+"""Q-maps and masks as images: which map to show, and colour-mapping scores into RGBA.
+
+Both viewers use these so a heat map looks the same live (Viser) and in a recording (Rerun).
+A Q-map arrives as (R, H, W) scores per primitive kind, rotation bin k meaning phi = k * 2 pi / R
+(twin/types.py); pixels outside the policy's mask may be -inf or NaN and are drawn transparent.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from matplotlib import colormaps
+
+COLORMAP = "turbo"
+MASK_COLORS = {"grasp": (40, 220, 90), "push": (60, 140, 255)}  # RGB per mask kind
+OTHER_MASK_COLOR = (240, 200, 40)
+
+
+@dataclass(frozen=True)
+class QMapChoice:
+    """Which Q-map to show: a primitive kind ("chosen" = the kind the policy picked) and a rotation
+    bin, or None for the maximum over rotations."""
+
+    kind: str
+    rotation: int | None = None
+
+    @property
+    def label(self) -> str:
+        if self.rotation is None:
+            return f"{self.kind} · max over rotations"
+        return f"{self.kind} · rotation {self.rotation}"
+
+
+def qmap_choices(kinds: list[str], rotations: int) -> list[QMapChoice]:
+    """Every choice a user can pick: the chosen kind first, then each kind's max and rotations."""
+    choices = [QMapChoice("chosen")]
+    for kind in kinds:
+        choices.append(QMapChoice(kind))
+        choices.extend(QMapChoice(kind, k) for k in range(rotations))
+    return choices
+
+
+def select_scores(q_maps: dict[str, np.ndarray], choice: QMapChoice, chosen_kind: str) -> np.ndarray | None:
+    """The (H, W) scores for `choice`, or None when the decision carries no such map."""
+    kind = chosen_kind if choice.kind == "chosen" else choice.kind
+    maps = q_maps.get(kind)
+    if maps is None:
+        return None
+    maps = np.asarray(maps, dtype=np.float32)
+    if maps.ndim == 2:
+        maps = maps[None]
+    if choice.rotation is None:
+        return max_over_rotations(maps)
+    if not 0 <= choice.rotation < maps.shape[0]:
+        return None
+    return maps[choice.rotation]
+
+
+def max_over_rotations(maps: np.ndarray) -> np.ndarray:
+    """Per-pixel maximum over the rotation axis, ignoring NaN (all-NaN pixels stay NaN)."""
+    finite = np.where(np.isfinite(maps), maps, -np.inf)
+    best = finite.max(axis=0)
+    return np.where(np.isfinite(best), best, np.nan).astype(np.float32)
+
+
+def heat_rgba(scores: np.ndarray, alpha: float = 0.8) -> np.ndarray:
+    """(H, W) scores -> (H, W, 4) uint8 colour-mapped from their own min..max; invalid pixels clear."""
+    scores = np.asarray(scores, dtype=np.float32)
+    valid = np.isfinite(scores)
+    rgba = np.zeros((*scores.shape, 4), dtype=np.uint8)
+    if not valid.any():
+        return rgba
+    low, high = float(scores[valid].min()), float(scores[valid].max())
+    normalised = (scores - low) / (high - low) if high > low else np.full_like(scores, 0.5)
+    colours = colormaps[COLORMAP](np.where(valid, normalised, 0.0), bytes=True)
+    rgba[..., :3] = colours[..., :3]
+    rgba[..., 3] = np.where(valid, int(round(alpha * 255)), 0)
+    return rgba
+
+
+def heat_rgb(scores: np.ndarray) -> np.ndarray:
+    """(H, W) scores -> (H, W, 3) uint8 colour-mapped image; invalid pixels black (for recordings)."""
+    return heat_rgba(scores, alpha=1.0)[..., :3].copy()
+
+
+def masks_rgba(masks: dict[str, np.ndarray], alpha: float = 0.45) -> np.ndarray | None:
+    """Overlay of the boolean masks, one colour per kind (grasp green, push blue); None if no masks."""
+    overlay = None
+    for kind, mask in masks.items():
+        mask = np.asarray(mask, dtype=bool)
+        if overlay is None:
+            overlay = np.zeros((*mask.shape, 4), dtype=np.uint8)
+        overlay[mask, :3] = MASK_COLORS.get(kind, OTHER_MASK_COLOR)
+        overlay[mask, 3] = int(round(alpha * 255))
+    return overlay
+
+
+def segmentation_of_masks(masks: dict[str, np.ndarray]) -> tuple[np.ndarray, dict[int, str]] | None:
+    """Masks as one uint8 class image (0 = none, k = k-th kind; later kinds win) with class labels."""
+    if not masks:
+        return None
+    labels = {}
+    classes = None
+    for index, (kind, mask) in enumerate(sorted(masks.items()), start=1):
+        mask = np.asarray(mask, dtype=bool)
+        if classes is None:
+            classes = np.zeros(mask.shape, dtype=np.uint8)
+        classes[mask] = index
+        labels[index] = kind
+    return classes, labels

@@ -1,0 +1,345 @@
+"""The Rerun recording of a run: per step, on a `step` timeline, everything the policy saw and did.
+
+Logged per observation: the camera's RGB and depth (under its pinhole and pose, so the 3D view
+back-projects the point cloud), the colour and depth heightmaps. Per decision: the masks, the
+Q-maps (all rotations as a tensor, the max as a colour-mapped image), the chosen pixel and
+rotation drawn on the heightmap and Q-map, the primitive in 3D, Q and epsilon. Per outcome: the
+reward, rolling grasp success, loss and a text line. Joint states move the twin's bodies (meshes
+of the twin's own MuJoCo model) on the `step` and `sim_time` timelines, at most `JOINT_RATE_HZ`
+per simulated second. A blueprint (viewer/blueprint.py) lays it out.
+
+`RerunRecorder` logs on the caller's thread (e.g. `twin train` can call `log(event)` itself);
+`RerunSink` runs one on its own thread from the event bus.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+import rerun as rr
+
+from twin.config import CellConfig
+from twin.description import JAW_CLOSED_GAP, JAW_TRAVEL
+from twin.errors import TwinError
+from twin.events import (
+    DecisionEvent,
+    EpisodeEvent,
+    Event,
+    EventBus,
+    JointStateEvent,
+    ObservationEvent,
+    OutcomeEvent,
+)
+from viewer import blueprint as bp
+from viewer.mjgeometry import merged_body_meshes
+from viewer.model_scene import ModelPose, drawable_model
+from viewer.primitive_pose import PUSH_LENGTH
+from viewer.qmaps import MASK_COLORS, OTHER_MASK_COLOR, heat_rgb, max_over_rotations, segmentation_of_masks
+from viewer.rerun_server import RerunWebServer
+from viewer.sinks import Sink
+
+JOINT_RATE_HZ = 30.0  # twin transforms per simulated second
+MOVE_TOLERANCE = 1e-4  # metres / quaternion units: bodies that moved less are not re-logged
+JPEG_QUALITY = 85
+DEPTH_UNITS_PER_METRE = 1000.0  # depth logged as uint16 millimetres
+COLORS = {"pending": (70, 200, 255), "success": (60, 220, 90), "failure": (240, 70, 60)}
+
+
+def _partial_path(path: Path) -> Path:
+    return path.with_name(path.name + ".partial")
+
+
+class RerunRecorder:
+    """Logs twin events to a Rerun stream: a .rrd file (written atomically: the file appears
+    complete at `close`), a live web viewer on loopback, or both."""
+
+    def __init__(
+        self,
+        config: CellConfig,
+        model: mujoco.MjModel | None = None,
+        path: str | os.PathLike | None = None,
+        live: tuple[str, int] | None = None,
+        application_id: str = "twin",
+        properties: dict[str, Any] | None = None,
+    ) -> None:
+        if path is None and live is None:
+            raise TwinError("rerun recorder: nothing to do (give a .rrd path, a live viewer, or both)")
+        self.config = config
+        self.path = Path(path) if path is not None else None
+        if self.path is not None:
+            if self.path.suffix != ".rrd":
+                raise TwinError(f"--record {self.path}: expected a file name ending in .rrd")
+            if not self.path.parent.is_dir():
+                raise TwinError(f"--record {self.path}: folder {self.path.parent} does not exist")
+            if not os.access(self.path.parent, os.W_OK):
+                raise TwinError(f"--record {self.path}: folder {self.path.parent} is not writable")
+        self.server = RerunWebServer(*live) if live is not None else None
+        self.stream = rr.RecordingStream(application_id)
+        sinks: list[Any] = []
+        if self.path is not None:
+            sinks.append(rr.FileSink(str(_partial_path(self.path))))
+        if self.server is not None:
+            sinks.append(rr.GrpcSink(self.server.grpc_url))
+        self.stream.set_sinks(*sinks, default_blueprint=bp.make_blueprint())
+        self.stream.send_blueprint(bp.make_blueprint())
+        self.model: mujoco.MjModel | None = None
+        self._pose: ModelPose | None = None
+        self._step = 0
+        self._last_joint_time = -math.inf
+        self._logged: dict[int, np.ndarray] = {}
+        self._decision: DecisionEvent | None = None
+        self._log_static(properties or {})
+        if model is not None:
+            self.set_model(model)
+
+    # ---- static data --------------------------------------------------------------------------
+    def _log_static(self, properties: dict[str, Any]) -> None:
+        ws = self.config.workspace
+        z = ws.table_z + 0.001
+        corners = [[ws.x_min, ws.y_min, z], [ws.x_max, ws.y_min, z], [ws.x_max, ws.y_max, z],
+                   [ws.x_min, ws.y_max, z], [ws.x_min, ws.y_min, z]]
+        self.stream.log(bp.WORKSPACE, rr.LineStrips3D([corners], colors=[(250, 220, 40)], radii=0.0015),
+                        static=True)
+        self.stream.log(bp.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        if properties:
+            text = "\n".join(f"- **{key}**: `{value}`" for key, value in sorted(properties.items()))
+            self.stream.log("run/info", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
+        for name in ("reward", "grasp_success_rolling", "loss", "q_value", "epsilon"):
+            self.stream.log(bp.metric_path(name), rr.SeriesLines(names=name), static=True)
+
+    def set_model(self, model: mujoco.MjModel, qpos: np.ndarray | None = None) -> None:
+        """Log the meshes of the twin's model: robot and fixed cell parts once, objects again for
+        every new scene (a SimWorld recompiles on reset)."""
+        first = self.model is None
+        self.model = model
+        self._pose = ModelPose(model, qpos)
+        self._logged.clear()
+        meshes = merged_body_meshes(model)
+        moving = self._pose.robot_bodies | set(self._pose.free_bodies)
+        if not first:
+            self.stream.log(f"{bp.TWIN}/objects", rr.Clear(recursive=True))
+        for body, mesh in meshes.items():
+            entity = self._body_entity(body)
+            is_static = first and body not in self._pose.free_bodies
+            if body in self._pose.robot_bodies and not first:
+                continue  # the robot does not change between scenes
+            self.stream.log(
+                f"{entity}/mesh",
+                rr.Mesh3D(vertex_positions=mesh.vertices, triangle_indices=mesh.faces,
+                          vertex_colors=mesh.vertex_colors),
+                static=is_static,
+            )
+            if body not in moving:  # fixed parts of the cell: pose once
+                self._log_body_pose(body, static=True)
+        self._log_bodies(self._pose.robot_bodies | set(self._pose.free_bodies))
+
+    def _body_entity(self, body: int) -> str:
+        assert self.model is not None and self._pose is not None
+        name = mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_BODY, body) or f"body_{body}"
+        name = name.replace("/", "_")
+        if body in self._pose.robot_bodies:
+            return f"{bp.TWIN}/robot/{name}"
+        if body in self._pose.free_bodies:
+            return f"{bp.TWIN}/objects/{name}"
+        return f"{bp.TWIN}/cell/{name}"
+
+    def _log_body_pose(self, body: int, static: bool = False) -> None:
+        data = self._pose.data
+        self.stream.log(
+            self._body_entity(body),
+            rr.Transform3D(translation=data.xpos[body],
+                           quaternion=rr.Quaternion(xyzw=np.roll(data.xquat[body], -1))),
+            static=static,
+        )
+
+    def _log_bodies(self, bodies: set[int]) -> None:
+        data = self._pose.data
+        for body in sorted(bodies):
+            pose = np.concatenate([data.xpos[body], data.xquat[body]])
+            previous = self._logged.get(body)
+            if previous is not None and np.max(np.abs(previous - pose)) < MOVE_TOLERANCE:
+                continue
+            self._logged[body] = pose
+            self._log_body_pose(body)
+
+    # ---- events -------------------------------------------------------------------------------
+    def log(self, event: Event) -> None:
+        """Record one event (on the caller's thread)."""
+        step = getattr(event, "step", None)
+        if step is not None and step != self._step:
+            self._step = step
+        self.stream.set_time("step", sequence=self._step)
+        if isinstance(event, JointStateEvent):
+            self._log_joint_state(event)
+        elif isinstance(event, ObservationEvent):
+            self._log_observation(event)
+        elif isinstance(event, DecisionEvent):
+            self._log_decision(event)
+        elif isinstance(event, OutcomeEvent):
+            self._log_outcome(event)
+        elif isinstance(event, EpisodeEvent):
+            self.stream.log(bp.OUTCOMES, rr.TextLog(
+                f"episode {event.episode} ended after {event.actions} actions: {event.reason}"
+                f" ({'completed' if event.completed else 'incomplete'})", level=rr.TextLogLevel.INFO))
+
+    def _log_joint_state(self, event: JointStateEvent) -> None:
+        if self._pose is None or event.time - self._last_joint_time < 1.0 / JOINT_RATE_HZ:
+            return
+        self._last_joint_time = event.time
+        self.stream.set_time("sim_time", duration=float(event.time))
+        self._pose.set_state(event.measured, event.gripper_width, event.object_poses)
+        self._log_bodies(self._pose.robot_bodies | set(self._pose.free_bodies))
+        self.stream.log(f"{bp.METRICS}/joints_deg", rr.Scalars(np.degrees(np.asarray(event.measured, float))))
+
+    def _log_observation(self, event: ObservationEvent) -> None:
+        frame, intr = event.frame, event.frame.intrinsics
+        pose = np.asarray(event.camera_pose, dtype=float)
+        self.stream.log(bp.CAMERA, rr.Transform3D(translation=pose[:3, 3], mat3x3=pose[:3, :3]))
+        self.stream.log(bp.CAMERA, rr.Pinhole(
+            image_from_camera=intr.matrix, resolution=[intr.width, intr.height],
+            camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=0.08))
+        self.stream.log(bp.CAMERA_RGB, rr.Image(np.ascontiguousarray(frame.rgb)).compress(JPEG_QUALITY))
+        self.stream.log(bp.CAMERA_DEPTH, rr.DepthImage(_millimetres(frame.depth), meter=DEPTH_UNITS_PER_METRE,
+                                                       colormap="turbo"))
+        hm = event.heightmaps
+        self.stream.log(bp.HEIGHTMAP_COLOR, rr.Image(np.ascontiguousarray(hm.color)))
+        self.stream.log(bp.HEIGHTMAP_DEPTH, rr.DepthImage(_millimetres(hm.depth), meter=DEPTH_UNITS_PER_METRE,
+                                                          colormap="turbo"))
+
+    def _log_decision(self, event: DecisionEvent) -> None:
+        self._decision = event
+        primitive = event.primitive
+        self.stream.log(bp.metric_path("q_value"), rr.Scalars(float(event.q_value)))
+        self.stream.log(bp.metric_path("epsilon"), rr.Scalars(float(event.epsilon)))
+        classes = segmentation_of_masks(event.masks)
+        if classes is not None:
+            image, labels = classes
+            classes_info = [(k, v, (*MASK_COLORS.get(v, OTHER_MASK_COLOR), 255)) for k, v in labels.items()]
+            self.stream.log(bp.MASKS, rr.AnnotationContext([(0, "none", (0, 0, 0, 0)), *classes_info]))
+            self.stream.log(bp.MASKS, rr.SegmentationImage(image))
+        for kind, maps in event.q_maps.items():
+            maps = np.asarray(maps, dtype=np.float32)
+            if maps.ndim == 2:
+                maps = maps[None]
+            finite = np.where(np.isfinite(maps), maps, np.nan).astype(np.float16)
+            tensor = rr.Tensor(finite, dim_names=["rotation", "row", "col"])
+            self.stream.log(bp.qmap_tensor_path(kind), tensor)
+            self.stream.log(bp.qmap_max_path(kind), rr.Image(heat_rgb(max_over_rotations(maps))))
+            if kind == primitive.kind:
+                self._log_chosen(f"{bp.qmap_max_path(kind)}/{bp.CHOSEN}", event)
+            else:
+                self.stream.log(f"{bp.qmap_max_path(kind)}/{bp.CHOSEN}", rr.Clear(recursive=True))
+        self._log_chosen(f"{bp.HEIGHTMAP_COLOR}/{bp.CHOSEN}", event)
+        self._log_primitive(primitive, COLORS["pending"], label=f"{primitive.kind} Q={event.q_value:.3f}")
+
+    def _log_chosen(self, entity: str, event: DecisionEvent) -> None:
+        primitive = event.primitive
+        if primitive.pixel is None:
+            self.stream.log(entity, rr.Clear(recursive=True))
+            return
+        row, col = primitive.pixel
+        center = [col + 0.5, row + 0.5]
+        rotation = "" if primitive.rotation is None else f" rot {primitive.rotation}"
+        label = f"{primitive.kind}{rotation} ({math.degrees(primitive.angle):.0f}°)"
+        direction = [math.cos(primitive.angle) * 14.0, math.sin(primitive.angle) * 14.0]
+        self.stream.log(entity, rr.Points2D([center], radii=3.0, colors=[(255, 255, 255)], labels=[label]))
+        self.stream.log(f"{entity}/angle", rr.Arrows2D(origins=[center], vectors=[direction],
+                                                       colors=[(255, 255, 255)], radii=1.0))
+
+    def _log_primitive(self, primitive: Any, color: tuple[int, int, int], label: str) -> None:
+        position = np.asarray(primitive.position, dtype=float)
+        along = np.array([math.cos(primitive.angle), math.sin(primitive.angle), 0.0])
+        self.stream.log(bp.PRIMITIVE, rr.Points3D([position], radii=0.004, colors=[color], labels=[label]))
+        if primitive.kind == "push":  # the stroke of the closed gripper
+            arrow = rr.Arrows3D(origins=[position], vectors=[PUSH_LENGTH * along], colors=[color],
+                                radii=0.003)
+            self.stream.log(f"{bp.PRIMITIVE}/jaws", rr.Clear(recursive=False))
+        else:  # the open jaws along the closing direction, and the approach from above
+            half = (JAW_CLOSED_GAP / 2 + JAW_TRAVEL) * along
+            self.stream.log(f"{bp.PRIMITIVE}/jaws", rr.LineStrips3D([[position - half, position + half]],
+                                                                    colors=[color], radii=0.003))
+            arrow = rr.Arrows3D(origins=[position + [0, 0, 0.08]], vectors=[[0, 0, -0.075]], colors=[color],
+                                radii=0.002)
+        self.stream.log(f"{bp.PRIMITIVE}/direction", arrow)
+
+    def _log_outcome(self, event: OutcomeEvent) -> None:
+        outcome = event.outcome
+        verdict = "refused" if outcome.refused else ("success" if outcome.success else "failure")
+        self.stream.log(bp.metric_path("reward"), rr.Scalars(float(outcome.reward)))
+        if event.rolling_grasp_success is not None:
+            rolling = float(event.rolling_grasp_success)
+            self.stream.log(bp.metric_path("grasp_success_rolling"), rr.Scalars(rolling))
+        if event.loss is not None:
+            self.stream.log(bp.metric_path("loss"), rr.Scalars(float(event.loss)))
+        color = COLORS["success" if outcome.success else "failure"]
+        self._log_primitive(outcome.primitive, color, label=f"{outcome.primitive.kind}: {verdict}, "
+                                                            f"reward {outcome.reward:g}")
+        reason = f" ({outcome.reason})" if outcome.reason else ""
+        level = rr.TextLogLevel.INFO if outcome.success else rr.TextLogLevel.WARN
+        text = f"step {event.step}: {outcome.primitive.kind} {verdict}, reward {outcome.reward:g}{reason}"
+        self.stream.log(bp.OUTCOMES, rr.TextLog(text, level=level))
+
+    def close(self) -> None:
+        """Flush everything; the .rrd file appears (atomically) only now."""
+        self.stream.flush()
+        self.stream.disconnect()
+        if self.path is not None:
+            partial = _partial_path(self.path)
+            if partial.exists():
+                os.replace(partial, self.path)
+        if self.server is not None:
+            self.server.close()
+
+
+def _millimetres(depth: np.ndarray) -> np.ndarray:
+    depth = np.asarray(depth, dtype=np.float32)
+    clean = np.where(np.isfinite(depth) & (depth > 0), depth, 0.0)
+    return np.clip(np.round(clean * DEPTH_UNITS_PER_METRE), 0, 65535).astype(np.uint16)
+
+
+class RerunSink(Sink):
+    """A RerunRecorder fed from the event bus on its own thread."""
+
+    queue_size = 512
+    tick_interval = 0.1
+
+    def __init__(
+        self,
+        bus: EventBus,
+        config: CellConfig,
+        world: Any,
+        path: str | os.PathLike | None = None,
+        live: tuple[str, int] | None = None,
+        properties: dict[str, Any] | None = None,
+        announce: bool = True,
+    ) -> None:
+        self._world = world
+        self._config = config
+        self.recorder = RerunRecorder(config, None, path=path, live=live, properties=properties)
+        try:
+            model, qpos = drawable_model(world, config)
+            self.recorder.set_model(model, qpos)
+        except BaseException:
+            self.recorder.close()
+            raise
+        super().__init__(bus, name="rerun-recorder")
+        if announce:
+            if self.recorder.server is not None:
+                print(f"viewer: {self.recorder.server.url}", flush=True)
+            if path is not None:
+                print(f"recording: {path}", flush=True)
+
+    def handle(self, event: Event) -> None:
+        world = self._world
+        if world is not None and world.model is not self.recorder.model:
+            model, qpos = drawable_model(world, self._config)
+            self.recorder.set_model(model, qpos)
+        self.recorder.log(event)
+
+    def shutdown(self) -> None:
+        self.recorder.close()

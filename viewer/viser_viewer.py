@@ -1,0 +1,361 @@
+"""The live Viser viewer: the twin in 3D with what the policy sees and decides, in a browser.
+
+It draws the twin's own MuJoCo model (arm, gripper, table, bin, objects), the workspace outline,
+the camera frustum and its coloured point cloud, a translucent ghost of the arm at the commanded
+joints, the latest decision's Q-map as a heat map over the workspace (masks as an overlay), the
+chosen primitive as a gripper ghost (with an arrow for pushes) and its outcome, and a panel with
+the run's numbers and pause / resume / single-step buttons.
+
+All drawing happens on the sink's thread from the event stream; joint states are coalesced to at
+most `JOINT_RATE_HZ` scene updates. Viser keeps the scene on the server, so browsers that connect
+late see the current state and several browsers can watch at once.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import mujoco
+import numpy as np
+import viser
+
+from twin.config import CellConfig
+from twin.errors import TwinError
+from twin.events import DecisionEvent, Event, EventBus, JointStateEvent, ObservationEvent, OutcomeEvent
+from viewer.model_scene import BodyNodes, ModelPose, drawable_model, pose_to_position_wxyz
+from viewer.primitive_pose import PUSH_LENGTH, GripperPlacer, primitive_tcp_pose
+from viewer.qmaps import QMapChoice, heat_rgba, masks_rgba, qmap_choices, select_scores
+from viewer.run_state import RunState
+from viewer.sinks import Sink, ensure_port_free
+
+JOINT_RATE_HZ = 60.0
+POINT_STRIDE = 2  # camera pixels per point-cloud point along each image axis
+GHOST_COLOR = (255, 150, 40)
+PRIMITIVE_COLORS = {"pending": (70, 200, 255), "success": (60, 220, 90), "failure": (240, 70, 60)}
+QMAP_LIFT = 0.004  # metres above the tallest thing in the heightmap
+ROTATIONS = 16
+
+
+def camera_points(
+    rgb: np.ndarray, depth: np.ndarray, intrinsics: Any, camera_pose: np.ndarray, stride: int = POINT_STRIDE
+) -> tuple[np.ndarray, np.ndarray]:
+    """Back-project every `stride`-th valid depth pixel into the Base frame: (N, 3) points, (N, 3)
+    uint8 colours."""
+    depth = np.asarray(depth, dtype=np.float32)[::stride, ::stride]
+    colors = np.asarray(rgb)[::stride, ::stride]
+    rows, cols = np.nonzero(np.isfinite(depth) & (depth > 0))
+    z = depth[rows, cols]
+    x = (cols * stride - intrinsics.cx) / intrinsics.fx * z
+    y = (rows * stride - intrinsics.cy) / intrinsics.fy * z
+    in_camera = np.stack([x, y, z], axis=1)
+    points = in_camera @ camera_pose[:3, :3].T + camera_pose[:3, 3]
+    return points.astype(np.float32), colors[rows, cols].astype(np.uint8)
+
+
+class ViserViewer:
+    """The scene and panel of the live viewer on a running `viser.ViserServer`."""
+
+    def __init__(self, server: viser.ViserServer, config: CellConfig, control: Any = None) -> None:
+        self.server = server
+        self.config = config
+        self.control = control
+        self.state = RunState()
+        self.model: mujoco.MjModel | None = None
+        self._last_joint_state: JointStateEvent | None = None
+        self._joint_dirty = False
+        self._decision: DecisionEvent | None = None
+        self._table_top = config.workspace.table_z
+        self._qmap_dirty = False
+        self._has_points = False
+        self.scene_updates = 0
+        self._choices: list[QMapChoice] = qmap_choices(["grasp", "push"], ROTATIONS)
+        self._setup_static_scene()
+        self._setup_panel()
+
+    # ---- static parts -------------------------------------------------------------------------
+    def _setup_static_scene(self) -> None:
+        scene = self.server.scene
+        scene.set_up_direction("+z")
+        ws = self.config.workspace
+        z = ws.table_z + 0.0015
+        corners = np.array([[ws.x_min, ws.y_min, z], [ws.x_max, ws.y_min, z],
+                            [ws.x_max, ws.y_max, z], [ws.x_min, ws.y_max, z]])
+        segments = np.stack([corners, np.roll(corners, -1, axis=0)], axis=1)
+        scene.add_line_segments("/cell/workspace", segments, (250, 220, 40), thickness=0.003)
+        scene.add_grid(
+            "/cell/grid", width=1.2, height=1.2, cell_size=0.1, position=(0.0, 0.3, ws.table_z - 0.001),
+            plane="xy", visible=False,
+        )
+        camera = self.config.camera
+        position, wxyz = pose_to_position_wxyz(camera.pose)
+        self._frustum = scene.add_camera_frustum(
+            "/cell/camera", fov=2 * math.atan(camera.height / 2 / camera.fy),
+            aspect=camera.width / camera.height, scale=0.06, thickness=0.002, color=(40, 40, 40),
+            position=position, wxyz=wxyz,
+        )
+        self._points = scene.add_point_cloud(
+            "/cell/point_cloud", np.zeros((1, 3), np.float32), np.zeros((1, 3), np.uint8),
+            point_size=0.002, precision="float32", visible=False,
+        )
+        center = ((ws.x_min + ws.x_max) / 2, (ws.y_min + ws.y_max) / 2, ws.table_z + 0.002)
+        size = ws.heightmap_size
+        empty = np.zeros((size, size, 4), dtype=np.uint8)
+        self._qmap = scene.add_image(
+            "/policy/qmap", empty, render_width=ws.x_max - ws.x_min, render_height=ws.y_max - ws.y_min,
+            format="png", position=center, visible=False, cast_shadow=False, receive_shadow=False,
+        )
+        self._masks = scene.add_image(
+            "/policy/masks", empty, render_width=ws.x_max - ws.x_min, render_height=ws.y_max - ws.y_min,
+            format="png", position=center, visible=False, cast_shadow=False, receive_shadow=False,
+        )
+        self._push_arrow = scene.add_arrows(
+            "/policy/push_arrow", np.zeros((1, 2, 3)), PRIMITIVE_COLORS["pending"], shaft_radius=0.004,
+            head_radius=0.009, head_length=0.015, visible=False,
+        )
+        self._outcome_label = scene.add_label("/policy/outcome", "", visible=False)
+        self.server.initial_camera.position = (0.75, -0.35, 0.45)
+        self.server.initial_camera.look_at = (0.0, 0.38, -0.3)
+
+    def _setup_panel(self) -> None:
+        gui = self.server.gui
+        self._fields: dict[str, viser.GuiTextHandle] = {}
+        with gui.add_folder("Run"):
+            self._run_state = gui.add_text("state", "running", disabled=True)
+            for label, text in self.state.panel_lines().items():
+                self._fields[label] = gui.add_text(label, text, disabled=True)
+            self.pause_button = gui.add_button("Pause", color="orange")
+            self.resume_button = gui.add_button("Resume", color="green")
+            self.step_button = gui.add_button("Single step")
+        self.pause_button.on_click(lambda _: self._control("pause"))
+        self.resume_button.on_click(lambda _: self._control("resume"))
+        self.step_button.on_click(lambda _: self._control("single_step"))
+        with gui.add_folder("Policy"):
+            self._qmap_dropdown = gui.add_dropdown(
+                "Q-map", [c.label for c in self._choices], initial_value=self._choices[0].label
+            )
+            self._show_qmap = gui.add_checkbox("heat map", True)
+            self._show_masks = gui.add_checkbox("masks", False)
+        with gui.add_folder("Scene"):
+            self._show_points = gui.add_checkbox("point cloud", True)
+            self._show_ghost = gui.add_checkbox("commanded ghost", True)
+            self._show_primitive = gui.add_checkbox("chosen primitive", True)
+        for handle in (self._qmap_dropdown, self._show_qmap, self._show_masks):
+            handle.on_update(lambda _: self._mark_qmap_dirty())
+        for handle in (self._show_points, self._show_ghost, self._show_primitive):
+            handle.on_update(lambda _: self._apply_visibility())
+
+    def _control(self, action: str) -> None:
+        if self.control is not None:
+            getattr(self.control, action)()
+
+    def _mark_qmap_dirty(self) -> None:
+        self._qmap_dirty = True
+
+    # ---- the model ----------------------------------------------------------------------------
+    def set_model(self, model: mujoco.MjModel, qpos: np.ndarray | None = None) -> None:
+        """(Re)build the drawn model: at start and whenever the SimWorld recompiled its scene."""
+        for nodes in getattr(self, "_model_nodes", []):
+            nodes.remove()
+        self.model = model
+        self.pose = ModelPose(model, qpos)
+        self.commanded_pose = ModelPose(model, qpos)
+        self.tool_pose = ModelPose(model, qpos)
+        self.placer = GripperPlacer(self.tool_pose)
+        scene = self.server.scene
+        self.scene_nodes = BodyNodes(scene, "/twin/model", model)
+        self.ghost_nodes = BodyNodes(
+            scene, "/twin/commanded", model, self.pose.robot_bodies, color=GHOST_COLOR, opacity=0.3
+        )
+        self.ghost_nodes.visible = False
+        self.tool_nodes = BodyNodes(
+            scene, "/policy/gripper", model, set(self.placer.bodies), color=PRIMITIVE_COLORS["pending"],
+            opacity=0.45,
+        )
+        self.tool_nodes.visible = False
+        self._model_nodes = [self.scene_nodes, self.ghost_nodes, self.tool_nodes]
+        self.scene_nodes.update(self.pose.data.xpos, self.pose.data.xquat)
+        if self._decision is not None:
+            self._show_primitive_ghost(self._decision)
+
+    # ---- events -------------------------------------------------------------------------------
+    def handle(self, event: Event) -> None:
+        self.state.update(event)
+        if isinstance(event, JointStateEvent):
+            self._last_joint_state = event
+            self._joint_dirty = True
+            return
+        if isinstance(event, ObservationEvent):
+            self._show_observation(event)
+        elif isinstance(event, DecisionEvent):
+            self._decision = event
+            self._show_primitive_ghost(event)
+            self._qmap_dirty = True
+        elif isinstance(event, OutcomeEvent):
+            self._show_outcome(event)
+        self._refresh_panel()
+
+    def tick(self) -> None:
+        """Flush coalesced work: the latest joint state, a re-coloured Q-map, the paused flag."""
+        if self._joint_dirty and self.model is not None:
+            self._joint_dirty = False
+            self._apply_joint_state(self._last_joint_state)
+        if self._qmap_dirty:
+            self._qmap_dirty = False
+            self._draw_qmap()
+        if self.control is not None:
+            text = "paused" if getattr(self.control, "is_paused", False) else "running"
+            if self._run_state.value != text:
+                self._run_state.value = text
+
+    def _apply_joint_state(self, event: JointStateEvent) -> None:
+        with self.server.atomic():
+            self.pose.set_state(event.measured, event.gripper_width, event.object_poses)
+            self.scene_updates += self.scene_nodes.update(self.pose.data.xpos, self.pose.data.xquat)
+            show_ghost = event.commanded is not None and self._show_ghost.value
+            if show_ghost:
+                self.commanded_pose.set_state(event.commanded, event.gripper_width)
+                self.ghost_nodes.update(self.commanded_pose.data.xpos, self.commanded_pose.data.xquat)
+            if self.ghost_nodes.visible != show_ghost:
+                self.ghost_nodes.visible = show_ghost
+
+    def _show_observation(self, event: ObservationEvent) -> None:
+        frame = event.frame
+        pose = np.asarray(event.camera_pose, dtype=float)
+        points, colors = camera_points(frame.rgb, frame.depth, frame.intrinsics, pose)
+        position, wxyz = pose_to_position_wxyz(pose)
+        intr = frame.intrinsics
+        with self.server.atomic():
+            self._frustum.position, self._frustum.wxyz = position, wxyz
+            self._frustum.fov = 2 * math.atan(intr.height / 2 / intr.fy)
+            self._frustum.aspect = intr.width / intr.height
+            if points.shape[0]:
+                self._points.points, self._points.colors = points, colors
+                self._has_points = True
+            self._points.visible = self._has_points and self._show_points.value
+        heights = event.heightmaps.depth
+        self._table_top = event.heightmaps.workspace.table_z + float(np.max(heights, initial=0.0))
+
+    def _show_primitive_ghost(self, event: DecisionEvent) -> None:
+        primitive = event.primitive
+        xpos, xquat = self.placer.place(primitive)
+        self.tool_nodes.update(xpos, xquat)
+        self.tool_nodes.set_color(PRIMITIVE_COLORS["pending"])
+        self.tool_nodes.visible = self._show_primitive.value
+        start = np.asarray(primitive.position, dtype=float)
+        if primitive.kind == "push":
+            direction = np.array([math.cos(primitive.angle), math.sin(primitive.angle), 0.0])
+            self._push_arrow.points = np.array([[start, start + PUSH_LENGTH * direction]])
+            self._push_arrow.colors = PRIMITIVE_COLORS["pending"]
+        self._push_arrow.visible = primitive.kind == "push" and self._show_primitive.value
+        self._outcome_label.visible = False
+
+    def _show_outcome(self, event: OutcomeEvent) -> None:
+        outcome = event.outcome
+        verdict = "success" if outcome.success else "failure"
+        color = PRIMITIVE_COLORS[verdict]
+        self.tool_nodes.set_color(color)
+        self._push_arrow.colors = color
+        tcp = primitive_tcp_pose(outcome.primitive)
+        if outcome.refused:
+            verdict = "refused"
+        self._outcome_label.text = f"{outcome.primitive.kind}: {verdict}, reward {outcome.reward:g}"
+        self._outcome_label.position = tcp[:3, 3] + np.array([0.0, 0.0, 0.12])
+        self._outcome_label.visible = True
+
+    def _apply_visibility(self) -> None:
+        self._points.visible = self._show_points.value and self._has_points
+        decided = self._show_primitive.value and self._decision is not None
+        if self.model is not None:
+            self.tool_nodes.visible = decided
+            if not self._show_ghost.value:
+                self.ghost_nodes.visible = False
+        self._push_arrow.visible = decided and self._decision.primitive.kind == "push"
+
+    def current_choice(self) -> QMapChoice:
+        label = self._qmap_dropdown.value
+        return next((c for c in self._choices if c.label == label), self._choices[0])
+
+    def _draw_qmap(self) -> None:
+        decision = self._decision
+        if decision is None:
+            return
+        ws = self.config.workspace
+        lift = self._table_top + QMAP_LIFT
+        scores = select_scores(decision.q_maps, self.current_choice(), decision.primitive.kind)
+        with self.server.atomic():
+            if scores is not None:
+                self._qmap.image = heat_rgba(scores, alpha=0.7)
+                self._qmap.position = ((ws.x_min + ws.x_max) / 2, (ws.y_min + ws.y_max) / 2, lift)
+            self._qmap.visible = scores is not None and self._show_qmap.value
+            overlay = masks_rgba(decision.masks)
+            if overlay is not None:
+                self._masks.image = overlay
+                self._masks.position = ((ws.x_min + ws.x_max) / 2, (ws.y_min + ws.y_max) / 2, lift + 0.001)
+            self._masks.visible = overlay is not None and self._show_masks.value
+
+    def _refresh_panel(self) -> None:
+        for label, text in self.state.panel_lines().items():
+            field = self._fields[label]
+            if field.value != text:
+                field.value = text
+
+
+class ViserSink(Sink):
+    """Runs a ViserViewer on 127.0.0.1 (or the given host) fed from the event bus."""
+
+    tick_interval = 1.0 / JOINT_RATE_HZ
+
+    def __init__(
+        self,
+        bus: EventBus,
+        control: Any,
+        world: Any,
+        config: CellConfig,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        announce: bool = True,
+    ) -> None:
+        ensure_port_free(host, port, "viser viewer")
+        server = viser.ViserServer(host=host, port=port, label="twin", verbose=False)
+        if server.get_port() != port:  # someone took the port between the probe and the bind
+            server.stop()
+            raise TwinError(f"viser viewer cannot listen on {host}:{port} (port busy); choose another with "
+                            f"--viewer-port")
+        self.server = server
+        self.url = f"http://{host}:{port}"
+        self._world = world
+        try:
+            self.viewer = ViserViewer(server, config, control)
+            model, qpos = drawable_model(world, config)
+            self.viewer.set_model(model, qpos)
+        except BaseException:
+            server.stop()
+            raise
+        super().__init__(bus, name="viser-viewer")
+        if announce:
+            print(f"viewer: {self.url}", flush=True)
+
+    def handle(self, event: Event) -> None:
+        world = self._world
+        if world is not None and world.model is not self.viewer.model:
+            model, qpos = drawable_model(world, self.viewer.config)
+            self.viewer.set_model(model, qpos)
+        self.viewer.handle(event)
+
+    def tick(self) -> None:
+        self.viewer.tick()
+
+    def shutdown(self) -> None:
+        self.server.stop()
+
+
+def wait_for_clients(server: viser.ViserServer, count: int = 1, timeout: float = 20.0) -> bool:
+    """True once `count` browsers are connected (tests and scripts)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if len(server.get_clients()) >= count:
+            return True
+        time.sleep(0.05)
+    return False
