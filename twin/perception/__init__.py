@@ -1,6 +1,7 @@
 """Perception shared by sim and real: heightmaps, change detection, image masks, depth noise."""
 
 from twin.perception.change import PUSH_CHANGE_PIXELS, changed_pixels, push_change_threshold, scene_changed
+from twin.perception.depth_noise import D415DepthNoise
 from twin.perception.heightmap import base_to_pixel, make_heightmaps, pixel_to_base
 from twin.perception.masks import (
     MASK_KINDS,
@@ -13,6 +14,7 @@ from twin.perception.masks import (
 )
 
 __all__ = [
+    "D415DepthNoise",
     "MASK_KINDS",
     "PUSH_CHANGE_PIXELS",
     "base_to_pixel",
