@@ -45,7 +45,8 @@ class Scenario:
 
 _COUNTS = {"easy": 4, "medium": 6, "hard": 10}
 # Dynamic scenes: more cylinders (and lying ones) so that rolling happens; a harder level nudges
-# more objects. A nudge of 0.15..0.4 m/s slides a block ~0.2..1.6 cm on wood (mu 0.5).
+# more objects. A nudge of 0.3..0.55 m/s slides a block ~1..3 cm on wood (mu 0.5); lying cylinders
+# get a third of it, which rolls them a similar distance.
 _DYNAMIC_PERTURB = {"easy": 0.25, "medium": 0.35, "hard": 0.5}
 _ROLLING_WEIGHTS: tuple[tuple[Shape, float], ...] = (
     ("cube", 1.0), ("cuboid", 1.0), ("cylinder", 2.0), ("prism", 1.0), ("arch", 1.0))
@@ -59,7 +60,7 @@ def _build_registry() -> dict[str, Scenario]:
         scenarios[f"dynamic-{level}"] = Scenario(
             f"dynamic-{level}", f"{count} random objects, nudged and rolling between actions", count,
             dynamic=True, lying_probability=0.7, shape_weights=_ROLLING_WEIGHTS,
-            perturb_probability=_DYNAMIC_PERTURB[level], perturb_speed=(0.15, 0.4))
+            perturb_probability=_DYNAMIC_PERTURB[level], perturb_speed=(0.3, 0.55))
     for name in list_arrangements():
         arrangement = load_arrangement(name)
         scenarios[f"packed-{name}"] = Scenario(

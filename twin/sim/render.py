@@ -143,6 +143,21 @@ class RGBDRenderer:
             return self._render_gl(data)
         return self._render_raycast(data)
 
+    def render_segmentation(self, data: mujoco.MjData) -> np.ndarray:
+        """Ground truth: the id of the geom seen at each pixel (int32 HxW, -1 where none)."""
+        if self.backend == "raycast":
+            self._render_raycast(data)
+            return self._geom_id.reshape(self.height, self.width).copy()
+        renderer = self._renderer
+        renderer.update_scene(data, camera=self.camera_id)
+        renderer.enable_segmentation_rendering()
+        try:
+            seg = renderer.render()
+        finally:
+            renderer.disable_segmentation_rendering()
+        is_geom = seg[:, :, 1] == int(mujoco.mjtObj.mjOBJ_GEOM)
+        return np.where(is_geom, seg[:, :, 0], -1).astype(np.int32)
+
     def close(self) -> None:
         if self._renderer is not None:
             self._renderer.close()

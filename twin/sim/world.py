@@ -29,6 +29,7 @@ BIN_WALL = 0.005
 BIN_RGBA = (0.25, 0.3, 0.4, 1.0)
 SETTLE_LINEAR_SPEED = 1e-3  # m/s: below this every object counts as at rest
 SETTLE_ANGULAR_SPEED = 1e-2  # rad/s
+ROLLING_NUDGE_SCALE = 1 / 3  # rolling loses far less than sliding: nudge lying cylinders gentler
 SPAWN_MARGIN = 0.03  # random objects are dropped at least this far inside the workspace edges
 OPENCV_TO_MUJOCO_CAMERA = np.diag([1.0, -1.0, -1.0])  # MuJoCo cameras look along -z with y up
 
@@ -321,9 +322,9 @@ class SimWorld:
     def perturb(self, rng: np.random.Generator, probability: float | None = None,
                 speed: tuple[float, float] | None = None, attempts: int = 5) -> list[str]:
         """Nudge objects between actions (dynamic scenarios): each object in the workspace is, with
-        `probability`, given a horizontal velocity of `speed` m/s (lying cylinders across their
-        axis, so they roll), then the physics runs until all rest. A draw that would push an object
-        out of the workspace is undone and drawn again. Returns the names nudged."""
+        `probability`, given a horizontal velocity of `speed` m/s (lying cylinders a third of it,
+        across their axis, so they roll), then the physics runs until all rest. A draw that would
+        push an object out of the workspace is undone and drawn again. Returns the names nudged."""
         probability = self.scenario.perturb_probability if probability is None else probability
         speed = self.scenario.perturb_speed if speed is None else speed
         inside = self.objects_in_workspace()
@@ -336,10 +337,11 @@ class SimWorld:
                 dof = self.object_dof_adr[name]
                 heading = float(rng.uniform(-np.pi, np.pi))
                 obj = self.objects[name]
+                v = float(rng.uniform(*speed))
                 if obj.shape == "cylinder" and obj.lying:
                     axis = self.data.xmat[self.object_body_ids[name]].reshape(3, 3)[:, 0]
                     heading = float(np.arctan2(axis[1], axis[0])) + np.pi / 2 * rng.choice([-1, 1])
-                v = float(rng.uniform(*speed))
+                    v *= ROLLING_NUDGE_SCALE
                 self.data.qvel[dof:dof + 3] = [v * np.cos(heading), v * np.sin(heading), 0.0]
             self.settle(max_time=2.0)
             if set(inside) <= set(self.objects_in_workspace()):
