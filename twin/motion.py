@@ -10,9 +10,11 @@ exists is safe; an unreachable or unsafe primitive raises UnreachableError / Saf
 
 Tool orientation: the gripper points straight down (tool z = Base -z) and the jaws close along the
 tool's y axis (the XEG-32's jaws slide along the flange x axis, which is tool0's y axis). A grasp at
-angle phi closes the jaws along (cos phi, sin phi); a push moves the closed gripper 5 cm along phi.
-The gripper is symmetric, so phi and phi + pi are the same primitive: the one nearer the current
-wrist angle (J6) is used.
+angle phi closes the jaws along (cos phi, sin phi). A push moves the closed gripper 5 cm along phi
+with the same tool yaw, so one closed jaw leads (its 19 mm wide end face pushes, 28 mm ahead of the
+tcp); perception's push ring keeps the start at least a closed-jaw length away from every object, so
+the jaw lands beside the object whatever the yaw. The gripper is symmetric, so a yaw and yaw + pi are
+the same tool: the one nearer the current wrist angle (J6) is used.
 """
 
 from __future__ import annotations

@@ -126,7 +126,10 @@ class SimArm:
         return self.gripper_width()
 
     def gripper_width(self) -> float:
-        opening = float(np.mean(self.world.data.qpos[self._ids.jaw_qpos]))
+        ids = self._ids
+        opening = float(np.mean(self.world.data.qpos[ids.jaw_qpos]))
+        # the jaws' joint limits are soft: physics may overshoot them by micrometres
+        opening = min(max(opening, ids.gripper_closed_ctrl), ids.gripper_open_ctrl)
         return float(jaw_gap(opening))
 
     # -- helpers ---------------------------------------------------------------------------------------

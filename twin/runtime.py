@@ -1,0 +1,249 @@
+"""The runtime loop: episodes of observe -> decide -> step, published as events; and `twin run`.
+
+The loop owns the order of things. Viewers and recorders only subscribe to the EventBus (bounded,
+drop-oldest queues), so they can never slow the arm; they steer the loop only through RunControl
+(pause, resume, single step, stop), which the loop checks before every action.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from typing import Any
+
+from twin.env import CellEnv, StepResult
+from twin.errors import TwinError
+from twin.events import DecisionEvent, EpisodeEvent, EventBus, ObservationEvent, OutcomeEvent
+from twin.metrics import TrialRecord, summarize
+from twin.policies import Decision, Policy
+
+DEFAULT_MAX_ACTIONS_PER_OBJECT = 10  # a trial that neither clears nor fails 10 in a row ends here
+ROLLING_GRASPS = 200  # the learning curve's window (method notes)
+
+
+class RunControl:
+    """Pause / resume / single-step / stop for a running loop; safe to call from any thread."""
+
+    def __init__(self, rate_window: int = 20) -> None:
+        self._condition = threading.Condition()
+        self._paused = False
+        self._steps_granted = 0
+        self._stop = False
+        self.step_count = 0
+        self._action_times: deque[float] = deque(maxlen=rate_window)
+
+    def pause(self) -> None:
+        with self._condition:
+            self._paused = True
+            self._condition.notify_all()
+
+    def resume(self) -> None:
+        with self._condition:
+            self._paused = False
+            self._condition.notify_all()
+
+    def single_step(self) -> None:
+        """Let exactly one more action run, then stay paused."""
+        with self._condition:
+            self._paused = True
+            self._steps_granted += 1
+            self._condition.notify_all()
+
+    def request_stop(self) -> None:
+        with self._condition:
+            self._stop = True
+            self._condition.notify_all()
+
+    @property
+    def is_paused(self) -> bool:
+        return self._paused
+
+    @property
+    def stop_requested(self) -> bool:
+        return self._stop
+
+    def wait_turn(self, timeout: float | None = None) -> bool:
+        """Block while paused (unless a single step was granted). False when a stop was requested
+        (or the timeout passed while paused): the loop should end."""
+        with self._condition:
+            ready = self._condition.wait_for(
+                lambda: self._stop or not self._paused or self._steps_granted > 0, timeout=timeout)
+            if self._stop or not ready:
+                return False
+            if self._paused:
+                self._steps_granted -= 1
+            return True
+
+    def record_action(self) -> None:
+        self.step_count += 1
+        self._action_times.append(time.perf_counter())
+
+    @property
+    def actions_per_second(self) -> float:
+        """Actions per wall second over the last few actions (0 before two actions)."""
+        if len(self._action_times) < 2:
+            return 0.0
+        span = self._action_times[-1] - self._action_times[0]
+        return (len(self._action_times) - 1) / span if span > 0 else 0.0
+
+
+ProgressFn = Callable[[int, int, StepResult, TrialRecord], None]
+
+
+class Runner:
+    """Runs episodes of a policy in an env and publishes every observation, decision and outcome."""
+
+    def __init__(
+        self,
+        env: CellEnv,
+        policy: Policy,
+        bus: EventBus | None = None,
+        control: RunControl | None = None,
+        progress: ProgressFn | None = None,
+        max_actions_per_object: int = DEFAULT_MAX_ACTIONS_PER_OBJECT,
+    ) -> None:
+        self.env = env
+        self.policy = policy
+        self.bus = bus if bus is not None else EventBus()
+        self.control = control if control is not None else RunControl()
+        self.progress = progress
+        self.max_actions_per_object = max_actions_per_object
+        self._grasp_results: deque[bool] = deque(maxlen=ROLLING_GRASPS)
+
+    def run(self, scenario: Any, episodes: int, seed: int) -> list[TrialRecord]:
+        """Episode i uses seed + i, so any one episode can be replayed on its own."""
+        trials = []
+        for episode in range(episodes):
+            trial = self.run_episode(scenario, seed + episode, episode)
+            trials.append(trial)
+            if self.control.stop_requested:
+                break
+        return trials
+
+    def run_episode(self, scenario: Any, seed: int, episode: int = 0) -> TrialRecord:
+        observation = self.env.reset(scenario, seed)
+        trial = TrialRecord(n_objects=self.env.n_objects)
+        self._publish_observation(observation, episode)
+        max_actions = max(1, self.max_actions_per_object * max(1, trial.n_objects))
+        while True:
+            if not self.control.wait_turn():
+                trial.reason = "stopped"
+                break
+            decision = self.policy.decide(observation.heightmaps)
+            self._publish_decision(decision, episode)
+            result = self.env.step(decision.primitive)
+            self.policy.observe_outcome(decision, result.outcome, result.observation.heightmaps)
+            trial.add(result.outcome)
+            self.control.record_action()
+            if result.outcome.primitive.kind == "grasp":
+                self._grasp_results.append(result.outcome.success)
+            rolling = sum(self._grasp_results) / len(self._grasp_results) if self._grasp_results else None
+            self.bus.publish(OutcomeEvent(self.control.step_count, episode, result.outcome, rolling))
+            observation = result.observation
+            self._publish_observation(observation, episode)
+            if self.progress is not None:
+                self.progress(episode, self.control.step_count, result, trial)
+            if result.done:
+                trial.completed = result.completed
+                trial.reason = result.done_reason
+                break
+            if trial.actions >= max_actions:
+                trial.reason = f"action limit ({max_actions})"
+                break
+        self.bus.publish(EpisodeEvent(episode, trial.completed, trial.actions, trial.reason))
+        return trial
+
+    def _publish_observation(self, observation: Any, episode: int) -> None:
+        self.bus.publish(ObservationEvent(self.control.step_count, episode, observation.frame,
+                                          observation.heightmaps, observation.camera_pose))
+
+    def _publish_decision(self, decision: Decision, episode: int) -> None:
+        self.bus.publish(DecisionEvent(self.control.step_count, episode, decision.primitive, decision.q_value,
+                                       decision.q_maps, decision.masks, decision.epsilon, decision.explored))
+
+
+# -- `twin run` ----------------------------------------------------------------------------------------
+
+def _progress_line(episode: int, step: int, result: StepResult, trial: TrialRecord) -> None:
+    outcome = result.outcome
+    x, y, z = outcome.primitive.position
+    verdict = "refused" if outcome.refused else ("ok" if outcome.success else "fail")
+    line = (f"episode {episode} action {trial.actions:3d} {outcome.primitive.kind:5s} "
+            f"at ({x:+.3f}, {y:+.3f}, {z:+.3f}) phi {outcome.primitive.angle:5.2f}: {verdict}"
+            f" reward {outcome.reward:.1f}")
+    if outcome.refused:
+        line += f" ({outcome.reason})"
+    if result.done:
+        line += f" -> episode ends: {result.done_reason}"
+    print(line, flush=True)
+
+
+def run_command(args: argparse.Namespace) -> int:
+    """`twin run`: --mode real goes to twin.real.cell; --mode sim builds the twin and runs it here."""
+    if args.mode == "real":
+        from twin.real.cell import run_real
+
+        return run_real(args)
+    if args.episodes < 1:
+        raise TwinError(f"--episodes {args.episodes}: expected at least 1")
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from twin.config import load_cell_config
+    from twin.kinematics import Kinematics
+    from twin.policies import make_policy
+    from twin.scenarios import get_scenario
+    from twin.sim.arm import SimArm
+    from twin.sim.camera import SimCamera
+    from twin.sim.world import SimWorld
+
+    config = load_cell_config(args.cell)
+    scenario = get_scenario(args.scenario)
+    policy_options = {"checkpoint": args.checkpoint} if args.checkpoint else {}
+    policy = make_policy(args.policy, **policy_options)
+    world = SimWorld(config, seed=args.seed)
+    bus, control = EventBus(), RunControl()
+    viewing = args.viewer != "none" or bool(args.record)
+    arm = SimArm(world, on_state=bus.publish if viewing else None)
+    env = CellEnv(arm, SimCamera(world, noise=True, seed=args.seed), config,
+                  Kinematics(config.robot.tcp_offset), world)
+    sinks = []
+    if viewing:
+        from viewer.sinks import start_sinks
+
+        sinks = start_sinks(args, bus, control, world)
+    started = time.perf_counter()
+    try:
+        runner = Runner(env, policy, bus, control, progress=_progress_line)
+        trials = runner.run(scenario, args.episodes, args.seed)
+    finally:
+        for sink in sinks:
+            sink.close()
+    summary = summarize(trials).as_dict()
+    summary.update(wall_s=time.perf_counter() - started, mode="sim", policy=args.policy,
+                   scenario=scenario.name, seed=args.seed, episodes=len(trials),
+                   per_trial=[{"n_objects": t.n_objects, "actions": t.actions, "grasps": t.grasps,
+                            "successful_grasps": t.successful_grasps, "pushes": t.pushes,
+                            "completed": t.completed, "reason": t.reason} for t in trials])
+    _print_summary(summary, as_json=args.json)
+    return 0
+
+
+def _print_summary(summary: dict, as_json: bool) -> None:
+    if as_json:
+        print(json.dumps(summary), flush=True)
+        return
+    print(f"{summary['scenario']} x {summary['episodes']} episodes (seed {summary['seed']}, "
+          f"policy {summary['policy']}):")
+    print(f"  completion        {100 * summary['completion']:5.1f} %  "
+          f"({summary['completed_trials']}/{summary['trials']} trials cleared)")
+    print(f"  grasp success     {100 * summary['grasp_success']:5.1f} %  "
+          f"(+- {100 * summary['grasp_success_std']:.1f})")
+    print(f"  action efficiency {100 * summary['action_efficiency']:5.1f} %  "
+          f"(+- {100 * summary['action_efficiency_std']:.1f})")
+    print(f"  actions {summary['actions']}  grasps {summary['grasps']}  pushes {summary['pushes']}  "
+          f"refused {summary['refused']}")
+    print(f"  wall {summary['wall_s']:.1f} s  simulated {summary['sim_s']:.1f} s", flush=True)
