@@ -9,7 +9,7 @@ import pytest
 from twin.errors import TwinError
 from twin.perception.masks import (
     CLOSED_JAWS_LENGTH,
-    JAW_PLATE_ACROSS,
+    CLOSED_JAWS_WIDTH,
     default_push_radii,
     grasp_mask,
     object_centres,
@@ -194,7 +194,7 @@ def test_closed_jaws_never_land_on_an_object_from_the_ring() -> None:
     s = separated_scene()
     objects = np.any(s.regions, axis=0).astype(np.uint8)
     ring = push_mask(s.depth, "centre")
-    half_l, half_w = CLOSED_JAWS_LENGTH / 2 / RES, JAW_PLATE_ACROSS / 2 / RES
+    half_l, half_w = CLOSED_JAWS_LENGTH / 2 / RES, CLOSED_JAWS_WIDTH / 2 / RES
     radius = int(np.ceil(np.hypot(half_l, half_w))) + 1
     for k in range(16):
         phi = k * 2 * np.pi / 16
