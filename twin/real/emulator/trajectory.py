@@ -1,0 +1,171 @@
+"""The emulated controller's motion generator: a queue of joint-space segments with speed limits.
+
+A real controller plans each queued command when it starts, from where the previous one ended. PTP
+commands become synchronised trapezoidal profiles (every joint starts and stops together) limited
+by each joint's top speed and acceleration scaled by PTP speed, override and the command's own
+ratio; spline points become linear segments of the commanded duration stretched by the override.
+Override scales time: speeds by override, accelerations by override squared, so a motion at 50 %
+takes twice as long along the same path. A change of override applies from the next segment.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from twin.real.hrss_protocol import MotionRequest
+
+
+@dataclass(frozen=True)
+class ArmLimits:
+    """Top joint speeds (rad/s) and accelerations (rad/s^2) at 100 % speed and override."""
+
+    max_speed: np.ndarray
+    max_accel: np.ndarray
+
+    @classmethod
+    def from_speeds_deg(cls, speeds_deg_s: tuple[float, ...], accel_time_s: float) -> ArmLimits:
+        """Accelerations that reach each top speed in `accel_time_s` (about 0.3 s on a RA605)."""
+        speed = np.radians(np.asarray(speeds_deg_s, dtype=float))
+        return cls(speed, speed / accel_time_s)
+
+
+@dataclass(frozen=True)
+class Segment:
+    """Joint motion from `start` to `end` over `duration` s, starting at time `t0`."""
+
+    start: np.ndarray
+    end: np.ndarray
+    t0: float
+    duration: float
+    accel_time: float  # 0: constant speed (spline segment); else the trapezoid's ramp time
+
+    def position(self, t: float) -> np.ndarray:
+        if self.duration <= 0:
+            return self.end.copy()
+        tau = min(max(t - self.t0, 0.0), self.duration)
+        return self.start + (self.end - self.start) * self._fraction(tau)
+
+    def _fraction(self, tau: float) -> float:
+        """Normalised progress 0..1 along a trapezoid with ramps of accel_time (or linear)."""
+        total, ramp = self.duration, self.accel_time
+        if ramp <= 0:
+            return tau / total
+        peak = 1.0 / (total - ramp)  # normalised cruise speed
+        if tau < ramp:
+            return 0.5 * peak / ramp * tau * tau
+        if tau <= total - ramp:
+            return 0.5 * peak * ramp + peak * (tau - ramp)
+        rest = total - tau
+        return 1.0 - 0.5 * peak / ramp * rest * rest
+
+
+def ptp_timing(
+    distance: np.ndarray, max_speed: np.ndarray, max_accel: np.ndarray, min_accel_time: float = 0.0
+) -> tuple[float, float]:
+    """(duration, ramp time) of the fastest synchronised trapezoid within every joint's limits.
+
+    With a common normalised profile, joint j peaks at d_j / (T - ta) and accelerates at
+    d_j / (ta (T - ta)); both must stay within its limits.
+    """
+    by_speed = float(np.max(distance / max_speed))
+    by_accel = float(np.max(distance / max_accel))
+    if by_speed <= 0:
+        return 0.0, 0.0
+    if by_accel <= by_speed * by_speed:
+        cruise_plus_ramp, ramp = by_speed, by_accel / by_speed
+    else:  # triangular: never reaches top speed
+        ramp = cruise_plus_ramp = math.sqrt(by_accel)
+    if ramp < min_accel_time:  # the command asked for a gentler ramp
+        ramp = min_accel_time
+        cruise_plus_ramp = max(cruise_plus_ramp, ramp, by_accel / ramp)
+    return cruise_plus_ramp + ramp, ramp
+
+
+class MotionQueue:
+    """Queued motion requests, turned into segments one at a time as the arm reaches each."""
+
+    def __init__(self, limits: ArmLimits, capacity: int = 1000) -> None:
+        self.limits = limits
+        self.capacity = capacity
+        self._pending: deque[MotionRequest] = deque()
+        self._active: Segment | None = None
+        self._hold: np.ndarray | None = None
+        self.ptp_speed_pct = 100.0
+        self.override_pct = 100.0
+        self.finished_at: float | None = None  # time the last segment ended (None while busy)
+
+    def __len__(self) -> int:
+        return len(self._pending)
+
+    @property
+    def busy(self) -> bool:
+        return self._active is not None or bool(self._pending)
+
+    @property
+    def executing(self) -> bool:
+        return self._active is not None
+
+    @property
+    def target(self) -> np.ndarray | None:
+        """Where the queue will end up (the last request), or the hold position when idle."""
+        if self._pending:
+            return np.radians(self._pending[-1].joints_deg)
+        if self._active is not None:
+            return self._active.end
+        return self._hold
+
+    def push(self, request: MotionRequest) -> bool:
+        """Queue a request; False when the register is full."""
+        if len(self._pending) >= self.capacity:
+            return False
+        self._pending.append(request)
+        self.finished_at = None
+        return True
+
+    def abort(self, hold_at: np.ndarray) -> None:
+        """Drop everything queued and hold `hold_at` (the measured joints)."""
+        self._pending.clear()
+        self._active = None
+        self._hold = np.array(hold_at, dtype=float)
+
+    def setpoint(self, t: float, measured: np.ndarray) -> np.ndarray:
+        """The joint setpoint at time t; starts the next queued request when the current one ends."""
+        while True:
+            if self._active is not None and t < self._active.t0 + self._active.duration:
+                return self._active.position(t)
+            if self._active is not None:
+                self._hold = self._active.end
+                start_time = self._active.t0 + self._active.duration
+                self._active = None
+                if not self._pending:
+                    self.finished_at = start_time
+            else:
+                start_time = t
+            if not self._pending:
+                if self._hold is None:
+                    self._hold = np.array(measured, dtype=float)
+                return self._hold.copy()
+            start = self._hold if self._hold is not None else np.array(measured, dtype=float)
+            self._active = self._plan(self._pending.popleft(), start, start_time)
+
+    def _plan(self, request: MotionRequest, start: np.ndarray, t0: float) -> Segment:
+        end = np.radians(np.asarray(request.joints_deg, dtype=float))
+        time_scale = self.override_pct / 100.0
+        if request.kind == "spline":
+            duration = float(request.time_s or 0.0) / time_scale
+            return Segment(start, end, t0, duration, 0.0)
+        ratio = self.ptp_speed_pct / 100.0 * time_scale
+        if request.ratio_pct is not None:
+            ratio *= request.ratio_pct / 100.0
+        distance = np.abs(end - start)
+        duration, ramp = ptp_timing(
+            distance,
+            self.limits.max_speed * ratio,
+            self.limits.max_accel * ratio * time_scale,
+            (request.acc_time_s or 0.0) / time_scale,
+        )
+        return Segment(start, end, t0, duration, ramp)
