@@ -34,9 +34,8 @@ def action_masks(heightmaps: Heightmaps, mask: str) -> dict[str, np.ndarray]:
         return {"grasp": everywhere, "push": everywhere.copy()}
     from twin.perception.masks import grasp_mask, push_mask
 
-    push_kind = "centre" if mask.startswith("centre") else mask
-    masks = {"grasp": np.asarray(grasp_mask(heightmaps.depth, kind=mask), dtype=bool),
-             "push": np.asarray(push_mask(heightmaps.depth, kind=push_kind), dtype=bool)}
+    masks = {"grasp": grasp_mask(heightmaps.depth, kind=mask, color_hm=heightmaps.color),
+             "push": push_mask(heightmaps.depth, kind=mask, resolution=heightmaps.resolution)}
     for kind, allowed in masks.items():
         if not allowed.any():
             masks[kind] = np.ones_like(allowed)

@@ -27,6 +27,7 @@ def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
             torch.save({"format": CHECKPOINT_FORMAT, **payload}, handle)
             handle.flush()
             os.fsync(handle.fileno())
+        os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -1,0 +1,76 @@
+"""`twin train`: Q-learning on the simulated cell, checkpointed every step, exactly resumable."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from twin.errors import ConfigError
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("train", help="train the push/grasp Q-policy in simulation")
+    parser.add_argument("--mask", default="centre", help="none | binary | centre | centre-on-object")
+    parser.add_argument("--objects", type=int, default=10, help="objects per scene (scenario random-N)")
+    parser.add_argument("--scenario", help="train on this scenario instead of random-N")
+    parser.add_argument("--steps", type=int, help="steps (default 1000; --resume: the run's)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", metavar="RUN_DIR", help="run folder for checkpoints, log and curve")
+    parser.add_argument("--resume", metavar="RUN_DIR", help="continue the run in this folder exactly")
+    parser.add_argument("--cell", help="cell config TOML (default: the shipped one)")
+    parser.add_argument("--backbone", default="fast", help="fast | densenet121")
+    parser.add_argument("--optimiser", default="sgd", help="sgd (the paper's) | adam")
+    parser.add_argument("--lr", type=float, default=1e-4)
+    parser.add_argument("--epsilon", type=float, default=0.5, help="probability of a random primitive")
+    parser.add_argument("--epsilon-decay", type=float, default=1.0, help="per step (VPG's code: 0.9998)")
+    parser.add_argument("--no-replay", action="store_true", help="no prioritised replay sample")
+    parser.add_argument("--recompute-replay-labels", action="store_true",
+                        help="relabel replayed samples with the current network (not in the paper)")
+    parser.add_argument("--precision", default="auto", help="auto | fp32 | bf16")
+    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    parser.add_argument("--no-camera-noise", action="store_true", help="render depth without D415 noise")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import torch
+
+    from twin.learning.config import LearningConfig
+    from twin.learning.simenv import SimTrainingEnv
+    from twin.learning.trainer import Trainer, TrainSettings
+
+    if args.threads < 1:
+        raise ConfigError(f"--threads {args.threads}: expected at least 1")
+    torch.set_num_threads(args.threads)
+
+    def make_env(settings: TrainSettings) -> SimTrainingEnv:
+        return SimTrainingEnv(settings.cell, settings.seed, settings.camera_noise)
+
+    if args.resume:
+        if args.steps is not None and args.steps < 1:
+            raise ConfigError(f"--steps {args.steps}: expected a positive number of steps")
+        trainer = Trainer.resume(Path(args.resume), make_env, steps=args.steps)
+    else:
+        if not args.out:
+            raise ConfigError("--out RUN_DIR is required (or --resume RUN_DIR)")
+        steps = 1000 if args.steps is None else args.steps
+        if steps < 1:
+            raise ConfigError(f"--steps {steps}: expected a positive number of steps")
+        if not 1 <= args.objects <= 16:
+            raise ConfigError(f"--objects {args.objects}: expected 1..16")
+        scenario = args.scenario or f"random-{args.objects}"
+        from twin.scenarios import get_scenario
+
+        get_scenario(scenario)
+        config = LearningConfig(
+            backbone=args.backbone, mask=args.mask, optimiser=args.optimiser, lr=args.lr,
+            epsilon=args.epsilon, epsilon_decay=args.epsilon_decay, replay=not args.no_replay,
+            recompute_replay_labels=args.recompute_replay_labels, precision=args.precision)
+        settings = TrainSettings(scenario=scenario, steps=steps, seed=args.seed, cell=args.cell,
+                                 camera_noise=not args.no_camera_noise)
+        trainer = Trainer.new(Path(args.out), make_env, settings, config)
+    summary = trainer.run(progress=not args.quiet)
+    print(json.dumps({"run_dir": str(trainer.run_dir), **summary}))
+    return 0
