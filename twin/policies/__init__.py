@@ -1,10 +1,14 @@
 """Policies: heightmaps in, a primitive out. They never know whether the cell is simulated or real.
 
-Each policy module registers a factory under a name with `register_policy`; `make_policy` builds one.
+A policy named N lives in the module twin/policies/N.py and registers its factory with
+`register_policy("N")`. `make_policy` imports only the module it needs, so the heuristic policy
+never pays for importing torch.
 """
 
 from __future__ import annotations
 
+import importlib
+import pkgutil
 from collections.abc import Callable
 from typing import Any
 
@@ -22,22 +26,16 @@ def register_policy(name: str) -> Callable[[Callable[..., Policy]], Callable[...
     return decorator
 
 
+def policy_names() -> list[str]:
+    """Every policy the package ships (one module each)."""
+    return sorted(info.name for info in pkgutil.iter_modules(__path__) if info.name != "base")
+
+
 def make_policy(name: str, **options: Any) -> Policy:
-    _load_builtin_policies()
-    if name not in _FACTORIES:
-        raise ConfigError(f"unknown policy {name!r}; expected one of {sorted(_FACTORIES)}")
+    if name not in policy_names():
+        raise ConfigError(f"unknown policy {name!r}; expected one of {policy_names()}")
+    importlib.import_module(f"twin.policies.{name}")
     return _FACTORIES[name](**options)
 
 
-def _load_builtin_policies() -> None:
-    import importlib
-    import pkgutil
-
-    import twin.policies as package
-
-    for info in pkgutil.iter_modules(package.__path__):
-        if info.name != "base":
-            importlib.import_module(f"twin.policies.{info.name}")
-
-
-__all__ = ["Decision", "Policy", "make_policy", "register_policy"]
+__all__ = ["Decision", "Policy", "make_policy", "policy_names", "register_policy"]
