@@ -46,8 +46,8 @@ def test_twin_scenarios_lists_them(capsys):
 def test_dynamic_scenes_have_rolling_shapes():
     rng = np.random.default_rng(0)
     dynamic, static = SCENARIOS["dynamic-hard"], SCENARIOS["static-hard"]
-    lying = [sum(o.lying for o in dynamic.draw_objects(rng)) for _ in range(30)]
-    lying_static = [sum(o.lying for o in static.draw_objects(rng)) for _ in range(30)]
+    lying = [sum(o.lying for o in dynamic.draw_objects(rng)) for _ in range(300)]
+    lying_static = [sum(o.lying for o in static.draw_objects(rng)) for _ in range(300)]
     assert np.mean(lying) > 2 * np.mean(lying_static) > 0
 
 
