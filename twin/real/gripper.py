@@ -1,0 +1,74 @@
+"""The HIWIN XEG-32 electric gripper, driven through the arm controller.
+
+The open HRSS protocol has no gripper commands (hrss-protocol.md 3). HRSDK drives the XEG-32 with
+eg_* calls and digital outputs whose command ids are not public, so the project assumes two
+extension commands on the command port, with ids from `ProtocolAssumptions.gripper_command_id` /
+`gripper_state_id` (the emulator implements them; on a real controller map them to what drives the
+gripper there, e.g. a small HRSS program watching digital outputs, and report the jaw gap back):
+  command: p0 action (0 open, 1 close), p1 force percent, p2 speed mm/s
+  state:   d1-d2 int32 jaw gap in micrometres, d3 motion (0 stopped, 1 moving)
+The XEG-32's force levels are L/M/H = 40/70/100 %; a requested force fraction picks the lowest
+level at or above it. The jaw gap once the jaws stop is the grasp sensor (1 mm = closed on nothing).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+from twin.errors import TwinError
+from twin.real import hrss_protocol as hp
+from twin.real.hrss_client import HRSSClient
+
+
+class GripperError(TwinError):
+    """The gripper did not do what it was told in time."""
+
+
+@dataclass(frozen=True)
+class GripperSettings:
+    force_levels_pct: tuple[int, ...] = (40, 70, 100)  # XEG-32 L / M / H
+    speed_mm_s: int = 40  # the XEG-32 moves at 1..80 mm/s
+    timeout_s: float = 3.0  # a full 32 mm stroke at 40 mm/s takes 0.8 s
+    poll_s: float = 0.02
+
+
+def force_level_pct(force: float, levels: tuple[int, ...]) -> int:
+    """The lowest force level (percent) at or above `force` in (0, 1]."""
+    if not 0.0 < force <= 1.0:
+        raise TwinError(f"gripper force {force!r}: expected a fraction in (0, 1]")
+    return min((level for level in levels if level >= force * 100 - 1e-9), default=max(levels))
+
+
+class XEG32Gripper:
+    """open / close(force) / width on the controller link; each motion waits until the jaws stop."""
+
+    def __init__(self, client: HRSSClient, settings: GripperSettings | None = None) -> None:
+        self.client = client
+        self.settings = settings or GripperSettings()
+
+    def open(self) -> None:
+        self._move(hp.GripperAction.OPEN, 100)
+
+    def close(self, force: float = 1.0) -> float:
+        """Close with the force level for `force`; the jaw gap (m) once they stop."""
+        self._move(hp.GripperAction.CLOSE, force_level_pct(force, self.settings.force_levels_pct))
+        return self.width()
+
+    def width(self) -> float:
+        width, _ = self.client.gripper_state()
+        return width
+
+    def _move(self, action: hp.GripperAction, force_pct: int) -> None:
+        self.client.gripper_command(action, force_pct, self.settings.speed_mm_s)
+        deadline = time.monotonic() + self.settings.timeout_s
+        while True:
+            time.sleep(self.settings.poll_s)
+            width, motion = self.client.gripper_state()
+            if motion == hp.GripperMotion.STOPPED:
+                return
+            if time.monotonic() > deadline:
+                raise GripperError(
+                    f"gripper still moving {self.settings.timeout_s} s after {action.name.lower()} "
+                    f"(jaw gap {width * 1000:.1f} mm)"
+                )
