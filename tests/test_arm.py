@@ -1,0 +1,114 @@
+"""SimArm moves the arm only through physics: it tracks trajectories with a real lag, never jumps,
+reports state at >= 30 Hz, stops on request, and the jaws close with a force limit."""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from twin.config import load_cell_config  # noqa: E402
+from twin.sim.arm import SimArm  # noqa: E402
+from twin.sim.world import SimWorld  # noqa: E402
+
+
+@pytest.fixture()
+def world():
+    return SimWorld(load_cell_config())
+
+
+def _swing(start: np.ndarray, delta: np.ndarray, duration: float, count: int = 50):
+    tau = np.linspace(0.0, 1.0, count)
+    s = tau * tau * (3 - 2 * tau)
+    return tau * duration, start + s[:, None] * delta
+
+
+def test_follows_a_trajectory_through_physics_without_jumps(world):
+    states = []
+    arm = SimArm(world, on_state=states.append)
+    start = arm.joint_positions()
+    delta = np.radians([-60.0, 20.0, -15.0, 30.0, 20.0, 90.0])
+    times, q = _swing(start, delta, 1.5)
+    t0 = world.data.time
+    arm.follow_trajectory(times, q)
+    assert np.max(np.abs(arm.joint_positions() - q[-1])) < 2e-3
+    assert world.data.time - t0 >= 1.5  # physics time passed: no shortcut
+    measured = np.array([s.measured for s in states])
+    commanded = np.array([s.commanded for s in states])
+    stamps = np.array([s.time for s in states])
+    assert np.all(np.diff(stamps) <= 1 / 30 + 1e-9)  # >= 30 Hz of simulated time
+    # the arm lags its targets while moving (actuator dynamics), but by little
+    lag = np.max(np.abs(commanded - measured), axis=1)
+    assert lag.max() > 1e-3
+    assert lag.max() < 0.1
+    # no teleport: between two reports no joint moved faster than 720 deg/s
+    speeds = np.abs(np.diff(measured, axis=0)) / np.diff(stamps)[:, None]
+    assert speeds.max() < np.radians(720)
+    assert states[-1].gripper_width == pytest.approx(0.033, abs=5e-4)
+
+
+def test_trajectory_starting_later_ramps_from_the_current_command(world):
+    arm = SimArm(world)
+    start = arm.joint_positions()
+    target = start + np.radians([10.0, 0, 0, 0, 0, 0])
+    arm.follow_trajectory(np.array([0.8]), target[None, :])
+    assert np.max(np.abs(arm.joint_positions() - target)) < 2e-3
+
+
+def test_stop_from_another_thread_holds_the_arm_where_it_is(world):
+    arm = SimArm(world)
+    start = arm.joint_positions()
+    times, q = _swing(start, np.radians([-120.0, 0, 0, 0, 0, 0]), 30.0, count=200)
+    mover = threading.Thread(target=arm.follow_trajectory, args=(times, q))
+    t0 = world.data.time
+    mover.start()
+    time.sleep(0.3)
+    arm.stop()
+    mover.join(timeout=10)
+    assert not mover.is_alive()
+    assert world.data.time - t0 < 29.0  # stopped well before the end
+    np.testing.assert_allclose(arm.commanded_positions(), arm.joint_positions(), atol=1e-9)
+    assert np.max(np.abs(arm.joint_positions() - q[-1])) > 0.1
+
+
+def test_gripper_closes_fully_on_nothing_and_opens_fully(world):
+    arm = SimArm(world)
+    assert arm.gripper_close(1.0) == pytest.approx(0.001, abs=3e-4)
+    arm.gripper_open()
+    assert arm.gripper_width() == pytest.approx(0.033, abs=3e-4)
+
+
+def test_gripper_force_level_scales_the_actuator_limit():
+    """Squeezing a fixed post: the actuator force settles at the force limit times the level."""
+    import mujoco
+
+    from twin.kinematics import Kinematics
+
+    config = load_cell_config()
+    tcp = Kinematics(config.robot.tcp_offset).fk(np.radians(config.robot.park_deg), frame="tcp")[:3, 3]
+
+    def add_post(spec: mujoco.MjSpec) -> None:  # a static 20 mm cube between the parked jaws
+        post = spec.worldbody.add_body(name="post", pos=list(tcp))
+        post.add_geom(name="post", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.01, 0.01, 0.01])
+
+    world = SimWorld(config, extra_spec=add_post)
+    arm = SimArm(world)
+    gripper = world.model.actuator("gripper").id
+    limit = float(world.model.actuator_forcerange[gripper, 1])
+    for level in (0.4, 1.0):
+        arm.gripper_open()
+        gap = arm.gripper_close(level)
+        assert gap == pytest.approx(0.020, abs=2.5e-3)  # stopped on the post (soft contact)
+        assert abs(float(world.data.actuator_force[gripper])) == pytest.approx(level * limit, rel=0.05)
+
+
+def test_bad_force_level_is_refused(world):
+    from twin.errors import TwinError
+
+    with pytest.raises(TwinError, match="force level 1.5"):
+        SimArm(world).gripper_close(1.5)
