@@ -46,6 +46,9 @@ MIN_BRIGHTNESS = 60
 # A distance-transform peak is an object's core when it reaches this fraction of its region's maximum.
 CORE_FRACTION = 0.5
 
+# An edge-free part of an object seeds an object only if it is wider than this (2 * 2 px = 5 mm).
+MIN_CORE_DIST_PX = 2.0
+
 # The XEG-32's jaws (twin.description, from HIWIN's hiwin_xeg_32_support): plates 27.5 mm along the
 # closing axis and 19 mm across it, 1 mm apart when closed. The closed pair is a 56 x 19 mm block.
 CLOSED_JAWS_LENGTH = 2 * JAW_PLATE_X + JAW_CLOSED_GAP
@@ -127,7 +130,7 @@ def segment_objects(depth_hm: np.ndarray, color_hm: np.ndarray | None = None) ->
     objects = object_mask(depth)
     if not objects.any():
         return np.zeros(depth.shape, np.int32)
-    chroma = None if color_hm is None else _chromaticity(color_hm)
+    chroma = None if color_hm is None else _chromaticity(_fill_empty_cells(np.asarray(color_hm), objects))
     # A 3x3 median drops single-cell holes and noise spikes but keeps the steps between objects.
     interior = (objects & ~_edges(cv2.medianBlur(depth, 3), chroma)).astype(np.uint8)
     markers = _core_markers(interior, objects)
@@ -141,6 +144,15 @@ def segment_objects(depth_hm: np.ndarray, color_hm: np.ndarray | None = None) ->
     labels = cv2.watershed(image, markers)
     labels[(labels == background) | (labels < 0) | ~objects] = 0
     return _drop_small(_fill_ridges(labels, objects))
+
+
+def _fill_empty_cells(color_hm: np.ndarray, objects: np.ndarray) -> np.ndarray:
+    """Colour heightmap with the empty (black, no depth point) cells inside objects inpainted from
+    their neighbours: a depth dropout on an object must not look like a colour edge."""
+    empty = (objects & ~color_hm.any(axis=2)).astype(np.uint8)
+    if not empty.any():
+        return color_hm
+    return cv2.inpaint(np.ascontiguousarray(color_hm, dtype=np.uint8), empty, 2, cv2.INPAINT_TELEA)
 
 
 def _fill_ridges(labels: np.ndarray, objects: np.ndarray) -> np.ndarray:
@@ -164,7 +176,9 @@ def _core_markers(interior: np.ndarray, objects: np.ndarray) -> np.ndarray:
     part_max = np.zeros(count, np.float32)
     inside = interior.ravel() > 0
     np.maximum.at(part_max, parts.ravel()[inside], dist.ravel()[inside])
-    core = (interior > 0) & (dist >= CORE_FRACTION * part_max[parts]) & (dist >= 1.0)
+    # slivers cut off by an edge line (a highlight, a fold) are no object of their own
+    wide = part_max >= MIN_CORE_DIST_PX
+    core = (interior > 0) & wide[parts] & (dist >= CORE_FRACTION * part_max[parts]) & (dist >= 1.0)
     _, markers = cv2.connectedComponents(core.astype(np.uint8), connectivity=8)
     markers = markers.astype(np.int32)
     n_obj, obj_labels = cv2.connectedComponents(objects.astype(np.uint8), connectivity=8)
