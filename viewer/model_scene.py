@@ -195,5 +195,5 @@ def drawable_model(world: Any, config: CellConfig) -> tuple[mujoco.MjModel, np.n
 
     spec = mujoco.MjSpec()
     frame = spec.worldbody.add_frame(pos=[0.0, 0.0, config.workspace.table_z])
-    frame.attach_body(robot_spec(config.robot.tcp_offset).worldbody.first_body(), "", "")
+    frame.attach_body(robot_spec(config.robot.tcp_offset).body("base_link"), "robot/", "")
     return spec.compile(), None

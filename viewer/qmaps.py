@@ -9,12 +9,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from matplotlib import colormaps
 
 COLORMAP = "turbo"
 MASK_COLORS = {"grasp": (40, 220, 90), "push": (60, 140, 255)}  # RGB per mask kind
 OTHER_MASK_COLOR = (240, 200, 40)
+SPARSE_PIXELS = 200  # masks with fewer pixels are drawn as dots
 
 
 @dataclass(frozen=True)
@@ -64,8 +66,11 @@ def max_over_rotations(maps: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(best), best, np.nan).astype(np.float32)
 
 
-def heat_rgba(scores: np.ndarray, alpha: float = 0.8) -> np.ndarray:
-    """(H, W) scores -> (H, W, 4) uint8 colour-mapped from their own min..max; invalid pixels clear."""
+def heat_rgba(scores: np.ndarray, alpha: float = 0.8, fade: float = 0.0) -> np.ndarray:
+    """(H, W) scores -> (H, W, 4) uint8 colour-mapped from their own min..max; invalid pixels clear.
+
+    With `fade` > 0 low scores are more transparent (alpha falls to alpha * (1 - fade) at the
+    minimum), so the scene shows through where the policy sees nothing."""
     scores = np.asarray(scores, dtype=np.float32)
     valid = np.isfinite(scores)
     rgba = np.zeros((*scores.shape, 4), dtype=np.uint8)
@@ -75,7 +80,8 @@ def heat_rgba(scores: np.ndarray, alpha: float = 0.8) -> np.ndarray:
     normalised = (scores - low) / (high - low) if high > low else np.full_like(scores, 0.5)
     colours = colormaps[COLORMAP](np.where(valid, normalised, 0.0), bytes=True)
     rgba[..., :3] = colours[..., :3]
-    rgba[..., 3] = np.where(valid, int(round(alpha * 255)), 0)
+    opacity = alpha * (1.0 - fade * (1.0 - np.clip(normalised, 0.0, 1.0)))
+    rgba[..., 3] = np.where(valid, np.round(255 * opacity), 0).astype(np.uint8)
     return rgba
 
 
@@ -84,11 +90,17 @@ def heat_rgb(scores: np.ndarray) -> np.ndarray:
     return heat_rgba(scores, alpha=1.0)[..., :3].copy()
 
 
-def masks_rgba(masks: dict[str, np.ndarray], alpha: float = 0.45) -> np.ndarray | None:
-    """Overlay of the boolean masks, one colour per kind (grasp green, push blue); None if no masks."""
+def masks_rgba(masks: dict[str, np.ndarray], alpha: float = 0.45, dot_radius: int = 3) -> np.ndarray | None:
+    """Overlay of the boolean masks, one colour per kind (grasp green, push blue); None if no masks.
+
+    Sparse masks (VPG's grasp mask is one pixel per object centre) are drawn as dots of
+    `dot_radius` pixels so they can be seen; the push ring is drawn as is."""
     overlay = None
     for kind, mask in masks.items():
         mask = np.asarray(mask, dtype=bool)
+        if 0 < mask.sum() < SPARSE_PIXELS:
+            disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * dot_radius + 1, 2 * dot_radius + 1))
+            mask = cv2.dilate(mask.astype(np.uint8), disc).astype(bool)
         if overlay is None:
             overlay = np.zeros((*mask.shape, 4), dtype=np.uint8)
         overlay[mask, :3] = MASK_COLORS.get(kind, OTHER_MASK_COLOR)

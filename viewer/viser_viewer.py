@@ -115,8 +115,8 @@ class ViserViewer:
             head_radius=0.009, head_length=0.015, visible=False,
         )
         self._outcome_label = scene.add_label("/policy/outcome", "", visible=False)
-        self.server.initial_camera.position = (0.75, -0.35, 0.45)
-        self.server.initial_camera.look_at = (0.0, 0.38, -0.3)
+        self.server.initial_camera.position = (0.55, 1.05, 0.2)
+        self.server.initial_camera.look_at = (0.0, 0.35, -0.33)
 
     def _setup_panel(self) -> None:
         gui = self.server.gui
@@ -247,7 +247,7 @@ class ViserViewer:
         if primitive.kind == "push":
             direction = np.array([math.cos(primitive.angle), math.sin(primitive.angle), 0.0])
             self._push_arrow.points = np.array([[start, start + PUSH_LENGTH * direction]])
-            self._push_arrow.colors = PRIMITIVE_COLORS["pending"]
+            self._push_arrow.colors = np.array(PRIMITIVE_COLORS["pending"], dtype=np.uint8)
         self._push_arrow.visible = primitive.kind == "push" and self._show_primitive.value
         self._outcome_label.visible = False
 
@@ -256,7 +256,7 @@ class ViserViewer:
         verdict = "success" if outcome.success else "failure"
         color = PRIMITIVE_COLORS[verdict]
         self.tool_nodes.set_color(color)
-        self._push_arrow.colors = color
+        self._push_arrow.colors = np.array(color, dtype=np.uint8)
         tcp = primitive_tcp_pose(outcome.primitive)
         if outcome.refused:
             verdict = "refused"
@@ -286,7 +286,7 @@ class ViserViewer:
         scores = select_scores(decision.q_maps, self.current_choice(), decision.primitive.kind)
         with self.server.atomic():
             if scores is not None:
-                self._qmap.image = heat_rgba(scores, alpha=0.7)
+                self._qmap.image = heat_rgba(scores, alpha=0.85, fade=0.8)
                 self._qmap.position = ((ws.x_min + ws.x_max) / 2, (ws.y_min + ws.y_max) / 2, lift)
             self._qmap.visible = scores is not None and self._show_qmap.value
             overlay = masks_rgba(decision.masks)
