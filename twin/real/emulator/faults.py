@@ -16,6 +16,7 @@ On the command line: KIND[=VALUE][@N | @motion+S], e.g. `delay=2@motion+0.2`, `g
 from __future__ import annotations
 
 import threading
+import time
 from dataclasses import dataclass
 
 from twin.errors import TwinError
@@ -61,6 +62,7 @@ class FaultState:
         self._lock = threading.Lock()
         self._armed: list[Fault] = list(faults or [])
         self._active: dict[str, Fault] = {}
+        self.fired_at: dict[str, float] = {}  # kind -> time.monotonic() it last fired
 
     def inject(self, fault: Fault) -> None:
         with self._lock:
@@ -70,6 +72,7 @@ class FaultState:
         with self._lock:
             self._armed.clear()
             self._active.clear()
+            self.fired_at.clear()
 
     def update(self, commands_received: int, motion_elapsed_s: float | None) -> list[Fault]:
         """Fire every armed fault whose trigger has come; returns the ones that just fired."""
@@ -83,6 +86,7 @@ class FaultState:
                 if due:
                     self._armed.remove(fault)
                     fired.append(fault)
+                    self.fired_at[fault.kind] = time.monotonic()
                     if fault.kind not in ("drop", "alarm"):  # one-shot faults are not kept active
                         self._active[fault.kind] = fault
         return fired
