@@ -1,0 +1,206 @@
+"""The viewer sinks stay out of the loop's way, fail clearly on a busy port, and draw the right
+things: geometry from the twin's model, body poses that agree with the kinematics, Q-map colours."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import socket
+import threading
+import time
+
+import mujoco
+import numpy as np
+import pytest
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from twin.config import load_cell_config
+from twin.errors import TwinError
+from twin.events import EventBus, JointStateEvent, OutcomeEvent
+from twin.kinematics import Kinematics
+from twin.types import Outcome, Primitive
+from viewer.mjgeometry import geom_mesh, visible_geom_meshes
+from viewer.model_scene import ModelPose, drawable_model
+from viewer.primitive_pose import GripperPlacer
+from viewer.qmaps import QMapChoice, heat_rgba, masks_rgba, max_over_rotations, select_scores
+from viewer.run_state import RunState
+from viewer.sinks import Sink, ensure_port_free, start_sinks
+
+
+def _args(**overrides) -> argparse.Namespace:
+    values = dict(viewer="none", viewer_host="127.0.0.1", viewer_port=0, viewer_optional=False, record=None,
+                  cell=None)
+    values.update(overrides)
+    return argparse.Namespace(**values)
+
+
+class SlowSink(Sink):
+    queue_size = 8
+
+    def __init__(self, bus: EventBus, fail_first: bool = False) -> None:
+        super().__init__(bus, name="slow-sink")
+        self.handled: list[float] = []
+        self.fail_first = fail_first
+
+    def handle(self, event) -> None:
+        if self.fail_first and not self.handled:
+            self.handled.append(-1.0)
+            raise RuntimeError("a viewer bug")
+        time.sleep(0.02)
+        self.handled.append(event.time)
+
+
+def test_a_slow_sink_never_slows_the_publisher_and_keeps_the_newest_events():
+    bus = EventBus()
+    sink = SlowSink(bus)
+    sink.start()
+    started = time.perf_counter()
+    for i in range(2000):
+        bus.publish(JointStateEvent(time=float(i), measured=np.zeros(6)))
+    publish_s = time.perf_counter() - started
+    assert sink.wait_idle(timeout=5.0)
+    sink.close()
+    assert publish_s < 0.2, f"publishing 2000 events took {publish_s:.3f} s"
+    assert sink.dropped > 1000  # the sink lost the old events ...
+    assert sink.handled[-1] == 1999.0  # ... and saw the newest one
+    assert len(sink.handled) < 100
+
+
+def test_a_failing_handler_warns_and_the_sink_keeps_going(caplog):
+    bus = EventBus()
+    sink = SlowSink(bus, fail_first=True)
+    sink.start()
+    for i in range(3):
+        bus.publish(JointStateEvent(time=float(i), measured=np.zeros(6)))
+        time.sleep(0.05)
+    assert sink.wait_idle()
+    sink.close()
+    assert sink.handled[1:] == [1.0, 2.0]
+    assert "a viewer bug" in caplog.text
+
+
+def test_no_viewer_and_no_recording_start_nothing():
+    assert start_sinks(_args(), EventBus(), control=None, world=None) == []
+
+
+@pytest.fixture
+def busy_port():
+    with socket.socket() as holder:
+        holder.bind(("127.0.0.1", 0))
+        holder.listen(1)
+        yield holder.getsockname()[1]
+
+
+def test_a_busy_port_is_a_one_line_error_naming_it(busy_port):
+    with pytest.raises(TwinError) as error:
+        start_sinks(_args(viewer="viser", viewer_port=busy_port), EventBus(), control=None, world=None)
+    message = str(error.value)
+    assert f"127.0.0.1:{busy_port}" in message and "\n" not in message
+    with pytest.raises(TwinError, match=f"rerun web viewer cannot listen on 127.0.0.1:{busy_port}"):
+        start_sinks(_args(viewer="rerun", viewer_port=busy_port), EventBus(), control=None, world=None)
+
+
+def test_a_busy_port_with_viewer_optional_warns_and_runs_on(busy_port, capsys):
+    bus = EventBus()
+    sinks = start_sinks(_args(viewer="viser", viewer_port=busy_port, viewer_optional=True), bus, None, None)
+    assert sinks == []
+    assert "warning: viewer not started" in capsys.readouterr().out
+    bus.publish(JointStateEvent(time=0.0, measured=np.zeros(6)))  # the loop goes on
+
+
+def test_port_probe_rejects_out_of_range_ports():
+    with pytest.raises(TwinError, match="port 70000: expected 1..65535"):
+        ensure_port_free("127.0.0.1", 70000, "viser viewer")
+
+
+def test_run_state_rolling_grasp_success_and_actions_per_second():
+    state = RunState()
+    grasp = Primitive("grasp", (0.0, 0.4, -0.37), 0.0)
+    push = Primitive("push", (0.0, 0.4, -0.37), 0.0)
+    results = [(grasp, True), (grasp, False), (push, True), (grasp, True)]
+    for i, (primitive, success) in enumerate(results):
+        outcome = Outcome(primitive, success=success, reward=1.0 if success else 0.0)
+        state.update(OutcomeEvent(step=i, episode=0, outcome=outcome), now=10.0 + 0.5 * i)
+    assert state.rolling_grasp_success == pytest.approx(2 / 3)  # pushes do not count
+    assert state.actions_per_second == pytest.approx(2.0)
+    assert state.panel_lines()["grasp success"] == "67 %"
+    state.update(OutcomeEvent(step=4, episode=0, outcome=Outcome(grasp, True, 1.0),
+                              rolling_grasp_success=0.25))
+    assert state.panel_lines()["grasp success"] == "25 %"  # the loop's own figure wins when sent
+
+
+def test_qmap_selection_colours_and_masks():
+    maps = np.zeros((16, 4, 4), np.float32)
+    maps[3, 1, 2] = 5.0
+    maps[:, 0, 0] = -np.inf  # masked out everywhere
+    best = max_over_rotations(maps)
+    assert best[1, 2] == 5.0 and np.isnan(best[0, 0])
+    assert select_scores({"grasp": maps}, QMapChoice("chosen"), "grasp")[1, 2] == 5.0
+    assert select_scores({"grasp": maps}, QMapChoice("grasp", 4), "grasp")[1, 2] == 0.0
+    assert select_scores({"grasp": maps}, QMapChoice("push"), "grasp") is None
+    rgba = heat_rgba(best, alpha=0.5, fade=0.8)
+    assert rgba[0, 0, 3] == 0  # invalid pixels are transparent
+    assert rgba[1, 2, 3] == 128 and abs(int(rgba[1, 1, 3]) - 255 * 0.5 * 0.2) <= 1  # low scores fade
+    assert not np.array_equal(rgba[1, 2, :3], rgba[1, 1, :3])
+    mask = np.zeros((32, 32), bool)
+    mask[10, 10] = True
+    overlay = masks_rgba({"grasp": mask})
+    assert overlay[10, 13, 3] > 0 and overlay[10, 15, 3] == 0  # a sparse mask is drawn as a 3 px dot
+
+
+@pytest.fixture(scope="module")
+def robot_model():
+    model, _ = drawable_model(None, load_cell_config())
+    return model
+
+
+def test_geometry_comes_from_the_visual_geoms_only(robot_model):
+    meshes = visible_geom_meshes(robot_model)
+    visual = [g for g in range(robot_model.ngeom) if robot_model.geom_group[g] == 2]
+    assert len(meshes) == len(visual) > 5
+    box = next(g for g in visual if robot_model.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX)
+    extents = np.ptp(geom_mesh(robot_model, box).vertices, axis=0)
+    np.testing.assert_allclose(extents, 2 * robot_model.geom_size[box], atol=1e-6)
+    capsule = next(g for g in visual if robot_model.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE)
+    radius, half = robot_model.geom_size[capsule][:2]
+    np.testing.assert_allclose(np.ptp(geom_mesh(robot_model, capsule).vertices[:, 2]), 2 * (half + radius),
+                               atol=1e-6)
+
+
+def test_drawn_link_poses_agree_with_the_kinematics(robot_model):
+    config = load_cell_config()
+    kinematics = Kinematics(config.robot.tcp_offset)
+    pose = ModelPose(robot_model)
+    rng = np.random.default_rng(3)
+    flange = mujoco.mj_name2id(robot_model, mujoco.mjtObj.mjOBJ_SITE, "robot/flange")
+    for _ in range(20):
+        q = rng.uniform(kinematics.lower, kinematics.upper)
+        pose.set_state(q, gripper_width=0.02)
+        np.testing.assert_allclose(pose.site_pose(flange), kinematics.fk(q, "flange"), atol=1e-6)
+    jaw = pose.jaw_qpos
+    np.testing.assert_allclose(pose.data.qpos[jaw], [0.0095, 0.0095])  # 20 mm gap -> 9.5 mm per jaw
+
+
+def test_gripper_ghost_closes_its_jaws_along_the_primitive_angle(robot_model):
+    pose = ModelPose(robot_model)
+    placer = GripperPlacer(pose)
+    left = mujoco.mj_name2id(robot_model, mujoco.mjtObj.mjOBJ_BODY, "robot/jaw_left_link")
+    right = mujoco.mj_name2id(robot_model, mujoco.mjtObj.mjOBJ_BODY, "robot/jaw_right_link")
+    for phi in (0.0, 0.7, 2.0):
+        xpos, _ = placer.place(Primitive("grasp", (0.05, 0.40, -0.36), phi))
+        across = xpos[left] - xpos[right]
+        assert abs(across[2]) < 1e-6  # jaws side by side, level
+        direction = across[:2] / np.linalg.norm(across[:2])
+        assert abs(abs(direction @ [np.cos(phi), np.sin(phi)]) - 1.0) < 1e-6
+        body = mujoco.mj_name2id(robot_model, mujoco.mjtObj.mjOBJ_BODY, "robot/xeg32")
+        assert xpos[body][2] > -0.36 + 0.05  # the gripper body is above the tcp: pointing down
+
+
+def test_sink_thread_ends_on_close():
+    bus = EventBus()
+    sink = SlowSink(bus)
+    sink.start()
+    sink.close()
+    assert not any(t.name == "slow-sink" and t.is_alive() for t in threading.enumerate())
+    assert not bus._subscriptions
