@@ -149,7 +149,7 @@ def segment_objects(depth_hm: np.ndarray, color_hm: np.ndarray | None = None) ->
 def _fill_empty_cells(color_hm: np.ndarray, objects: np.ndarray) -> np.ndarray:
     """Colour heightmap with the empty (black, no depth point) cells inside objects inpainted from
     their neighbours: a depth dropout on an object must not look like a colour edge."""
-    empty = (objects & ~color_hm.any(axis=2)).astype(np.uint8)
+    empty = (objects & ((color_hm[..., 0] | color_hm[..., 1] | color_hm[..., 2]) == 0)).astype(np.uint8)
     if not empty.any():
         return color_hm
     return cv2.inpaint(np.ascontiguousarray(color_hm, dtype=np.uint8), empty, 2, cv2.INPAINT_TELEA)
@@ -232,15 +232,17 @@ def object_centres(
 
 
 def _onto_object(region: np.ndarray, row: float, col: float) -> tuple[int, int]:
-    padded = np.pad(region, 1).astype(np.uint8)  # the heightmap border counts as the object's edge
-    dist = cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1]
-    r, c = int(round(row)), int(round(col))
+    x, y, w, h = cv2.boundingRect(region.astype(np.uint8))
+    # padded by one pixel: the heightmap border counts as the object's edge
+    crop = np.pad(region[y : y + h, x : x + w], 1).astype(np.uint8)
+    dist = cv2.distanceTransform(crop, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1]
     well_inside = dist >= CORE_FRACTION * dist.max()
-    if well_inside[r, c]:
-        return r, c
+    r, c = int(round(row)) - y, int(round(col)) - x
+    if 0 <= r < h and 0 <= c < w and well_inside[r, c]:
+        return r + y, c + x
     cand_r, cand_c = np.nonzero(well_inside)
-    best = int(np.argmin((cand_r - row) ** 2 + (cand_c - col) ** 2))
-    return int(cand_r[best]), int(cand_c[best])
+    best = int(np.argmin((cand_r + y - row) ** 2 + (cand_c + x - col) ** 2))
+    return int(cand_r[best]) + y, int(cand_c[best]) + x
 
 
 def grasp_mask(
