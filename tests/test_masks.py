@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import os
+
 import cv2
 import numpy as np
 import pytest
 
 from twin.errors import TwinError
+from twin.perception import make_heightmaps, pixel_to_base
 from twin.perception.masks import (
     CLOSED_JAWS_LENGTH,
     CLOSED_JAWS_WIDTH,
@@ -226,3 +229,35 @@ def test_workspace_is_empty() -> None:
     small[100:112, 100:112] = 0.015  # a 16 x 16 mm object
     assert not workspace_is_empty(small)
     assert segment_objects(small).max() == 1
+
+
+@pytest.fixture(scope="module")
+def sim_cell():
+    """The simulated cell with its noisy D415 (rendered by MuJoCo: shading, occlusion holes)."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from twin.config import load_cell_config
+    from twin.sim.camera import SimCamera
+    from twin.sim.world import SimWorld
+
+    world = SimWorld(load_cell_config(), seed=0)
+    camera = SimCamera(world, noise=True, seed=0)
+    yield world, camera
+    camera.close()
+
+
+@pytest.mark.parametrize(
+    "scene", ["packed-cubes-3x3", "packed-cylinders-hex", "packed-prisms-row", "packed-two-clusters"]
+)
+def test_rendered_packed_scenes_get_one_centre_per_touching_object(sim_cell, scene: str) -> None:
+    """Objects that touch in the shipped packed arrangements: exactly one centre on each, within
+    3 mm of the object's true position."""
+    world, camera = sim_cell
+    world.reset(scene, seed=0)
+    hm = make_heightmaps(camera.read(), world.camera_pose, world.config.workspace.bounds)
+    truth = np.array([pose[:2, 3] for pose in world.object_poses().values()])
+    centres = object_centres(hm.depth, hm.color)
+    found = np.array([pixel_to_base(r, c, hm)[:2] for r, c in centres])
+    assert len(centres) == len(truth)
+    distance = np.linalg.norm(found[:, None] - truth[None], axis=2)
+    assert sorted(distance.argmin(axis=1)) == list(range(len(truth)))  # one centre per object
+    assert distance.min(axis=1).max() < 0.003
