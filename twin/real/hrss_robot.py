@@ -154,7 +154,6 @@ class HRSSRobot:
     def connect(self) -> None:
         """Open the link, take permissions, start reading joints at the steady rate."""
         self.client.connect()
-        self.client.on_failure(lambda reason: self._stop_requested.set())
         self.client.get_permissions()
         version = self.client.robot_version()
         if "HRSS" not in version and "HRDLL" not in version:

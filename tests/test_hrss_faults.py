@@ -1,0 +1,132 @@
+"""Every injected fault ends the driver's call within a second with a clear error, the arm stops, and
+a dead link never reads as joints (let alone all-zero joints)."""
+
+import dataclasses
+import time
+
+import numpy as np
+import pytest
+
+from twin.config import load_cell_config
+from twin.real.emulator import Emulator, EmulatorSettings, Fault
+from twin.real.hrss_client import AlarmError, HRSSClient, HRSSError, LinkError
+from twin.real.hrss_robot import HRSSRobot
+
+
+def fast_config():
+    """The shipped cell with the override cap lifted, so test motions take a second, not five."""
+    config = load_cell_config()
+    return dataclasses.replace(config, safety=dataclasses.replace(config.safety, max_override_pct=100))
+
+
+@pytest.fixture(scope="module")
+def emulator(tmp_path_factory):
+    log = tmp_path_factory.mktemp("emulator") / "commands.jsonl"
+    emu = Emulator(fast_config(), EmulatorSettings(ports=(0, 0, 0), camera=False, log_path=log)).start()
+    yield emu
+    emu.stop()
+
+
+@pytest.fixture
+def robot(emulator):
+    emulator.faults.clear()
+    robot = HRSSRobot.from_config("127.0.0.1", fast_config(), emulator.ports, override_pct=100)
+    robot.connect()
+    robot.enable()
+    yield robot
+    robot.close()
+    emulator.faults.clear()
+
+
+def long_swing(robot: HRSSRobot) -> tuple[np.ndarray, np.ndarray]:
+    """A 2 s trajectory swinging J1 by 40 deg (safe everywhere), 21 points from the measured joints."""
+    q0 = robot.joint_positions()
+    times = np.linspace(0.1, 2.0, 20)
+    swing = np.radians(40.0) * (1 if q0[0] < 0.5 else -1)
+    positions = q0 + np.outer(times / times[-1], [swing, 0, 0, 0, 0, 0])
+    return times, positions
+
+
+def assert_arm_stopped_short(emulator: Emulator, target: np.ndarray) -> None:
+    time.sleep(0.3)
+    first = emulator.cell.measured_joints()
+    time.sleep(0.3)
+    np.testing.assert_allclose(emulator.cell.measured_joints(), first, atol=np.radians(0.05))
+    assert abs(first[0] - target[0]) > np.radians(5), "the arm went on to its target"
+    assert not emulator.controller.queue.busy
+
+
+@pytest.mark.parametrize(
+    "fault, message",
+    [
+        (Fault("drop", in_motion_s=0.3), "closed the connection|link is down"),
+        (Fault("delay", in_motion_s=0.3, value=2.0), "timed out|link is down"),
+        (Fault("stop", in_motion_s=0.3), "timed out|link is down"),
+        (Fault("garbage", in_motion_s=0.3), "garbled|link is down"),
+        (Fault("short", in_motion_s=0.3, value=200), "200 of 500 bytes|link is down"),
+    ],
+    ids=lambda v: v.kind if isinstance(v, Fault) else "",
+)
+def test_link_fault_mid_motion_raises_within_a_second_and_stops_the_arm(emulator, robot, fault, message):
+    times, positions = long_swing(robot)
+    emulator.inject(fault)
+    with pytest.raises(LinkError, match=message):
+        robot.follow_trajectory(times, positions)
+    raised = time.monotonic()
+    assert raised - emulator.faults.fired_at[fault.kind] < 1.0
+    assert_arm_stopped_short(emulator, positions[-1])
+    with pytest.raises(LinkError):  # the dead link never reads as joints
+        robot.joint_positions()
+    with pytest.raises(LinkError):
+        robot.client.joints_deg()
+
+
+def test_alarm_mid_motion_raises_alarm_error_with_its_code(emulator, robot):
+    times, positions = long_swing(robot)
+    emulator.inject(Fault("alarm", in_motion_s=0.3, value=0x0A0B0C))
+    with pytest.raises(AlarmError, match="Err0a-0b-0c") as error:
+        robot.follow_trajectory(times, positions)
+    assert time.monotonic() - emulator.faults.fired_at["alarm"] < 1.0
+    assert error.value.alarms[0].code == 0x0A0B0C
+    assert_arm_stopped_short(emulator, positions[-1])
+    robot.client.clear_alarms()
+
+
+def test_stop_from_another_thread_aborts_within_half_a_second(emulator, robot):
+    import threading
+
+    times, positions = long_swing(robot)
+    timer = threading.Timer(0.4, robot.stop)
+    timer.start()
+    start = time.monotonic()
+    with pytest.raises(HRSSError, match="stopped on request"):
+        robot.follow_trajectory(times, positions)
+    assert time.monotonic() - start < 0.4 + 0.5
+    assert_arm_stopped_short(emulator, positions[-1])
+    names = [r["name"] for r in emulator.log_records()]
+    assert "MOTION_ABORT" in names
+
+
+def test_dropped_idle_link_raises_instead_of_reading_zeros(emulator, robot):
+    assert np.any(robot.joint_positions() != 0)
+    emulator.drop_connections()
+    time.sleep(0.1)
+    with pytest.raises(LinkError):
+        robot.joint_positions()
+
+
+def test_silent_controller_fails_connect_within_the_reply_timeout(emulator):
+    emulator.inject(Fault("stop"))
+    client = HRSSClient("127.0.0.1", emulator.ports)
+    client.connect()
+    start = time.monotonic()
+    with pytest.raises(LinkError, match="GET_PERMISSIONS: reply timed out: 0 of 500 bytes"):
+        client.get_permissions()
+    assert time.monotonic() - start < 1.0
+    client.close()
+    emulator.faults.clear()
+
+
+def test_no_controller_is_a_clear_connect_error():
+    with pytest.raises(LinkError, match=r"cannot connect to the controller at 127\.0\.0\.1:1: "):
+        HRSSClient("127.0.0.1", (1, 2, 3)).connect()
