@@ -5,6 +5,11 @@ twin.perception.masks, epsilon-greedy over the primitive type (VPG: with probabi
 primitive is random), then the argmax pixel and rotation of that primitive's Q under its mask. A
 masked-out pixel is never chosen. When a Learner is attached the policy also trains (the training
 loop and `twin run --train`).
+
+`avoid_repeats` (an improvement, off in training so the paper's loop is unchanged): a greedy policy
+that does not learn would repeat a failed action forever on an unchanged scene; with this option an
+action that failed is excluded (its rotation and, for grasps, the symmetric one, within
+REPEAT_RADIUS_PX of its pixel) until an action succeeds.
 """
 
 from __future__ import annotations
@@ -18,12 +23,14 @@ import torch
 from twin import DATA_DIR
 from twin.learning.config import LearningConfig
 from twin.learning.device import autocast, pick_device, prepare_model
+from twin.learning.labels import executed_rotations
 from twin.learning.network import PRIMITIVES, PushGraspNet
 from twin.policies import register_policy
 from twin.policies.base import Decision
 from twin.types import Heightmaps, Outcome, Primitive
 
 DEFAULT_MODEL = DATA_DIR / "models" / "default" / "checkpoint.pt"
+REPEAT_RADIUS_PX = 3
 
 
 def action_masks(heightmaps: Heightmaps, mask: str) -> dict[str, np.ndarray]:
@@ -61,7 +68,8 @@ class LearnedPolicy:
     """Heightmaps -> masked Q-maps -> primitive; optionally learning from each outcome."""
 
     def __init__(self, net: PushGraspNet, config: LearningConfig, rng: np.random.Generator,
-                 device: torch.device | None = None, epsilon: float | None = None) -> None:
+                 device: torch.device | None = None, epsilon: float | None = None,
+                 avoid_repeats: bool = False) -> None:
         self.config = config
         self.device = device or pick_device()
         self.net = prepare_model(net, self.device, config.precision)
@@ -69,6 +77,8 @@ class LearnedPolicy:
         self.epsilon = config.epsilon if epsilon is None else epsilon
         self.learner = None  # a twin.learning.learner.Learner when training
         self.last_heightmaps: Heightmaps | None = None
+        self.avoid_repeats = avoid_repeats
+        self.failed: list[tuple[str, int, int, int]] = []  # (kind, rotation, row, col) since a success
 
     def q_maps(self, heightmaps: Heightmaps) -> dict[str, np.ndarray]:
         color, depth = heightmaps_to_tensors(heightmaps, self.device)
@@ -86,7 +96,10 @@ class LearnedPolicy:
             self.learner.finish_pending(q_maps, masks)
         explored = bool(self.rng.random() < self.epsilon)
         explore_kind = PRIMITIVES[int(self.rng.integers(len(PRIMITIVES)))] if explored else None
-        kind, q_value, rotation, row, col = choose(q_maps, masks, explore_kind)
+        kind, q_value, rotation, row, col = choose(self._without_failed(q_maps), masks, explore_kind)
+        if not np.isfinite(q_value):  # every allowed action already failed: start afresh
+            self.failed.clear()
+            kind, q_value, rotation, row, col = choose(q_maps, masks, explore_kind)
         from twin.perception import pixel_to_base
 
         position = pixel_to_base(row, col, heightmaps)
@@ -97,8 +110,24 @@ class LearnedPolicy:
         return Decision(primitive=primitive, q_value=q_value, q_maps=q_maps, masks=masks,
                         explored=explored, epsilon=self.epsilon)
 
+    def _without_failed(self, q_maps: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        if not self.failed:
+            return q_maps
+        q_maps = {kind: q.copy() for kind, q in q_maps.items()}
+        r = REPEAT_RADIUS_PX
+        for kind, rotation, row, col in self.failed:
+            rotations = executed_rotations(kind, rotation, self.config.num_rotations)
+            q_maps[kind][rotations, max(0, row - r):row + r + 1, max(0, col - r):col + r + 1] = -np.inf
+        return q_maps
+
     def observe_outcome(self, decision: Decision, outcome: Outcome, next_heightmaps: Heightmaps,
                         terminal: bool = False) -> None:
+        if self.avoid_repeats:
+            primitive = decision.primitive
+            if outcome.success or terminal:
+                self.failed.clear()
+            else:
+                self.failed.append((primitive.kind, primitive.rotation, *primitive.pixel))
         if self.learner is not None and self.last_heightmaps is not None:
             self.learner.record(self.last_heightmaps, decision, outcome, next_heightmaps, terminal)
 
@@ -110,8 +139,8 @@ def heightmaps_to_tensors(heightmaps: Heightmaps, device: torch.device) -> tuple
     return color[None].float() / 255.0, depth[None, None]
 
 
-def load_policy(checkpoint: str | Path | None = None, mask: str | None = None,
-                epsilon: float = 0.0, seed: int = 0, device: str | None = None) -> LearnedPolicy:
+def load_policy(checkpoint: str | Path | None = None, mask: str | None = None, epsilon: float = 0.0,
+                seed: int = 0, device: str | None = None, avoid_repeats: bool = True) -> LearnedPolicy:
     """A greedy (epsilon 0 unless asked) policy from a `twin train` checkpoint."""
     from twin.learning.checkpoint import load_checkpoint
 
@@ -121,7 +150,8 @@ def load_policy(checkpoint: str | Path | None = None, mask: str | None = None,
         config = LearningConfig.from_dict({**config.to_dict(), "mask": mask})
     net = PushGraspNet(config.backbone, config.num_rotations)
     net.load_state_dict(payload["model"])
-    return LearnedPolicy(net, config, np.random.default_rng(seed), pick_device(device), epsilon=epsilon)
+    return LearnedPolicy(net, config, np.random.default_rng(seed), pick_device(device), epsilon=epsilon,
+                         avoid_repeats=avoid_repeats)
 
 
 @register_policy("learned")

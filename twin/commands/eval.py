@@ -1,0 +1,67 @@
+"""`twin eval`: test trials of a trained checkpoint; completion, grasp success, action efficiency."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from twin.errors import ConfigError
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("eval", help="evaluate a trained policy on scenarios in simulation")
+    parser.add_argument("--checkpoint", help="checkpoint.pt or run folder (default: the shipped model)")
+    parser.add_argument("--scenario", default="static-hard", help="a name, or several separated by commas")
+    parser.add_argument("--trials", type=int, default=20)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--mask", help="override the checkpoint's mask (none|binary|centre|centre-on-object)")
+    parser.add_argument("--epsilon", type=float, default=0.0, help="exploration during evaluation")
+    parser.add_argument("--learn", action="store_true", help="keep learning during the trials (in memory)")
+    parser.add_argument("--max-actions", type=int, default=None,
+                        help="end a trial after this many actions (default 3 x objects + 10)")
+    parser.add_argument("--cell", help="cell config TOML (default: the shipped one)")
+    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    parser.add_argument("--no-camera-noise", action="store_true")
+    parser.add_argument("--json", action="store_true", help="print the results as one JSON line, last")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    import torch
+
+    from twin.learning.agent import load_policy
+    from twin.learning.evaluation import evaluate
+    from twin.learning.learner import Learner
+    from twin.learning.observations import ObservationStore
+    from twin.learning.simenv import SimTrainingEnv
+    from twin.scenarios import get_scenario
+
+    if args.trials < 1:
+        raise ConfigError(f"--trials {args.trials}: expected at least 1")
+    if not 0.0 <= args.epsilon <= 1.0:
+        raise ConfigError(f"--epsilon {args.epsilon}: expected a probability in [0, 1]")
+    names = [name.strip() for name in args.scenario.split(",") if name.strip()]
+    scenarios = [get_scenario(name) for name in names]
+    torch.set_num_threads(max(1, args.threads))
+    checkpoint = Path(args.checkpoint) if args.checkpoint else None
+    if checkpoint is not None and checkpoint.is_dir():
+        checkpoint = checkpoint / "checkpoint.pt"
+    policy = load_policy(checkpoint, mask=args.mask, epsilon=args.epsilon, seed=args.seed)
+    env = SimTrainingEnv(args.cell, args.seed, camera_noise=not args.no_camera_noise)
+    if args.learn:
+        Learner(policy, ObservationStore(None, env.config.workspace.bounds))
+    results = []
+    for scenario in scenarios:
+        result = evaluate(env, policy, scenario.name, args.trials, args.seed, args.max_actions,
+                          progress=not args.json)
+        results.append(result)
+        s = result.summary
+        print(f"{scenario.name}: completion {s.completion:.1%}, grasp success {s.grasp_success:.1%} "
+              f"(sd {s.grasp_success_std:.1%}), action efficiency {s.action_efficiency:.1%} "
+              f"(sd {s.action_efficiency_std:.1%}), {s.trials} trials, {result.wall_s:.0f} s")
+    if args.json:
+        print(json.dumps({"checkpoint": str(checkpoint or "shipped"), "mask": policy.config.mask,
+                          "seed": args.seed, "results": [r.as_dict() for r in results]}))
+    return 0

@@ -1,0 +1,74 @@
+"""Test trials of a policy on scenarios, scored with twin.metrics (VPG's definitions).
+
+A trial ends when the env says so (workspace empty, 10 consecutive failed actions, an object left
+the workspace) or, as a guard VPG does not have, after `max_actions` actions (default 3 per object
+plus 10; the trial is then incomplete).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from twin.metrics import Summary, TrialRecord, summarize
+
+ACTION_LIMIT_REASON = "action limit"
+
+
+@dataclass
+class ScenarioResult:
+    scenario: str
+    summary: Summary
+    trials: list[TrialRecord]
+    wall_s: float
+
+    def as_dict(self) -> dict:
+        return {"scenario": self.scenario, **self.summary.as_dict(), "wall_s": round(self.wall_s, 2),
+                "per_trial": [{"completed": t.completed, "actions": t.actions, "grasps": t.grasps,
+                               "successful_grasps": t.successful_grasps, "reason": t.reason}
+                              for t in self.trials]}
+
+
+def trial_seed(seed: int, scenario: str, trial: int) -> int:
+    key = [seed, trial, *scenario.encode()]
+    return int(np.random.SeedSequence(key).generate_state(1)[0])
+
+
+def run_trial(env: Any, policy: Any, scenario: str, seed: int, max_actions: int | None = None,
+              on_action: Callable[[int, Any], None] | None = None) -> TrialRecord:
+    observation = env.reset(scenario, seed=seed)
+    record = TrialRecord(n_objects=env.n_objects)
+    limit = max_actions or 3 * record.n_objects + 10
+    while True:
+        decision = policy.decide(observation.heightmaps)
+        result = env.step(decision.primitive)
+        record.add(result.outcome)
+        policy.observe_outcome(decision, result.outcome, result.observation.heightmaps)
+        if on_action is not None:
+            on_action(record.actions, result)
+        observation = result.observation
+        if result.done:
+            record.completed = result.completed
+            record.reason = result.done_reason
+            return record
+        if record.actions >= limit:
+            record.reason = ACTION_LIMIT_REASON
+            return record
+
+
+def evaluate(env: Any, policy: Any, scenario: str, trials: int, seed: int, max_actions: int | None,
+             progress: bool = True) -> ScenarioResult:
+    from tqdm import tqdm
+
+    started = time.perf_counter()
+    records = []
+    bar = tqdm(range(trials), desc=f"eval {scenario}", unit="trial", disable=not progress)
+    for trial in bar:
+        records.append(run_trial(env, policy, scenario, trial_seed(seed, scenario, trial), max_actions))
+        summary = summarize(records)
+        bar.set_postfix(done=f"{summary.completion:.0%}", grasp=f"{summary.grasp_success:.0%}")
+    return ScenarioResult(scenario, summarize(records), records, time.perf_counter() - started)
