@@ -12,7 +12,7 @@ from twin.errors import TwinError
 from twin.perception import make_heightmaps, pixel_to_base
 from twin.perception.masks import (
     CLOSED_JAWS_LENGTH,
-    CLOSED_JAWS_WIDTH,
+    JAW_PLATE_ACROSS,
     default_push_radii,
     grasp_mask,
     object_centres,
@@ -197,7 +197,7 @@ def test_closed_jaws_never_land_on_an_object_from_the_ring() -> None:
     s = separated_scene()
     objects = np.any(s.regions, axis=0).astype(np.uint8)
     ring = push_mask(s.depth, "centre")
-    half_l, half_w = CLOSED_JAWS_LENGTH / 2 / RES, CLOSED_JAWS_WIDTH / 2 / RES
+    half_l, half_w = CLOSED_JAWS_LENGTH / 2 / RES, JAW_PLATE_ACROSS / 2 / RES
     radius = int(np.ceil(np.hypot(half_l, half_w))) + 1
     for k in range(16):
         phi = k * 2 * np.pi / 16

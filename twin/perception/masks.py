@@ -51,14 +51,15 @@ MIN_CORE_DIST_PX = 2.0
 
 # The XEG-32's jaws (twin.description, from HIWIN's hiwin_xeg_32_support): plates 27.5 mm along the
 # closing axis and 19 mm across it, 1 mm apart when closed. The closed pair is a 56 x 19 mm block.
-CLOSED_JAWS_LENGTH = 2 * JAW_PLATE_X + JAW_CLOSED_GAP
-CLOSED_JAWS_WIDTH = JAW_PLATE_Z
+JAW_PLATE_ALONG = JAW_PLATE_X
+JAW_PLATE_ACROSS = JAW_PLATE_Z
+CLOSED_JAWS_LENGTH = 2 * JAW_PLATE_ALONG + JAW_CLOSED_GAP
 PUSH_CLEARANCE = 0.002  # extra room so the descending jaws miss an object's edge and the noise
 
 
 def closed_jaws_radius(clearance: float = PUSH_CLEARANCE) -> float:
     """Metres from the tool centre to the farthest point of the closed jaws, plus clearance."""
-    return float(np.hypot(CLOSED_JAWS_LENGTH / 2, CLOSED_JAWS_WIDTH / 2) + clearance)
+    return float(np.hypot(CLOSED_JAWS_LENGTH / 2, JAW_PLATE_ACROSS / 2) + clearance)
 
 
 def default_push_radii(resolution: float = DEFAULT_RESOLUTION) -> tuple[int, int]:
@@ -72,7 +73,7 @@ def default_push_radii(resolution: float = DEFAULT_RESOLUTION) -> tuple[int, int
     it by about 2.5 cm.
     """
     inner = int(np.ceil(closed_jaws_radius() / resolution))
-    return inner, inner + int(np.ceil(CLOSED_JAWS_WIDTH / resolution))
+    return inner, inner + int(np.ceil(JAW_PLATE_ACROSS / resolution))
 
 
 def _check_depth(depth_hm: np.ndarray) -> np.ndarray:
