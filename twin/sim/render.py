@@ -5,8 +5,9 @@ along the camera's optical axis (not along the ray), 0 where nothing was hit. Th
 pinhole model is read from the MuJoCo model (focal lengths, principal point, in OpenCV pixel
 convention: pixel (u, v) is centred at u, v), so both backends and twin.perception agree.
 
-- "gl": mujoco.Renderer on the offscreen buffer (MUJOCO_GL=egl or osmesa), shadows and reflections
-  off for speed.
+- "gl": MuJoCo's OpenGL renderer on the offscreen buffer (MUJOCO_GL=egl or osmesa), set up as
+  mujoco.Renderer does but reading colour and depth from one render pass; shadows, reflections and
+  skybox off for speed.
 - "raycast": one mujoco.mj_multiRay ray per pixel (two threads; MuJoCo releases the GIL), depth
   from the hit distance, colour from the hit geom's rgba (or its material's) — flat, unlit colour.
 - "auto": "gl" when an OpenGL context can be created, otherwise "raycast".
@@ -76,15 +77,10 @@ class RGBDRenderer:
         self.camera_id = model.camera(camera_name).id
         self.width, self.height = width, height
         self.intrinsics = camera_intrinsics(model, self.camera_id, width, height)
-        self._renderer: mujoco.Renderer | None = None
         self._pool: ThreadPoolExecutor | None = None
+        self._gl_context = None
         if backend == "gl":
-            self._renderer = mujoco.Renderer(model, height, width)
-            flags = self._renderer.scene.flags
-            for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
-                         mujoco.mjtRndFlag.mjRND_SKYBOX):
-                flags[flag] = False
-            self._far = model.vis.map.zfar * model.stat.extent
+            self._setup_gl()
         else:
             self._setup_rays()
 
@@ -125,17 +121,41 @@ class RGBDRenderer:
         return rgb, depth
 
     # -- OpenGL ---------------------------------------------------------------------------------
+    def _setup_gl(self) -> None:
+        """MuJoCo's own renderer (as mujoco.Renderer builds it), read once per frame for colour and
+        depth together: one render pass instead of mujoco.Renderer's two."""
+        model = self.model
+        self._gl_context = mujoco.GLContext(self.width, self.height)
+        self._gl_context.make_current()
+        self._scene = mujoco.MjvScene(model, maxgeom=10000)
+        for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
+                     mujoco.mjtRndFlag.mjRND_SKYBOX):
+            self._scene.flags[flag] = False
+        self._option = mujoco.MjvOption()
+        self._camera = mujoco.MjvCamera()
+        self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        self._camera.fixedcamid = self.camera_id
+        self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._context)
+        self._context.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR  # reverse z: 1 near, 0 far
+        self._rect = mujoco.MjrRect(0, 0, self.width, self.height)
+        self._rgb = np.empty((self.height, self.width, 3), dtype=np.uint8)
+        self._zbuffer = np.empty((self.height, self.width), dtype=np.float32)
+        self._near = model.vis.map.znear * model.stat.extent
+        self._far = model.vis.map.zfar * model.stat.extent
+
     def _render_gl(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
-        renderer = self._renderer
-        renderer.update_scene(data, camera=self.camera_id)
-        rgb = renderer.render()
-        renderer.enable_depth_rendering()
-        try:
-            depth = renderer.render()
-        finally:
-            renderer.disable_depth_rendering()
-        depth[depth >= 0.99 * self._far] = 0.0  # nothing there: the far plane
-        return rgb, depth
+        self._gl_context.make_current()
+        mujoco.mjv_updateScene(self.model, data, self._option, None, self._camera,
+                               mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+        mujoco.mjr_render(self._rect, self._scene, self._context)
+        mujoco.mjr_readPixels(self._rgb, self._zbuffer, self._rect, self._context)
+        near, far = self._near, self._far
+        z = self._zbuffer[::-1].astype(np.float64)  # GL rows run bottom-up
+        # Invert the reverse-z perspective mapping: z = 1 at the near plane, 0 at the far plane.
+        depth = (far * near / (z * (far - near) + near)).astype(np.float32)
+        depth[depth >= 0.99 * far] = 0.0  # nothing there: the far plane
+        return self._rgb[::-1].copy(), depth
 
     def render(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
         """(rgb uint8 HxWx3, depth float32 HxW metres along the optical axis, 0 = no hit)."""
@@ -148,20 +168,31 @@ class RGBDRenderer:
         if self.backend == "raycast":
             self._render_raycast(data)
             return self._geom_id.reshape(self.height, self.width).copy()
-        renderer = self._renderer
-        renderer.update_scene(data, camera=self.camera_id)
-        renderer.enable_segmentation_rendering()
+        self._gl_context.make_current()
+        mujoco.mjv_updateScene(self.model, data, self._option, None, self._camera,
+                               mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+        flags = self._scene.flags
+        flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = True
         try:
-            seg = renderer.render()
+            mujoco.mjr_render(self._rect, self._scene, self._context)
+            mujoco.mjr_readPixels(self._rgb, None, self._rect, self._context)
         finally:
-            renderer.disable_segmentation_rendering()
-        is_geom = seg[:, :, 1] == int(mujoco.mjtObj.mjOBJ_GEOM)
-        return np.where(is_geom, seg[:, :, 0], -1).astype(np.int32)
+            flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = False
+        colour = self._rgb[::-1].astype(np.int64)
+        segid = colour[..., 0] + (colour[..., 1] << 8) + (colour[..., 2] << 16)  # 0 = background
+        lookup = np.full(self._scene.ngeom + 1, -1, dtype=np.int32)
+        for i in range(self._scene.ngeom):
+            geom = self._scene.geoms[i]
+            if geom.objtype == int(mujoco.mjtObj.mjOBJ_GEOM) and geom.segid >= 0:
+                lookup[geom.segid + 1] = geom.objid
+        return lookup[np.clip(segid, 0, self._scene.ngeom)]
 
     def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        if self._gl_context is not None:
+            self._gl_context.make_current()
+            self._context.free()
+            self._gl_context.free()
+            self._gl_context = None
         if self._pool is not None:
             self._pool.shutdown(wait=False)
             self._pool = None

@@ -145,6 +145,9 @@ def build_cell_spec(
     spec.option.impratio = 10.0
     spec.visual.global_.offwidth = max(640, config.camera.width)
     spec.visual.global_.offheight = max(480, config.camera.height)
+    # No multisampling: colour and depth then come from the same pixel centre (a multisampled
+    # depth buffer resolves to one off-centre sample, shifting silhouettes), and it renders faster.
+    spec.visual.quality.offsamples = 0
     # Depth precision comes from the near plane: 1 cm with a 2 m extent, far plane at 10 m.
     spec.stat.extent = 2.0
     spec.visual.map.znear = 0.005
