@@ -1,8 +1,10 @@
 """From sampled views to a chosen camera pose and the figures that say how far to trust it.
 
-Every OpenCV method is solved on the solve set (the views not held out), then refined by
-reprojection; the candidate with the smallest median held-out residual wins. Methods that fail or
-land far from the winner are flagged, never silently dropped.
+Every OpenCV method is solved on the solve set (the views not held out), then the best is refined by
+reprojection; the candidate that predicts the held-out views' corners best (RMS pixels) wins.
+Pixels are what the camera measures; per-pose mm/deg residuals are reported too, but they carry
+PnP's weak depth of each single view and choose poorly. Methods that fail or land far from the
+winner are flagged, never silently dropped.
 """
 
 from __future__ import annotations
@@ -47,6 +49,7 @@ class MethodResult:
     solution: HandEyeSolution | None = None
     heldout_median_mm: float = float("nan")
     heldout_median_deg: float = float("nan")
+    heldout_px: float = float("nan")  # RMS reprojection of the held-out views' corners: the choice
     failure: str = ""
 
 
@@ -67,14 +70,19 @@ def split_held_out(count: int, every: int = HELD_OUT_EVERY) -> list[bool]:
     return [count >= 2 * every and i % every == every // 2 for i in range(count)]
 
 
-def _score(solution: HandEyeSolution, samples: list[Sample]) -> tuple[float, float]:
+def _score(
+    solution: HandEyeSolution, samples: list[Sample], camera_matrix: np.ndarray
+) -> tuple[float, float, float]:
+    """Median residuals (mm, deg) and the RMS reprojection error (px) over `samples`."""
     residuals = [
         pose_residuals(solution, [s.base_from_flange], [s.view.cam_from_board], s.view.object_points)[0]
         for s in samples
     ]
+    squared = [_reprojection_px(solution, s, camera_matrix) ** 2 * len(s.view.ids) for s in samples]
     return (
         float(np.median([r.translation_mm for r in residuals])),
         float(np.median([r.rotation_deg for r in residuals])),
+        float(np.sqrt(np.sum(squared) / sum(len(s.view.ids) for s in samples))),
     )
 
 
@@ -117,13 +125,13 @@ def analyse(samples: list[Sample], intrinsics: CameraIntrinsics) -> Analysis:
         except SolveError as error:  # one failed method must not stop the others
             results.append(MethodResult(name, failure=str(error)))
             continue
-        results.append(MethodResult(name, solution, *_score(solution, check_set)))
+        results.append(MethodResult(name, solution, *_score(solution, check_set, camera_matrix)))
     closed_form = [r for r in results if r.solution is not None]
     if not closed_form:
         raise TwinError(
             "every hand-eye method failed: " + "; ".join(f"{r.name}: {r.failure}" for r in results)
         )
-    seed = min(closed_form, key=lambda r: r.heldout_median_mm)
+    seed = min(closed_form, key=lambda r: r.heldout_px)
     try:
         refined = refine_by_reprojection(
             seed.solution,
@@ -132,11 +140,11 @@ def analyse(samples: list[Sample], intrinsics: CameraIntrinsics) -> Analysis:
             [s.view.image_points for s in solve_set],
             camera_matrix,
         )
-        results.append(MethodResult(refined.method, refined, *_score(refined, check_set)))
+        results.append(MethodResult(refined.method, refined, *_score(refined, check_set, camera_matrix)))
     except SolveError as error:
         results.append(MethodResult(f"{seed.name}+reprojection", failure=str(error)))
     candidates = [r for r in results if r.solution is not None]
-    chosen = min(candidates, key=lambda r: (r.heldout_median_mm, r.heldout_median_deg))
+    chosen = min(candidates, key=lambda r: r.heldout_px)
 
     disagreeing, warnings = [], []
     for r in results:
@@ -177,6 +185,7 @@ def analyse(samples: list[Sample], intrinsics: CameraIntrinsics) -> Analysis:
         "max_deg": float(np.max(rotation)),
         "heldout_median_mm": chosen.heldout_median_mm,
         "heldout_median_deg": chosen.heldout_median_deg,
+        "heldout_px": chosen.heldout_px,
         "reprojection_px": float(np.median([p["reprojection_px"] for p in per_pose])),
         "depth_median_mm": depth_median_mm if np.isfinite(depth_median_mm) else 0.0,
     }

@@ -24,10 +24,10 @@ MM_PER_INCH = 25.4
 class BoardSpec:
     """A ChArUco board: squares across x and y, the square and marker side (m), an ArUco dictionary."""
 
-    squares_x: int = 6
-    squares_y: int = 5
-    square_length: float = 0.017
-    marker_length: float = 0.0125
+    squares_x: int = 8
+    squares_y: int = 6
+    square_length: float = 0.016
+    marker_length: float = 0.012
     dictionary: str = "DICT_4X4_50"
 
     def __post_init__(self) -> None:

@@ -14,7 +14,7 @@ Format (version 1):
   depth_scale: true depth / measured depth (VPG's depth scale; 1 for a perfect camera)
   method: the hand-eye method chosen (by held-out residual)
   residuals: {median_mm, max_mm, median_deg, max_deg, heldout_median_mm, heldout_median_deg,
-              reprojection_px, depth_median_mm} summary figures
+              heldout_px, reprojection_px, depth_median_mm} summary figures
   poses: per-pose figures, a list of {index, held_out, translation_mm, rotation_deg, corners,
          reprojection_px}
   methods: {name: {error_to_chosen_mm, error_to_chosen_deg, heldout_median_mm} or {failed: reason}}
