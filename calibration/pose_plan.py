@@ -172,13 +172,16 @@ def plan_poses(
     twin: TwinCheck | None = None,
     q_end: np.ndarray | None = None,
 ) -> PosePlan:
-    """`params.count` poses in travel order, then to `q_end` (default `q_start`). `camera_pose` is
-    only a guess (the config's), `kinematics` a twin.kinematics.Kinematics, `check_configuration(q)`
-    raises SafetyError for an unsafe one (twin.safety.SafetyLimits.check_configuration) and `check_path(q0, q1)` for an unsafe joint move
+    """`params.count` poses in travel order, then to `q_end` (default `q_start`).
+
+    `camera_pose` is only a guess (the config's); `kinematics` a twin.kinematics.Kinematics;
+    `check_configuration(q)` raises SafetyError for an unsafe configuration
+    (twin.safety.SafetyLimits.check_configuration) and `check_path(q0, q1)` for an unsafe joint move
     (twin.motion.MotionPlanner.plan_joint_move). A move that fails goes through the untilted pose
     or `via_candidates` (e.g. the home pose); a candidate the untilted pose cannot reach by a safe
     move is replaced by another. With `twin` (calibration.twin_check.TwinCheck), candidates where a
-    link hides part of the board or the arm collides are replaced too."""
+    link hides part of the board or the arm collides are replaced too.
+    """
     rng = np.random.default_rng(seed)
     mount = nominal_board_mount(spec) if board_mount is None else board_mount
     flange_from_board_inv = invert(mount)
