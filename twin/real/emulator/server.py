@@ -172,6 +172,17 @@ class Emulator:
                 client.shutdown(socket.SHUT_RDWR)
             client.close()
 
+    def status_line(self) -> str:
+        """One line for a terminal: modes, servo, override, motion, alarms, joints, traffic."""
+        c = self.controller
+        q = np.degrees(self.cell.measured_joints())
+        return (
+            f"mode {hp.HrssMode(c.hrss_mode).name} servo {'on' if c.servo else 'off'} "
+            f"override {c.queue.override_pct:.0f}% motion {MotionState(c.motion_state()).name} "
+            f"alarms {len(c.alarms)} commands {self._commands} joints {np.round(q, 1).tolist()} "
+            f"lag {self.cell.lag_s:.2f}s"
+        )
+
     def log_records(self) -> list[dict]:
         """Every command logged so far (the JSONL file read back)."""
         if self.settings.log_path is None:

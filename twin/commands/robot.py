@@ -1,0 +1,108 @@
+"""`twin robot`: a technician's view of the HRSS controller: status, home, move, jog.
+
+Every motion is checked against the cell's safety limits before it is sent, runs at the override
+given by --speed (never above the cell's safety.max_override_pct), and asks for confirmation
+unless --yes is given.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+from twin.errors import TwinError
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("robot", help="inspect and move the real arm through its controller")
+    parser.add_argument("--robot", metavar="HOST", required=True, help="HRSS controller address")
+    parser.add_argument(
+        "--ports", default="1503,1504,1505", help="command,event,file ports (default 1503,1504,1505)"
+    )
+    parser.add_argument("--cell", help="cell config TOML (default: the shipped twin/data/cell.toml)")
+    parser.add_argument(
+        "--speed",
+        type=int,
+        default=None,
+        metavar="PCT",
+        help="override ratio (default and maximum: the cell's cap)",
+    )
+    parser.add_argument("--yes", action="store_true", help="do not ask before moving")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    actions = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
+    actions.add_parser("status", help="connection, modes, alarms, joints and tool pose")
+    actions.add_parser("home", help="PTP to the cell's home joints")
+    move = actions.add_parser("move", help="PTP to absolute joints")
+    move.add_argument(
+        "--deg", type=float, nargs=6, required=True, metavar=("J1", "J2", "J3", "J4", "J5", "J6")
+    )
+    jog = actions.add_parser("jog", help="PTP one joint by a relative angle")
+    jog.add_argument("--joint", type=int, required=True, choices=range(1, 7), metavar="N", help="1..6")
+    jog.add_argument("--deg", type=float, required=True, help="relative angle in degrees")
+    parser.set_defaults(func=run)
+
+
+def parse_ports(text: str) -> tuple[int, int, int]:
+    try:
+        ports = tuple(int(p) for p in text.split(","))
+    except ValueError:
+        ports = ()
+    if len(ports) != 3 or not all(0 < p < 65536 for p in ports):
+        raise TwinError(f"--ports {text!r}: expected three ports COMMAND,EVENT,FILE such as 1503,1504,1505")
+    return ports  # type: ignore[return-value]
+
+
+def _tool_pose(kinematics, q: np.ndarray) -> dict:
+    from twin.poses import matrix_to_xyzabc
+
+    xyz, abc = matrix_to_xyzabc(kinematics.fk(q, frame="tool0"))
+    return {"xyz_mm": [round(float(v), 2) for v in xyz], "abc_deg": [round(float(v), 3) for v in abc]}
+
+
+def _confirm(question: str, assume_yes: bool) -> None:
+    if assume_yes:
+        return
+    if not sys.stdin.isatty():
+        raise TwinError("refusing to move without confirmation: run interactively or pass --yes")
+    if input(f"{question} [y/N] ").strip().lower() not in ("y", "yes"):
+        raise TwinError("motion cancelled")
+
+
+def run(args: argparse.Namespace) -> int:
+    from twin.config import load_cell_config
+    from twin.real.hrss_robot import HRSSRobot
+
+    config = load_cell_config(args.cell)
+    ports = parse_ports(args.ports)
+    robot = HRSSRobot.from_config(args.robot, config, ports, override_pct=args.speed)
+    kinematics = robot.safety.kinematics
+    with robot:
+        if args.action != "status":
+            q_now = robot.joint_positions()
+            if args.action == "home":
+                target = np.radians(config.robot.home_deg)
+            elif args.action == "move":
+                target = np.radians(args.deg)
+            else:
+                target = q_now.copy()
+                target[args.joint - 1] += np.radians(args.deg)
+            # The path alone (slowly), before asking; move_to checks it again at the real pace.
+            robot.safety.check_joint_trajectory(np.array([1e3]), target[None, :], q_start=q_now)
+            from_deg = np.round(np.degrees(q_now), 2).tolist()
+            to_deg = np.round(np.degrees(target), 2).tolist()
+            _confirm(
+                f"move the arm from {from_deg} to {to_deg} deg at {robot.settings.override_pct} %?", args.yes
+            )
+            robot.enable()
+            robot.move_to(target)
+        status = robot.status()
+        report = status.as_dict() | {"tool0": _tool_pose(kinematics, np.radians(status.joints_deg))}
+    if args.json:
+        print(json.dumps(report))
+    else:
+        for key, value in report.items():
+            print(f"{key:>14}: {value}")
+    return 0
