@@ -49,10 +49,11 @@ def test_gl_and_raycast_agree(world, config, raycast_image):
     diff = np.abs(depth_gl.astype(float) - depth_rc)
     assert np.percentile(diff, 99) < 2e-4  # 0.2 mm: the same surfaces at the same pixels
     assert np.mean(diff > 2e-3) < 0.002  # only a few silhouette pixels may differ by more
-    # Colours: the ray caster is unlit, so compare hue by the dominant channel on object pixels.
+    # Colours: the ray caster shades with the same lights (Lambert, no highlights): close to GL.
+    assert np.abs(rgb_gl.astype(float) - rgb_rc).mean() < 8.0
     objects = depth_rc < depth_rc.max() - 0.003
     agree = np.argmax(rgb_gl[objects], axis=1) == np.argmax(rgb_rc[objects], axis=1)
-    assert agree.mean() > 0.9
+    assert agree.mean() > 0.95
 
 
 def test_depth_is_along_the_optical_axis(config, raycast_image):
@@ -81,8 +82,10 @@ def test_image_obeys_the_configured_intrinsics(world, config, raycast_image):
         u, v = k.fx * p[0] / p[2] + k.cx, k.fy * p[1] / p[2] + k.cy
         col, row = int(round(u)), int(round(v))
         assert depth[row, col] == pytest.approx(p[2], abs=1e-4), name
-        expected = np.clip(np.array(obj.color) * 255, 0, 255)
-        assert np.abs(rgb[row, col].astype(float) - expected).max() <= 1.0, name
+        # A level top face under the lights straight above: albedo x (ambient + both diffuse terms).
+        light = 0.35 + 0.4 + 0.6
+        expected = np.clip(np.array(obj.color) * light * 255, 0, 255)
+        assert np.abs(rgb[row, col].astype(float) - expected).max() <= 3.0, name
         checked += 1
     assert checked >= 3
 
@@ -104,8 +107,9 @@ def test_camera_sees_the_whole_workspace_with_margin(world, config, raycast_imag
     with RGBDRenderer(empty.model, "d415", k.width, k.height, "raycast") as renderer:
         rgb, depth = renderer.render(empty.data)
     maps = make_heightmaps(RGBDFrame(rgb, depth, k, 0.0), empty.camera_pose, ws.bounds, ws.heightmap_size)
-    table = np.round(np.array(TABLE_RGBA[:3]) * 255)
-    assert np.all(np.abs(maps.color.astype(float) - table).max(axis=2) <= 1)
+    # The table, lit from straight above: albedo x (ambient + headlight + ceiling light).
+    table = np.clip(np.array(TABLE_RGBA[:3]) * (0.35 + 0.4 + 0.6), 0, 1) * 255
+    assert np.all(np.abs(maps.color.astype(float) - table).max(axis=2) <= 1.0)
     assert np.abs(maps.depth).max() < 1e-4
 
 

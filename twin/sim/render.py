@@ -9,7 +9,8 @@ convention: pixel (u, v) is centred at u, v), so both backends and twin.percepti
   mujoco.Renderer does but reading colour and depth from one render pass; shadows, reflections and
   skybox off for speed.
 - "raycast": one mujoco.mj_multiRay ray per pixel (two threads; MuJoCo releases the GIL), depth
-  from the hit distance, colour from the hit geom's rgba (or its material's) — flat, unlit colour.
+  from the hit distance, colour from the hit geom's rgba (or its material's) lit by the model's
+  lights with Lambert shading (no shadows, no highlights).
 - "auto": "gl" when an OpenGL context can be created, otherwise "raycast".
 """
 
@@ -94,18 +95,35 @@ class RGBDRenderer:
         n = self._rays_cv.shape[0]
         self._geom_id = np.empty(n, dtype=np.int32)
         self._dist = np.empty(n, dtype=np.float64)
+        self._normal = np.empty((n, 3), dtype=np.float64)
         self._pool = ThreadPoolExecutor(max_workers=RAY_THREADS, thread_name_prefix="raycast")
         self._bounds = np.linspace(0, n, RAY_THREADS + 1).astype(int)
-        mat_rgba = self.model.mat_rgba
-        geom_rgba = np.where((self.model.geom_matid >= 0)[:, None],
-                             mat_rgba[np.maximum(self.model.geom_matid, 0)], self.model.geom_rgba)
+        m = self.model
+        material_rgba = m.mat_rgba[np.maximum(m.geom_matid, 0)]
+        geom_rgba = np.where((m.geom_matid >= 0)[:, None], material_rgba, m.geom_rgba)
         # One extra row (index -1) for rays that hit nothing: black, as the GL clear colour.
-        colours = np.clip(geom_rgba[:, :3] * 255.0 + 0.5, 0, 255)
-        self._palette = np.vstack([colours, [0, 0, 0]]).astype(np.uint8)
+        self._albedo = np.vstack([geom_rgba[:, :3], [0.0, 0.0, 0.0]]).astype(np.float32)
+        # Lambert shading with the model's lights (headlight along the view, scene lights as
+        # directional): close to the GL image without shadows and highlights.
+        self._ambient = float(m.vis.headlight.ambient.mean() + m.light_ambient.mean(axis=1).sum())
+        self._headlight = float(m.vis.headlight.diffuse.mean()) if m.vis.headlight.active else 0.0
+        self._light_diffuse = m.light_diffuse.mean(axis=1) if m.nlight else np.zeros(0)
 
     def _cast(self, data: mujoco.MjData, start: int, stop: int, origin: np.ndarray, rays: np.ndarray) -> None:
         mujoco.mj_multiRay(self.model, data, origin, rays[start:stop].reshape(-1), VISIBLE_GROUPS, True, -1,
-                           self._geom_id[start:stop], self._dist[start:stop], None, stop - start, 100.0)
+                           self._geom_id[start:stop], self._dist[start:stop],
+                           self._normal[start:stop].reshape(-1), stop - start, 100.0)
+
+    def _shade(self, data: mujoco.MjData, forward: np.ndarray) -> np.ndarray:
+        """Colour per pixel: the hit geom's albedo times ambient + Lambert terms of the lights (the
+        headlight is directional along the camera's optical axis, as in MuJoCo)."""
+        hit = self._geom_id >= 0
+        normal = np.where(hit[:, None], self._normal, 0.0)
+        light = self._ambient + self._headlight * np.abs(normal @ forward)
+        for i, diffuse in enumerate(self._light_diffuse):
+            light = light + diffuse * np.clip(-(normal @ data.light_xdir[i]), 0.0, None)
+        colour = self._albedo[self._geom_id] * light[:, None].astype(np.float32)
+        return np.clip(colour * 255.0 + 0.5, 0, 255).astype(np.uint8)
 
     def _render_raycast(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
         rot_cv = data.cam_xmat[self.camera_id].reshape(3, 3) @ np.diag([1.0, -1.0, -1.0])
@@ -117,7 +135,7 @@ class RGBDRenderer:
             job.result()
         hit = self._geom_id >= 0
         depth = np.where(hit, self._dist, 0.0).astype(np.float32).reshape(self.height, self.width)
-        rgb = self._palette[self._geom_id].reshape(self.height, self.width, 3)
+        rgb = self._shade(data, rot_cv[:, 2]).reshape(self.height, self.width, 3)
         return rgb, depth
 
     # -- OpenGL ---------------------------------------------------------------------------------
