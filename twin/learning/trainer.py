@@ -162,7 +162,8 @@ class Trainer:
         return trainer
 
     # -- the loop --------------------------------------------------------------------------------
-    def run(self, progress: bool = True) -> dict:
+    def run(self, progress: bool = True, stop_when: Callable[[Trainer], bool] | None = None) -> dict:
+        """Train until settings.steps (or until `stop_when(self)` is true after a step)."""
         from tqdm import tqdm
 
         bar = tqdm(total=self.settings.steps, initial=self.state.step, disable=not progress,
@@ -179,6 +180,8 @@ class Trainer:
                 rate = self.rolling_success()
                 bar.set_postfix(grasp="-" if rate is None else f"{rate:.0%}",
                                 eps=f"{self.policy.epsilon:.2f}")
+                if stop_when is not None and stop_when(self):
+                    break
         bar.close()
         self.save_curve()
         return self.summary()
