@@ -25,15 +25,20 @@ _MAX_SIZE = 1 << ((63 - _ORDER_BITS - _POINT_BITS) // 2)  # the cell index gets 
 _RAY_CACHE: dict = {}
 
 
-def _pixel_rays(intrinsics: CameraIntrinsics, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-    """Per-pixel (x/z, y/z) of the optical rays: cached, since a camera's intrinsics rarely change."""
-    key = (intrinsics, shape)
+def _base_rays(
+    intrinsics: CameraIntrinsics, shape: tuple[int, int], pose: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-pixel ray directions in the Base frame, scaled so that depth 1 m along the optical axis
+    is the point: p = camera position + depth * ray. Cached: the camera and its pose rarely change."""
+    key = (intrinsics, shape, pose.tobytes())
     rays = _RAY_CACHE.get(key)
     if rays is None:
         h, w = shape
-        u = (np.arange(w, dtype=np.float32) - np.float32(intrinsics.cx)) / np.float32(intrinsics.fx)
-        v = (np.arange(h, dtype=np.float32) - np.float32(intrinsics.cy)) / np.float32(intrinsics.fy)
-        rays = (np.broadcast_to(u[None, :], shape).ravel(), np.broadcast_to(v[:, None], shape).ravel())
+        u = (np.arange(w) - intrinsics.cx) / intrinsics.fx
+        v = (np.arange(h) - intrinsics.cy) / intrinsics.fy
+        optical = np.stack([*np.meshgrid(u, v), np.ones(shape)], axis=-1).reshape(-1, 3)
+        base = (optical @ pose[:3, :3].T).astype(np.float32)
+        rays = tuple(np.ascontiguousarray(base[:, k]) for k in range(3))
         _RAY_CACHE.clear()
         _RAY_CACHE[key] = rays
     return rays
@@ -60,25 +65,32 @@ def make_heightmaps(
     if depth.size >= 1 << _POINT_BITS:
         raise TwinError(f"depth image {depth.shape}: expected fewer than {1 << _POINT_BITS} pixels")
 
-    ray_x, ray_y = _pixel_rays(frame.intrinsics, depth.shape)
+    ray_x, ray_y, ray_z = _base_rays(frame.intrinsics, depth.shape, pose)
     z = depth.ravel()
-    valid = np.flatnonzero(z > 0)  # NaN compares False, +inf is removed by the box test below
-    z = z[valid]
-    xc, yc = ray_x[valid] * z, ray_y[valid] * z
-    rot = pose[:3, :3].astype(np.float32)
-    t = pose[:3, 3].astype(np.float32)
-    px = rot[0, 0] * xc + rot[0, 1] * yc + rot[0, 2] * z + t[0]
-    py = rot[1, 0] * xc + rot[1, 1] * yc + rot[1, 2] * z + t[1]
-    pz = rot[2, 0] * xc + rot[2, 1] * yc + rot[2, 2] * z + t[2]
-
-    col_f = (px - np.float32(workspace.x_min)) * np.float32(size / (workspace.x_max - workspace.x_min))
-    row_f = (py - np.float32(workspace.y_min)) * np.float32(size / (workspace.y_max - workspace.y_min))
-    inside = (
-        (col_f >= 0) & (col_f < size) & (row_f >= 0) & (row_f < size) & (pz <= np.float32(workspace.z_max))
+    origin = pose[:3, 3].astype(np.float32)
+    scale_x = np.float32(size / (workspace.x_max - workspace.x_min))
+    scale_y = np.float32(size / (workspace.y_max - workspace.y_min))
+    # cell coordinates straight from the rays: col = (origin_x + z * ray_x - x_min) * scale
+    col_f = ray_x * z
+    col_f += origin[0] - np.float32(workspace.x_min)
+    col_f *= scale_x
+    row_f = ray_y * z
+    row_f += origin[1] - np.float32(workspace.y_min)
+    row_f *= scale_y
+    pz = ray_z * z
+    pz += origin[2]
+    # no depth (0) is not a point; NaN compares False everywhere, +inf lands outside the box
+    inside = np.flatnonzero(
+        (z > 0)
+        & (col_f >= 0)
+        & (col_f < size)
+        & (row_f >= 0)
+        & (row_f < size)
+        & (pz <= np.float32(workspace.z_max))
     )
     cell = row_f[inside].astype(np.int64) * size + col_f[inside].astype(np.int64)
     height = np.maximum(pz[inside] - np.float32(workspace.table_z), 0.0)
-    source = valid[inside]
+    source = inside
 
     depth_hm = np.zeros(size * size, dtype=np.float32)
     color_hm = np.zeros((size * size, 3), dtype=np.uint8)
