@@ -1,0 +1,70 @@
+"""`twin emulate` as a process and `twin robot` against it, as a technician would use them."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from twin.cli import main
+
+
+@pytest.fixture(scope="module")
+def emulator_process(tmp_path_factory):
+    log = tmp_path_factory.mktemp("cli") / "commands.jsonl"
+    command = [sys.executable, "-m", "twin.cli", "emulate", "--json", "--no-camera", "--duration", "60",
+               "--port", "0", "--event-port", "0", "--file-port", "0", "--log", str(log)]  # fmt: skip
+    process = subprocess.Popen(
+        command,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "MUJOCO_GL": "egl"},
+    )
+    info = json.loads(process.stdout.readline())
+    yield info, log
+    process.terminate()
+    process.wait(timeout=10)
+
+
+def ports_option(info) -> str:
+    return ",".join(map(str, info["ports"]))
+
+
+def test_status_json_reports_the_emulated_controller(emulator_process, capsys):
+    info, _ = emulator_process
+    assert main(["robot", "--robot", "127.0.0.1", "--ports", ports_option(info), "--json", "status"]) == 0
+    status = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert status["hrss_mode"] == "EXT" and status["joints_deg"] == [90.0, 0.0, 0.0, 0.0, -90.0, 0.0]
+    assert status["tool0"]["xyz_mm"] == pytest.approx(
+        [-368.0, 0.0, 293.5], abs=0.1
+    )  # HIWIN's home check value
+
+
+def test_jog_moves_the_arm_and_unsafe_moves_are_refused_unsent(emulator_process, capsys):
+    info, log = emulator_process
+    base = ["robot", "--robot", "127.0.0.1", "--ports", ports_option(info), "--json"]
+    assert main([*base, "--yes", "jog", "--joint", "1", "--deg", "-5"]) == 0
+    status = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert status["joints_deg"][0] == pytest.approx(85.0, abs=0.25)
+    assert main([*base, "--yes", "move", "--deg", "0", "100", "0", "0", "-90", "0"]) == 2
+    assert "joint limit: J2 = 100.00 deg" in capsys.readouterr().err
+    assert main([*base, "jog", "--joint", "1", "--deg", "5"]) == 2  # no --yes, no terminal
+    assert "without confirmation" in capsys.readouterr().err
+    assert main([*base, "--speed", "50", "--yes", "home"]) == 2
+    assert "exceeds the cell's cap 20 %" in capsys.readouterr().err
+    motions = [json.loads(line) for line in log.read_text().splitlines()]
+    motions = [m for m in motions if m["name"].startswith("PTP")]
+    assert len(motions) == 1 and motions[0]["args"]["joints_deg"][0] == pytest.approx(85.0, abs=0.01)
+
+
+def test_bad_fault_spec_is_a_one_line_error(capsys):
+    assert main(["emulate", "--fault", "melt@3", "--duration", "0"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("twin emulate: error: unknown fault kind 'melt'") and "\n" not in err
+
+
+def test_unreachable_controller_is_a_one_line_error(capsys):
+    assert main(["robot", "--robot", "127.0.0.1", "--ports", "1,2,3", "status"]) == 2
+    assert "cannot connect to the controller at 127.0.0.1:1" in capsys.readouterr().err
