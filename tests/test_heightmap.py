@@ -12,6 +12,7 @@ from twin.config import load_cell_config, rotation_from_rpy
 from twin.errors import TwinError
 from twin.perception import (
     PUSH_CHANGE_PIXELS,
+    D415DepthNoise,
     base_to_pixel,
     changed_pixels,
     make_heightmaps,
@@ -236,3 +237,17 @@ def test_push_threshold_keeps_the_area_across_resolutions() -> None:
     assert push_change_threshold(0.30 / 112) == 75  # pixels 4x the area: a quarter of the count
     with pytest.raises(TwinError, match="resolution"):
         push_change_threshold(0.0)
+
+
+def test_box_through_the_d415_noise_model_keeps_height_and_footprint() -> None:
+    """The same measurement on a noisy frame (D415 RMS law, occlusion holes, edge dropout)."""
+    box = Box(0.03, 0.45, (0.030, 0.020, 0.025), yaw=0.3)
+    pose = CELL.camera.pose
+    frame = raycast_frame([box], pose, CELL.camera.intrinsics)
+    frame.depth[:] = D415DepthNoise(CELL.camera.baseline, CELL.camera.fx, seed=4).apply(frame.depth)
+    hm = make_heightmaps(frame, pose, WS, SIZE)
+    footprint = expected_footprint(box)
+    assert within_one_pixel(hm.depth > box.size[2] / 2, footprint)
+    core = cv2.erode(footprint.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    assert abs(float(np.median(hm.depth[core])) - box.size[2]) < 0.001
+    assert np.percentile(np.abs(hm.depth[core] - box.size[2]), 95) < 0.002
