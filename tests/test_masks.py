@@ -261,3 +261,11 @@ def test_rendered_packed_scenes_get_one_centre_per_touching_object(sim_cell, sce
     distance = np.linalg.norm(found[:, None] - truth[None], axis=2)
     assert sorted(distance.argmin(axis=1)) == list(range(len(truth)))  # one centre per object
     assert distance.min(axis=1).max() < 0.003
+
+
+def test_centres_from_given_labels_match_and_bad_labels_raise() -> None:
+    s = separated_scene()
+    labels = segment_objects(s.depth, s.color)
+    assert object_centres(s.depth, labels=labels) == object_centres(s.depth, s.color)
+    with pytest.raises(TwinError, match="labels shape"):
+        object_centres(s.depth, labels=labels[:10])

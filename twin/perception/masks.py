@@ -202,9 +202,13 @@ def _drop_small(labels: np.ndarray) -> np.ndarray:
 
 
 def object_centres(
-    depth_hm: np.ndarray, color_hm: np.ndarray | None = None, method: CentreMethod = "centroid"
+    depth_hm: np.ndarray,
+    color_hm: np.ndarray | None = None,
+    method: CentreMethod = "centroid",
+    labels: np.ndarray | None = None,
 ) -> list[tuple[int, int]]:
-    """One (row, col) per object, in label order.
+    """One (row, col) per object, in label order (labels: `segment_objects`' output, when the
+    caller already has it; otherwise it is computed here).
 
     "centroid": the rounded centroid of the object's pixels (the paper's centre).
     "on-object": the centroid if it lies well inside its object (at least half the object's largest
@@ -214,7 +218,10 @@ def object_centres(
     """
     if method not in ("centroid", "on-object"):
         raise TwinError(f"centre method {method!r}: expected 'centroid' or 'on-object'")
-    labels = segment_objects(depth_hm, color_hm)
+    if labels is None:
+        labels = segment_objects(depth_hm, color_hm)
+    elif np.shape(labels) != np.shape(depth_hm):
+        raise TwinError(f"labels shape {np.shape(labels)}: expected the heightmap's {np.shape(depth_hm)}")
     count = int(labels.max())
     if count == 0:
         return []
