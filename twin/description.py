@@ -318,11 +318,12 @@ def box_inertia(mass: float, box: Box) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------------------------
-# Writers. Numbers are formatted with 10 significant digits so the files are stable text.
+# Writers. Numbers are written as the shortest text that reads back as the same float.
 
 
 def _f(value: float) -> str:
-    text = f"{float(value):.10g}"
+    text = repr(float(value))
+    text = text[:-2] if text.endswith(".0") else text
     return "0" if text == "-0" else text
 
 

@@ -174,7 +174,7 @@ class Kinematics:
                 checkpoint = size
             jac = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL)
             jac = pin.Jlog6(error_pose.inverse()) @ jac
-            damping = 1e-6 + 1e-3 * float(np.dot(err, err))
+            damping = 1e-10 + 1e-3 * float(np.dot(err, err))
             step = jac.T @ np.linalg.solve(jac @ jac.T + damping * np.eye(6), err)
             step_norm = np.max(np.abs(step))
             if step_norm > 0.5:  # keep steps inside the region where the linearisation holds
@@ -286,8 +286,8 @@ class Kinematics:
             i = int(np.argmax(over))
             limit = self.upper[i] if q[i] > self.upper[i] else self.lower[i]
             return (
-                f"{where}: needs {JOINT_NAMES[i]} = {math.degrees(q[i]):.1f} deg, "
-                f"{math.degrees(over[i]):.1f} deg beyond its limit {math.degrees(limit):.0f} deg"
+                f"{where}: needs {JOINT_NAMES[i]} = {math.degrees(q[i]):.2f} deg, "
+                f"{math.degrees(over[i]):.2f} deg beyond its limit {math.degrees(limit):.0f} deg"
             )
         return f"{where}: no joint solution found (too close to the arm's own axis or a singularity)"
 

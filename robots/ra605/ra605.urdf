@@ -17,9 +17,9 @@
   </material>
   <link name="base_link">
     <inertial>
-      <origin xyz="0.001 -0.004 0.1185" rpy="0 0 0" />
+      <origin xyz="0.0010000000000000009 -0.0040000000000000036 0.1185" rpy="0 0 0" />
       <mass value="6" />
-      <inertia ixx="0.0527265" ixy="0" ixz="0" iyy="0.0505565" iyz="0" izz="0.047114" />
+      <inertia ixx="0.052726499999999996" ixy="0" ixz="0" iyy="0.0505565" iyz="0" izz="0.047114" />
     </inertial>
     <visual>
       <origin xyz="0.001 -0.004 0.1185" rpy="0 0 0" />
@@ -37,14 +37,14 @@
   </link>
   <link name="link_1">
     <inertial>
-      <origin xyz="0 0.0075 -0.039" rpy="0 0 0" />
+      <origin xyz="0 0.0075 -0.03899999999999999" rpy="0 0 0" />
       <mass value="5.5" />
-      <inertia ixx="0.03802745833" ixy="0" ixz="0" iyy="0.03611666667" iyz="0" izz="0.03294545833" />
+      <inertia ixx="0.03802745833333333" ixy="0" ixz="0" iyy="0.036116666666666665" iyz="0" izz="0.03294545833333333" />
     </inertial>
     <visual>
       <origin xyz="0 0.005 -0.04" rpy="0 0 0" />
       <geometry>
-        <cylinder radius="0.085" length="0.04" />
+        <cylinder radius="0.085" length="0.039999999999999994" />
       </geometry>
       <material name="arm_white" />
     </visual>
@@ -63,7 +63,7 @@
       <material name="arm_white" />
     </visual>
     <visual>
-      <origin xyz="0 0.03 0" rpy="0 1.570796327 0" />
+      <origin xyz="0 0.03 0" rpy="0 1.5707963267948966 0" />
       <geometry>
         <cylinder radius="0.067" length="0.05" />
       </geometry>
@@ -86,7 +86,7 @@
     <collision>
       <origin xyz="0 0.005 -0.04" rpy="0 0 0" />
       <geometry>
-        <cylinder radius="0.085" length="0.04" />
+        <cylinder radius="0.085" length="0.039999999999999994" />
       </geometry>
     </collision>
     <collision>
@@ -102,7 +102,7 @@
       </geometry>
     </collision>
     <collision>
-      <origin xyz="0 0.03 0" rpy="0 1.570796327 0" />
+      <origin xyz="0 0.03 0" rpy="0 1.5707963267948966 0" />
       <geometry>
         <cylinder radius="0.067" length="0.05" />
       </geometry>
@@ -125,13 +125,13 @@
     <parent link="base_link" />
     <child link="link_1" />
     <axis xyz="0 0 1" />
-    <limit lower="-2.879793266" upper="2.879793266" effort="500" velocity="6.283185307" />
+    <limit lower="-2.8797932657906435" upper="2.8797932657906435" effort="500" velocity="6.283185307179586" />
   </joint>
   <link name="link_2">
     <inertial>
-      <origin xyz="-0.01 -0.002 0.1645" rpy="0 0 0" />
+      <origin xyz="-0.009999999999999995 -0.001999999999999995 0.1645" rpy="0 0 0" />
       <mass value="6" />
-      <inertia ixx="0.1203485" ixy="0" ixz="0" iyy="0.1341805" iyz="0" izz="0.034568" />
+      <inertia ixx="0.12034850000000001" ixy="0" ixz="0" iyy="0.1341805" iyz="0" izz="0.034568" />
     </inertial>
     <visual>
       <origin xyz="-0.01 0 0.17" rpy="0 0 0" />
@@ -155,7 +155,7 @@
       <material name="arm_white" />
     </visual>
     <visual>
-      <origin xyz="-0.01 0 0" rpy="0 1.570796327 0" />
+      <origin xyz="-0.010000000000000002 0 0" rpy="0 1.5707963267948966 0" />
       <geometry>
         <cylinder radius="0.07" length="0.08" />
       </geometry>
@@ -176,7 +176,7 @@
       <material name="arm_white" />
     </visual>
     <visual>
-      <origin xyz="-0.01 0 0.34" rpy="0 1.570796327 0" />
+      <origin xyz="-0.010000000000000002 0 0.34" rpy="0 1.5707963267948966 0" />
       <geometry>
         <cylinder radius="0.059" length="0.08" />
       </geometry>
@@ -215,7 +215,7 @@
       </geometry>
     </collision>
     <collision>
-      <origin xyz="-0.01 0 0" rpy="0 1.570796327 0" />
+      <origin xyz="-0.010000000000000002 0 0" rpy="0 1.5707963267948966 0" />
       <geometry>
         <cylinder radius="0.07" length="0.08" />
       </geometry>
@@ -233,7 +233,7 @@
       </geometry>
     </collision>
     <collision>
-      <origin xyz="-0.01 0 0.34" rpy="0 1.570796327 0" />
+      <origin xyz="-0.010000000000000002 0 0.34" rpy="0 1.5707963267948966 0" />
       <geometry>
         <cylinder radius="0.059" length="0.08" />
       </geometry>
@@ -256,16 +256,16 @@
     <parent link="link_1" />
     <child link="link_2" />
     <axis xyz="1 0 0" />
-    <limit lower="-2.181661565" upper="1.483529864" effort="500" velocity="5.026548246" />
+    <limit lower="-2.181661564992912" upper="1.4835298641951802" effort="500" velocity="5.026548245743669" />
   </joint>
   <link name="link_3">
     <inertial>
-      <origin xyz="0 0.002 0.02" rpy="0 0 0" />
+      <origin xyz="0 0.0020000000000000018 0.019999999999999997" rpy="0 0 0" />
       <mass value="3" />
-      <inertia ixx="0.013364" ixy="0" ixz="0" iyy="0.0085" iyz="0" izz="0.012064" />
+      <inertia ixx="0.013364000000000001" ixy="0" ixz="0" iyy="0.0085" iyz="0" izz="0.012063999999999998" />
     </inertial>
     <visual>
-      <origin xyz="0 0.002 0.02" rpy="0 1.570796327 1.570796327" />
+      <origin xyz="0 0.0020000000000000018 0.02" rpy="0 1.5707963267948966 1.5707963267948966" />
       <geometry>
         <cylinder radius="0.06" length="0.064" />
       </geometry>
@@ -286,7 +286,7 @@
       <material name="arm_white" />
     </visual>
     <collision>
-      <origin xyz="0 0.002 0.02" rpy="0 1.570796327 1.570796327" />
+      <origin xyz="0 0.0020000000000000018 0.02" rpy="0 1.5707963267948966 1.5707963267948966" />
       <geometry>
         <cylinder radius="0.06" length="0.064" />
       </geometry>
@@ -309,16 +309,16 @@
     <parent link="link_2" />
     <child link="link_3" />
     <axis xyz="1 0 0" />
-    <limit lower="-0.9599310886" upper="3.228859116" effort="300" velocity="7.330382858" />
+    <limit lower="-0.9599310885968813" upper="3.2288591161895095" effort="300" velocity="7.3303828583761845" />
   </joint>
   <link name="link_4">
     <inertial>
-      <origin xyz="0 0.23725 0" rpy="0 0 0" />
+      <origin xyz="0 0.23725000000000002 0" rpy="0 0 0" />
       <mass value="2.5" />
-      <inertia ixx="0.01927817708" ixy="0" ixz="0" iyy="0.005296875" iyz="0" izz="0.01998130208" />
+      <inertia ixx="0.01927817708333333" ixy="0" ixz="0" iyy="0.0052968749999999995" iyz="0" izz="0.019981302083333333" />
     </inertial>
     <visual>
-      <origin xyz="0 0.2235 0" rpy="0 1.570796327 1.570796327" />
+      <origin xyz="0 0.22349999999999998 0" rpy="0 1.5707963267948966 1.5707963267948966" />
       <geometry>
         <cylinder radius="0.0525" length="0.153" />
       </geometry>
@@ -339,7 +339,7 @@
       <material name="arm_white" />
     </visual>
     <collision>
-      <origin xyz="0 0.2235 0" rpy="0 1.570796327 1.570796327" />
+      <origin xyz="0 0.22349999999999998 0" rpy="0 1.5707963267948966 1.5707963267948966" />
       <geometry>
         <cylinder radius="0.0525" length="0.153" />
       </geometry>
@@ -362,16 +362,16 @@
     <parent link="link_3" />
     <child link="link_4" />
     <axis xyz="0 1 0" />
-    <limit lower="-3.316125579" upper="3.316125579" effort="100" velocity="7.749261879" />
+    <limit lower="-3.3161255787892263" upper="3.3161255787892263" effort="100" velocity="7.749261878854823" />
   </joint>
   <link name="link_5">
     <inertial>
-      <origin xyz="0 0.01625 0" rpy="0 0 0" />
+      <origin xyz="0 0.016249999999999997 0" rpy="0 0 0" />
       <mass value="1" />
-      <inertia ixx="0.001588020833" ixy="0" ixz="0" iyy="0.0008536666667" iyz="0" izz="0.001375020833" />
+      <inertia ixx="0.001588020833333333" ixy="0" ixz="0" iyy="0.0008536666666666666" iyz="0" izz="0.0013750208333333331" />
     </inertial>
     <visual>
-      <origin xyz="0 0.01625 0" rpy="0 1.570796327 1.570796327" />
+      <origin xyz="0 0.01625 0" rpy="0 1.5707963267948966 1.5707963267948966" />
       <geometry>
         <cylinder radius="0.04" length="0.0325" />
       </geometry>
@@ -392,7 +392,7 @@
       <material name="arm_grey" />
     </visual>
     <collision>
-      <origin xyz="0 0.01625 0" rpy="0 1.570796327 1.570796327" />
+      <origin xyz="0 0.01625 0" rpy="0 1.5707963267948966 1.5707963267948966" />
       <geometry>
         <cylinder radius="0.04" length="0.0325" />
       </geometry>
@@ -415,16 +415,16 @@
     <parent link="link_4" />
     <child link="link_5" />
     <axis xyz="1 0 0" />
-    <limit lower="-2.00712864" upper="2.00712864" effort="100" velocity="7.853981634" />
+    <limit lower="-2.007128639793479" upper="2.007128639793479" effort="100" velocity="7.853981633974483" />
   </joint>
   <link name="link_6">
     <inertial>
       <origin xyz="0 -0.008 0" rpy="0 0 0" />
       <mass value="0.3" />
-      <inertia ixx="0.0001153" ixy="0" ixz="0" iyy="0.0002178" iyz="0" izz="0.0001153" />
+      <inertia ixx="0.00011530000000000001" ixy="0" ixz="0" iyy="0.0002178" iyz="0" izz="0.00011530000000000001" />
     </inertial>
     <visual>
-      <origin xyz="0 -0.008 0" rpy="0 1.570796327 1.570796327" />
+      <origin xyz="0 -0.008 0" rpy="0 1.5707963267948966 1.5707963267948966" />
       <geometry>
         <cylinder radius="0.033" length="0.016" />
       </geometry>
@@ -442,7 +442,7 @@
     <parent link="link_5" />
     <child link="link_6" />
     <axis xyz="0 1 0" />
-    <limit lower="-6.283185307" upper="6.283185307" effort="60" velocity="12.56637061" />
+    <limit lower="-6.283185307179586" upper="6.283185307179586" effort="60" velocity="12.566370614359172" />
   </joint>
   <link name="flange" />
   <joint name="link_6-flange" type="fixed">
@@ -452,7 +452,7 @@
   </joint>
   <link name="tool0" />
   <joint name="flange-tool0" type="fixed">
-    <origin xyz="0 0 0" rpy="-1.570796327 -1.570796327 0" />
+    <origin xyz="0 0 0" rpy="-1.5707963267948966 -1.5707963267948966 0" />
     <parent link="flange" />
     <child link="tool0" />
   </joint>
@@ -464,19 +464,19 @@
   </joint>
   <link name="xeg32">
     <inertial>
-      <origin xyz="0.0207 0.04075 -0.0075" rpy="0 0 0" />
+      <origin xyz="0.020700000000000003 0.04075 -0.0075" rpy="0 0 0" />
       <mass value="0.8" />
-      <inertia ixx="0.0005964166667" ixy="0" ixz="0" iyy="0.000880224" iyz="0" izz="0.001169440667" />
+      <inertia ixx="0.0005964166666666668" ixy="0" ixz="0" iyy="0.0008802240000000002" iyz="0" izz="0.0011694406666666669" />
     </inertial>
     <visual>
-      <origin xyz="0 0.008 0" rpy="0 1.570796327 1.570796327" />
+      <origin xyz="0 0.008 0" rpy="0 1.5707963267948966 1.5707963267948966" />
       <geometry>
         <cylinder radius="0.0315" length="0.016" />
       </geometry>
       <material name="gripper_black" />
     </visual>
     <visual>
-      <origin xyz="0.005075 0.04875 0" rpy="0 0 0" />
+      <origin xyz="0.005075000000000003 0.04875 0" rpy="0 0 0" />
       <geometry>
         <box size="0.13565 0.0655 0.033" />
       </geometry>
@@ -489,7 +489,7 @@
       </geometry>
     </collision>
     <collision>
-      <origin xyz="0.005075 0.04875 0" rpy="0 0 0" />
+      <origin xyz="0.005075000000000003 0.04875 0" rpy="0 0 0" />
       <geometry>
         <box size="0.13565 0.0655 0.033" />
       </geometry>
@@ -504,19 +504,19 @@
     <inertial>
       <origin xyz="0.01375 0.0797 0" rpy="0 0 0" />
       <mass value="0.03" />
-      <inertia ixx="1.025e-06" ixy="0" ixz="0" iyy="2.793125e-06" iyz="0" izz="2.013125e-06" />
+      <inertia ixx="1.0249999999999997e-06" ixy="0" ixz="0" iyy="2.793125e-06" iyz="0" izz="2.013125e-06" />
     </inertial>
     <visual>
       <origin xyz="0.01375 0.0797 0" rpy="0 0 0" />
       <geometry>
-        <box size="0.0275 0.007 0.019" />
+        <box size="0.0275 0.006999999999999992 0.019" />
       </geometry>
       <material name="jaw_metal" />
     </visual>
     <collision>
       <origin xyz="0.01375 0.0797 0" rpy="0 0 0" />
       <geometry>
-        <box size="0.0275 0.007 0.019" />
+        <box size="0.0275 0.006999999999999992 0.019" />
       </geometry>
     </collision>
   </link>
@@ -531,19 +531,19 @@
     <inertial>
       <origin xyz="-0.01375 0.0797 0" rpy="0 0 0" />
       <mass value="0.03" />
-      <inertia ixx="1.025e-06" ixy="0" ixz="0" iyy="2.793125e-06" iyz="0" izz="2.013125e-06" />
+      <inertia ixx="1.0249999999999997e-06" ixy="0" ixz="0" iyy="2.793125e-06" iyz="0" izz="2.013125e-06" />
     </inertial>
     <visual>
       <origin xyz="-0.01375 0.0797 0" rpy="0 0 0" />
       <geometry>
-        <box size="0.0275 0.007 0.019" />
+        <box size="0.0275 0.006999999999999992 0.019" />
       </geometry>
       <material name="jaw_metal" />
     </visual>
     <collision>
       <origin xyz="-0.01375 0.0797 0" rpy="0 0 0" />
       <geometry>
-        <box size="0.0275 0.007 0.019" />
+        <box size="0.0275 0.006999999999999992 0.019" />
       </geometry>
     </collision>
   </link>

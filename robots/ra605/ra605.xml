@@ -25,20 +25,20 @@
   </asset>
   <worldbody>
     <body name="base_link" pos="0 0 0" childclass="ra605">
-      <inertial pos="0.001 -0.004 0.1185" mass="6" diaginertia="0.0527265 0.0505565 0.047114" />
+      <inertial pos="0.0010000000000000009 -0.0040000000000000036 0.1185" mass="6" diaginertia="0.052726499999999996 0.0505565 0.047114" />
       <geom class="visual" type="cylinder" fromto="0.001 -0.004 0 0.001 -0.004 0.237" size="0.106" material="arm_white" />
       <geom class="collision" name="base_link_collision_0" type="cylinder" fromto="0.001 -0.004 0 0.001 -0.004 0.237" size="0.106" />
       <site name="base" pos="0 0 0.375" />
       <body name="link_1" pos="0 0 0.375" gravcomp="1">
-        <inertial pos="0 0.0075 -0.039" mass="5.5" diaginertia="0.03802745833 0.03611666667 0.03294545833" />
-        <joint name="joint_1" type="hinge" axis="0 0 1" range="-2.879793266 2.879793266" damping="25" armature="1" />
+        <inertial pos="0 0.0075 -0.03899999999999999" mass="5.5" diaginertia="0.03802745833333333 0.036116666666666665 0.03294545833333333" />
+        <joint name="joint_1" type="hinge" axis="0 0 1" range="-2.8797932657906435 2.8797932657906435" damping="25" armature="1" />
         <geom class="visual" type="capsule" fromto="0 0.005 -0.06 0 0.005 -0.02" size="0.085" material="arm_white" />
         <geom class="visual" type="capsule" fromto="-0.025 0.03 0 0.025 0.03 0" size="0.067" material="arm_white" />
         <geom class="collision" name="link_1_collision_0" type="capsule" fromto="0 0.005 -0.06 0 0.005 -0.02" size="0.085" />
         <geom class="collision" name="link_1_collision_1" type="capsule" fromto="-0.025 0.03 0 0.025 0.03 0" size="0.067" />
         <body name="link_2" pos="0 0.03 0" gravcomp="1">
-          <inertial pos="-0.01 -0.002 0.1645" mass="6" diaginertia="0.1203485 0.1341805 0.034568" />
-          <joint name="joint_2" type="hinge" axis="1 0 0" range="-2.181661565 1.483529864" damping="25" armature="1" />
+          <inertial pos="-0.009999999999999995 -0.001999999999999995 0.1645" mass="6" diaginertia="0.12034850000000001 0.1341805 0.034568" />
+          <joint name="joint_2" type="hinge" axis="1 0 0" range="-2.181661564992912 1.4835298641951802" damping="25" armature="1" />
           <geom class="visual" type="capsule" fromto="-0.01 0 0 -0.01 0 0.34" size="0.07" material="arm_white" />
           <geom class="visual" type="capsule" fromto="-0.05 0 0 0.03 0 0" size="0.07" material="arm_white" />
           <geom class="visual" type="capsule" fromto="-0.05 0 0.34 0.03 0 0.34" size="0.059" material="arm_white" />
@@ -46,45 +46,45 @@
           <geom class="collision" name="link_2_collision_1" type="capsule" fromto="-0.05 0 0 0.03 0 0" size="0.07" />
           <geom class="collision" name="link_2_collision_2" type="capsule" fromto="-0.05 0 0.34 0.03 0 0.34" size="0.059" />
           <body name="link_3" pos="0 0 0.34" gravcomp="1">
-            <inertial pos="0 0.002 0.02" mass="3" diaginertia="0.013364 0.0085 0.012064" />
-            <joint name="joint_3" type="hinge" axis="1 0 0" range="-0.9599310886 3.228859116" damping="15" armature="0.6" />
+            <inertial pos="0 0.0020000000000000018 0.019999999999999997" mass="3" diaginertia="0.013364000000000001 0.0085 0.012063999999999998" />
+            <joint name="joint_3" type="hinge" axis="1 0 0" range="-0.9599310885968813 3.2288591161895095" damping="15" armature="0.6" />
             <geom class="visual" type="capsule" fromto="0 -0.03 0.02 0 0.034 0.02" size="0.06" material="arm_white" />
             <geom class="collision" name="link_3_collision_0" type="capsule" fromto="0 -0.03 0.02 0 0.034 0.02" size="0.06" />
             <body name="link_4" pos="0 0 0.04" gravcomp="1">
-              <inertial pos="0 0.23725 0" mass="2.5" diaginertia="0.01927817708 0.005296875 0.01998130208" />
-              <joint name="joint_4" type="hinge" axis="0 1 0" range="-3.316125579 3.316125579" damping="2.5" armature="0.15" />
+              <inertial pos="0 0.23725000000000002 0" mass="2.5" diaginertia="0.01927817708333333 0.0052968749999999995 0.019981302083333333" />
+              <joint name="joint_4" type="hinge" axis="0 1 0" range="-3.3161255787892263 3.3161255787892263" damping="2.5" armature="0.15" />
               <geom class="visual" type="capsule" fromto="0 0.147 0 0 0.3 0" size="0.0525" material="arm_white" />
               <geom class="collision" name="link_4_collision_0" type="capsule" fromto="0 0.147 0 0 0.3 0" size="0.0525" />
               <body name="link_5" pos="0 0.338 0" gravcomp="1">
-                <inertial pos="0 0.01625 0" mass="1" diaginertia="0.001588020833 0.0008536666667 0.001375020833" />
-                <joint name="joint_5" type="hinge" axis="1 0 0" range="-2.00712864 2.00712864" damping="2.5" armature="0.15" />
+                <inertial pos="0 0.016249999999999997 0" mass="1" diaginertia="0.001588020833333333 0.0008536666666666666 0.0013750208333333331" />
+                <joint name="joint_5" type="hinge" axis="1 0 0" range="-2.007128639793479 2.007128639793479" damping="2.5" armature="0.15" />
                 <geom class="visual" type="capsule" fromto="0 0 0 0 0.0325 0" size="0.04" material="arm_grey" />
                 <geom class="collision" name="link_5_collision_0" type="capsule" fromto="0 0 0 0 0.0325 0" size="0.04" />
                 <body name="link_6" pos="0 0.0865 0" gravcomp="1">
-                  <inertial pos="0 -0.008 0" mass="0.3" diaginertia="0.0001153 0.0002178 0.0001153" />
-                  <joint name="joint_6" type="hinge" axis="0 1 0" range="-6.283185307 6.283185307" damping="0.75" armature="0.04" />
+                  <inertial pos="0 -0.008 0" mass="0.3" diaginertia="0.00011530000000000001 0.0002178 0.00011530000000000001" />
+                  <joint name="joint_6" type="hinge" axis="0 1 0" range="-6.283185307179586 6.283185307179586" damping="0.75" armature="0.04" />
                   <geom class="visual" type="cylinder" fromto="0 -0.016 0 0 0 0" size="0.033" material="flange_dark" />
                   <geom class="collision" name="link_6_collision_0" type="box" pos="0 -0.008 0" size="0.033 0.008 0.033" />
                   <site name="flange" />
                   <site name="tool0" quat="0.5 -0.5 -0.5 -0.5" />
                   <site name="tcp" pos="0 0.08 0" quat="0.5 -0.5 -0.5 -0.5" />
                   <body name="xeg32" pos="0 0 0" gravcomp="1">
-                    <inertial pos="0.0207 0.04075 -0.0075" mass="0.8" diaginertia="0.0005964166667 0.000880224 0.001169440667" />
+                    <inertial pos="0.020700000000000003 0.04075 -0.0075" mass="0.8" diaginertia="0.0005964166666666668 0.0008802240000000002 0.0011694406666666669" />
                     <geom class="visual" type="cylinder" fromto="0 0 0 0 0.016 0" size="0.0315" material="gripper_black" />
-                    <geom class="visual" type="box" pos="0.005075 0.04875 0" size="0.067825 0.03275 0.0165" material="gripper_black" />
+                    <geom class="visual" type="box" pos="0.005075000000000003 0.04875 0" size="0.067825 0.03275 0.0165" material="gripper_black" />
                     <geom class="collision" name="xeg32_collision_0" type="box" pos="0 0.008 0" size="0.0315 0.008 0.0315" />
-                    <geom class="collision" name="xeg32_collision_1" type="box" pos="0.005075 0.04875 0" size="0.067825 0.03275 0.0165" />
+                    <geom class="collision" name="xeg32_collision_1" type="box" pos="0.005075000000000003 0.04875 0" size="0.067825 0.03275 0.0165" />
                     <body name="jaw_left_link" pos="0.0005 0 0" gravcomp="1">
-                      <inertial pos="0.01375 0.0797 0" mass="0.03" diaginertia="1.025e-06 2.793125e-06 2.013125e-06" />
+                      <inertial pos="0.01375 0.0797 0" mass="0.03" diaginertia="1.0249999999999997e-06 2.793125e-06 2.013125e-06" />
                       <joint name="jaw_left" type="slide" axis="1 0 0" range="0 0.016" damping="750" armature="0.01" />
-                      <geom class="visual" type="box" pos="0.01375 0.0797 0" size="0.01375 0.0035 0.0095" material="jaw_metal" />
-                      <geom class="jaw_pad" name="jaw_left_link_collision_0" type="box" pos="0.01375 0.0797 0" size="0.01375 0.0035 0.0095" />
+                      <geom class="visual" type="box" pos="0.01375 0.0797 0" size="0.01375 0.003499999999999996 0.0095" material="jaw_metal" />
+                      <geom class="jaw_pad" name="jaw_left_link_collision_0" type="box" pos="0.01375 0.0797 0" size="0.01375 0.003499999999999996 0.0095" />
                     </body>
                     <body name="jaw_right_link" pos="-0.0005 0 0" gravcomp="1">
-                      <inertial pos="-0.01375 0.0797 0" mass="0.03" diaginertia="1.025e-06 2.793125e-06 2.013125e-06" />
+                      <inertial pos="-0.01375 0.0797 0" mass="0.03" diaginertia="1.0249999999999997e-06 2.793125e-06 2.013125e-06" />
                       <joint name="jaw_right" type="slide" axis="-1 0 0" range="0 0.016" damping="750" armature="0.01" />
-                      <geom class="visual" type="box" pos="-0.01375 0.0797 0" size="0.01375 0.0035 0.0095" material="jaw_metal" />
-                      <geom class="jaw_pad" name="jaw_right_link_collision_0" type="box" pos="-0.01375 0.0797 0" size="0.01375 0.0035 0.0095" />
+                      <geom class="visual" type="box" pos="-0.01375 0.0797 0" size="0.01375 0.003499999999999996 0.0095" material="jaw_metal" />
+                      <geom class="jaw_pad" name="jaw_right_link_collision_0" type="box" pos="-0.01375 0.0797 0" size="0.01375 0.003499999999999996 0.0095" />
                     </body>
                   </body>
                 </body>
@@ -108,15 +108,15 @@
     <joint name="jaws_together" joint1="jaw_left" joint2="jaw_right" polycoef="0 1 0 0 0" solref="0.005 1" solimp="0.95 0.99 0.001" />
   </equality>
   <actuator>
-    <position class="ra605" name="joint_1" joint="joint_1" kp="20000" kv="500" ctrlrange="-2.879793266 2.879793266" forcerange="-500 500" />
-    <position class="ra605" name="joint_2" joint="joint_2" kp="20000" kv="500" ctrlrange="-2.181661565 1.483529864" forcerange="-500 500" />
-    <position class="ra605" name="joint_3" joint="joint_3" kp="15000" kv="300" ctrlrange="-0.9599310886 3.228859116" forcerange="-300 300" />
-    <position class="ra605" name="joint_4" joint="joint_4" kp="3000" kv="50" ctrlrange="-3.316125579 3.316125579" forcerange="-100 100" />
-    <position class="ra605" name="joint_5" joint="joint_5" kp="3000" kv="50" ctrlrange="-2.00712864 2.00712864" forcerange="-100 100" />
-    <position class="ra605" name="joint_6" joint="joint_6" kp="1000" kv="15" ctrlrange="-6.283185307 6.283185307" forcerange="-60 60" />
+    <position class="ra605" name="joint_1" joint="joint_1" kp="20000" kv="500" ctrlrange="-2.8797932657906435 2.8797932657906435" forcerange="-500 500" />
+    <position class="ra605" name="joint_2" joint="joint_2" kp="20000" kv="500" ctrlrange="-2.181661564992912 1.4835298641951802" forcerange="-500 500" />
+    <position class="ra605" name="joint_3" joint="joint_3" kp="15000" kv="300" ctrlrange="-0.9599310885968813 3.2288591161895095" forcerange="-300 300" />
+    <position class="ra605" name="joint_4" joint="joint_4" kp="3000" kv="50" ctrlrange="-3.3161255787892263 3.3161255787892263" forcerange="-100 100" />
+    <position class="ra605" name="joint_5" joint="joint_5" kp="3000" kv="50" ctrlrange="-2.007128639793479 2.007128639793479" forcerange="-100 100" />
+    <position class="ra605" name="joint_6" joint="joint_6" kp="1000" kv="15" ctrlrange="-6.283185307179586 6.283185307179586" forcerange="-60 60" />
     <position class="ra605" name="gripper" tendon="jaw_opening" kp="20000" ctrlrange="0 0.016" forcerange="-120 120" />
   </actuator>
   <keyframe>
-    <key name="home" qpos="0 0 0 0 -1.570796327 0 0.016 0.016" ctrl="0 0 0 0 -1.570796327 0 0.016" />
+    <key name="home" qpos="0 0 0 0 -1.5707963267948966 0 0.016 0.016" ctrl="0 0 0 0 -1.5707963267948966 0 0.016" />
   </keyframe>
 </mujoco>
