@@ -16,7 +16,9 @@ convention: pixel (u, v) is centred at u, v), so both backends and twin.percepti
 
 from __future__ import annotations
 
+import importlib
 import logging
+import os
 from concurrent.futures import ThreadPoolExecutor
 from typing import Literal
 
@@ -48,9 +50,24 @@ def camera_intrinsics(model: mujoco.MjModel, camera: int | str, width: int, heig
     return CameraIntrinsics(width, height, float(fx), float(fy), float(cx), float(cy))
 
 
+def _gl_context_class() -> type | None:
+    """MuJoCo's offscreen GL context class, or None when MUJOCO_GL disables GL. When mujoco was
+    imported before twin.sim could choose (MUJOCO_GL unset: GLFW, which needs a display) and there
+    is no display, EGL (then OSMesa) is used instead."""
+    default = getattr(mujoco, "GLContext", None)
+    if default is None or not default.__module__.startswith("mujoco.glfw") or os.environ.get("DISPLAY"):
+        return default
+    for module in ("mujoco.egl", "mujoco.osmesa"):
+        try:
+            return importlib.import_module(module).GLContext
+        except (ImportError, RuntimeError, OSError):
+            continue
+    return None
+
+
 def gl_available() -> bool:
     """Whether an offscreen OpenGL context can be created in this process."""
-    context_cls = getattr(mujoco, "GLContext", None)
+    context_cls = _gl_context_class()
     if context_cls is None:
         return False
     try:
@@ -72,7 +89,7 @@ class RGBDRenderer:
             backend = "gl" if gl_available() else "raycast"
             if backend == "raycast":
                 log.warning("no OpenGL context available (MUJOCO_GL=%s): rendering by ray casting",
-                            __import__("os").environ.get("MUJOCO_GL"))
+                            os.environ.get("MUJOCO_GL"))
         self.backend: Literal["gl", "raycast"] = backend
         self.model = model
         self.camera_id = model.camera(camera_name).id
@@ -143,7 +160,7 @@ class RGBDRenderer:
         """MuJoCo's own renderer (as mujoco.Renderer builds it), read once per frame for colour and
         depth together: one render pass instead of mujoco.Renderer's two."""
         model = self.model
-        self._gl_context = mujoco.GLContext(self.width, self.height)
+        self._gl_context = _gl_context_class()(self.width, self.height)
         self._gl_context.make_current()
         self._scene = mujoco.MjvScene(model, maxgeom=10000)
         for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
