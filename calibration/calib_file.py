@@ -69,21 +69,13 @@ class Calibration:
     source: str = "<memory>"
 
     def to_dict(self) -> dict[str, Any]:
-        intr = self.intrinsics
         return {
             "version": CALIBRATION_VERSION,
             "date": self.date,
             "camera_serial": self.camera_serial,
             "camera_pose": np.asarray(self.camera_pose).tolist(),
             "flange_from_board": np.asarray(self.flange_from_board).tolist(),
-            "intrinsics": {
-                "width": intr.width,
-                "height": intr.height,
-                "fx": intr.fx,
-                "fy": intr.fy,
-                "cx": intr.cx,
-                "cy": intr.cy,
-            },
+            "intrinsics": intrinsics_to_dict(self.intrinsics),
             "depth_scale": self.depth_scale,
             "method": self.method,
             "residuals": dict(self.residuals),
@@ -111,20 +103,35 @@ class Calibration:
             )
 
 
-def save_calibration(calibration: Calibration, path: str | Path) -> Path:
-    """Write the file atomically: a reader sees the old file or the new one, never half of one."""
+def intrinsics_to_dict(intrinsics: CameraIntrinsics) -> dict[str, Any]:
+    return {
+        "width": intrinsics.width,
+        "height": intrinsics.height,
+        "fx": intrinsics.fx,
+        "fy": intrinsics.fy,
+        "cx": intrinsics.cx,
+        "cy": intrinsics.cy,
+    }
+
+
+def write_json_atomically(data: Any, path: str | Path) -> Path:
+    """Write JSON so that a reader sees the old file or the new one, never half of one."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "w") as handle:
-            json.dump(calibration.to_dict(), handle, indent=1)
+            json.dump(data, handle, indent=1)
             handle.write("\n")
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
     return path
+
+
+def save_calibration(calibration: Calibration, path: str | Path) -> Path:
+    return write_json_atomically(calibration.to_dict(), path)
 
 
 def _number(value: Any, where: str, low: float = -math.inf, high: float = math.inf) -> float:
@@ -154,7 +161,7 @@ def _rigid(value: Any, where: str) -> np.ndarray:
     return pose
 
 
-def _intrinsics(value: Any, where: str) -> CameraIntrinsics:
+def parse_intrinsics(value: Any, where: str) -> CameraIntrinsics:
     keys = ("width", "height", "fx", "fy", "cx", "cy")
     if not isinstance(value, dict) or set(value) != set(keys):
         raise ConfigError(f"{where}: expected keys {list(keys)}")
@@ -204,7 +211,7 @@ def load_calibration(path: str | Path) -> Calibration:
         calibration = Calibration(
             camera_pose=_rigid(_field(data, "camera_pose", list), "camera_pose"),
             flange_from_board=_rigid(_field(data, "flange_from_board", list), "flange_from_board"),
-            intrinsics=_intrinsics(_field(data, "intrinsics", dict), "intrinsics"),
+            intrinsics=parse_intrinsics(_field(data, "intrinsics", dict), "intrinsics"),
             depth_scale=_number(_field(data, "depth_scale", (int, float)), "depth_scale", 0.5, 1.5),
             method=_field(data, "method", str),
             residuals={k: float(v) for k, v in residuals.items()},

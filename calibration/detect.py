@@ -38,14 +38,10 @@ def _grey(image: np.ndarray) -> np.ndarray:
     return image
 
 
-def detect_board(
-    image: np.ndarray,
-    spec: BoardSpec,
-    intrinsics: CameraIntrinsics,
-    min_corners: int = MIN_CORNERS,
-    max_reprojection_px: float = MAX_REPROJECTION_PX,
-) -> BoardView:
-    """Detect the board's corners and solve its pose; raise BoardNotFoundError saying what failed."""
+def detect_corners(
+    image: np.ndarray, spec: BoardSpec, min_corners: int = MIN_CORNERS
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """ChArUco corner ids (N,), image points (N, 2) and board points (N, 3); no intrinsics needed."""
     board = spec.cv_board()
     corners, ids, _, marker_ids = cv2.aruco.CharucoDetector(board).detectBoard(_grey(image))
     found = 0 if ids is None else len(ids)
@@ -55,11 +51,26 @@ def detect_board(
             f"ChArUco board ({spec.squares_x}x{spec.squares_y}, {spec.dictionary}) not found: "
             f"{found} corners and {markers} markers seen, need at least {min_corners} corners"
         )
-    object_points, image_points = board.matchImagePoints(corners, ids)
-    object_points = object_points.reshape(-1, 3).astype(float)
-    image_points = image_points.reshape(-1, 2).astype(float)
     if board.checkCharucoCornersCollinear(ids):
         raise BoardNotFoundError(f"the {found} board corners seen lie on one line: no pose")
+    object_points, image_points = board.matchImagePoints(corners, ids)
+    return (
+        np.asarray(ids).reshape(-1).astype(int),
+        image_points.reshape(-1, 2).astype(float),
+        object_points.reshape(-1, 3).astype(float),
+    )
+
+
+def detect_board(
+    image: np.ndarray,
+    spec: BoardSpec,
+    intrinsics: CameraIntrinsics,
+    min_corners: int = MIN_CORNERS,
+    max_reprojection_px: float = MAX_REPROJECTION_PX,
+) -> BoardView:
+    """Detect the board's corners and solve its pose; raise BoardNotFoundError saying what failed."""
+    ids, image_points, object_points = detect_corners(image, spec, min_corners)
+    found = len(ids)
     camera_matrix = intrinsics.matrix
     ok, rvec, tvec = cv2.solvePnP(object_points, image_points, camera_matrix, None, flags=cv2.SOLVEPNP_IPPE)
     if not ok:
@@ -73,7 +84,7 @@ def detect_board(
             f"(limit {max_reprojection_px} px)"
         )
     return BoardView(
-        ids=np.asarray(ids).reshape(-1).astype(int),
+        ids=ids,
         image_points=image_points,
         object_points=object_points,
         cam_from_board=from_rvec_tvec(rvec, tvec),

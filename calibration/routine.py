@@ -14,7 +14,7 @@ import numpy as np
 
 from calibration.analysis import Analysis, Sample, analyse
 from calibration.board import BoardSpec
-from calibration.detect import BoardNotFoundError, detect_board
+from calibration.detect import MAX_REPROJECTION_PX, BoardNotFoundError, detect_board
 from calibration.pose_plan import PlannedPose, PosePlanParams, nominal_board_mount, plan_poses
 from calibration.solve import MIN_POSES, refine_by_reprojection, solve_hand_eye
 from calibration.stillness import Clock, StillnessDetector, wait_until_still
@@ -69,6 +69,7 @@ def visit_and_sample(
     detector: StillnessDetector | None = None,
     progress: Callable[[str], None] | None = None,
     first_index: int = 0,
+    max_reprojection_px: float = MAX_REPROJECTION_PX,
 ) -> tuple[list[Sample], list[str]]:
     """Move to each pose (safety-checked joint moves), wait until still, read the camera, detect."""
     samples, skipped = [], []
@@ -77,7 +78,7 @@ def visit_and_sample(
         joints = wait_until_still(robot, clock, detector)
         frame = camera.read()
         try:
-            view = detect_board(frame.rgb, board, intrinsics)
+            view = detect_board(frame.rgb, board, intrinsics, max_reprojection_px=max_reprojection_px)
         except BoardNotFoundError as error:
             skipped.append(f"pose {index}: {error}")
             if progress:
