@@ -30,7 +30,8 @@ class _Arm:
 
 
 def _mirror(world, arm, faults, **kwargs):
-    return TwinMirror(arm.read, world.model, world.data, world.arm_qpos_adr, faults.append, **kwargs)
+    return TwinMirror(world.model, world.data, world.arm_qpos_adr, faults.append, read_joints=arm.read,
+                      **kwargs)
 
 
 def test_follows_the_arm_at_over_100_hz_with_small_lag(world):
@@ -77,3 +78,17 @@ def test_divergence_from_the_command_beyond_the_threshold_faults(world):
         done.wait(0.005)
     mirror.stop()
     assert len(faults) == 1 and "diverged" in faults[0]
+
+
+def test_pushed_measurements_are_mirrored_and_their_absence_trips_the_watchdog(world):
+    faults = []
+    mirror = TwinMirror(world.model, world.data, world.arm_qpos_adr, faults.append, stale_after_s=0.1).start()
+    q = np.array([0.2, -0.1, 0.3, 0.0, -1.0, 0.5])
+    for _ in range(10):
+        mirror.push(q, time.monotonic())
+        time.sleep(0.02)
+    np.testing.assert_allclose(world.data.qpos[world.arm_qpos_adr], q)
+    assert faults == []
+    time.sleep(0.3)  # the driver stops pushing
+    mirror.stop()
+    assert len(faults) == 1 and "watchdog" in faults[0]

@@ -1,10 +1,13 @@
 """The twin keeps pace with the real arm: a MuJoCo copy of the cell set to the measured joints.
 
-A background thread reads the arm's joints at `rate_hz` (>= 100 Hz), writes them into the twin's
-MjData and runs forward kinematics, so the viewer and the preview always start from where the real
-arm is. It measures the lag (request sent -> twin updated) and the tracking error against the
-commanded joints, and calls `on_fault` once, with the reason, when the link fails or the arm diverges
-from its command for longer than `divergence_s`: the caller stops the arm.
+Joint measurements reach the mirror either by polling (`read_joints`, called at `rate_hz` on the
+mirror's own thread) or pushed by a driver that already polls the controller (`push(q, measured_at)`,
+e.g. HRSSRobot's `on_joints`). Each one is written into the twin's MjData and forward kinematics runs,
+so the viewer and the preview always start from where the real arm is. The mirror measures its lag
+(measurement taken -> twin updated) and the tracking error against the commanded joints, and calls
+`on_fault` once, with the reason, when the link fails, when no measurement arrives for
+`stale_after_s` (the watchdog), or when the arm diverges from its command for `divergence_s`:
+the caller stops the arm.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from twin.events import EventBus, JointStateEvent
 
 @dataclass(frozen=True)
 class MirrorStats:
-    rate_hz: float  # updates per second over the recent window
+    rate_hz: float  # twin updates per second over the recent window
     lag_p50_ms: float
     lag_p99_ms: float
     tracking_error_deg: float  # largest |measured - commanded| in the recent window
@@ -31,19 +34,18 @@ class MirrorStats:
 
 
 class TwinMirror:
-    """Mirror `read_joints()` into `data` (the twin's MjData) at `rate_hz` on its own thread."""
+    """Mirror the arm's joints into `data` (the twin's MjData) at `arm_qpos_adr`."""
 
-    def __init__(self, read_joints: Callable[[], np.ndarray], model: mujoco.MjModel, data: mujoco.MjData,
-                 arm_qpos_adr: np.ndarray, on_fault: Callable[[str], None],
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, arm_qpos_adr: np.ndarray,
+                 on_fault: Callable[[str], None], read_joints: Callable[[], np.ndarray] | None = None,
                  commanded: Callable[[], np.ndarray | None] | None = None, bus: EventBus | None = None,
                  rate_hz: float = 200.0, publish_hz: float = 30.0, divergence_deg: float = 5.0,
-                 divergence_s: float = 0.25, window: int = 400) -> None:
-        self._read, self._model, self._data = read_joints, model, data
-        self._adr = np.asarray(arm_qpos_adr)
-        self._on_fault, self._commanded, self._bus = on_fault, commanded, bus
+                 divergence_s: float = 0.25, stale_after_s: float = 0.2, window: int = 400) -> None:
+        self._model, self._data, self._adr = model, data, np.asarray(arm_qpos_adr)
+        self._on_fault, self._read, self._commanded, self._bus = on_fault, read_joints, commanded, bus
         self._period, self._publish_period = 1.0 / rate_hz, 1.0 / publish_hz
-        self._divergence = np.radians(divergence_deg)
-        self._divergence_s = divergence_s
+        self._divergence, self._divergence_s = np.radians(divergence_deg), divergence_s
+        self._stale_after_s = stale_after_s
         self._lags: deque[float] = deque(maxlen=window)
         self._stamps: deque[float] = deque(maxlen=window)
         self._errors: deque[float] = deque(maxlen=window)
@@ -51,26 +53,69 @@ class TwinMirror:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._faulted = False
+        self._diverged_since: float | None = None
+        self._next_publish = 0.0
+        self._last_measured_at = time.monotonic()
         self.updates = 0
         self.measured: np.ndarray | None = None
 
     def start(self) -> TwinMirror:
-        self._thread = threading.Thread(target=self._loop, name="twin-mirror", daemon=True)
+        """Poll `read_joints`, or, when measurements are pushed, watch that they keep coming."""
+        self._last_measured_at = time.monotonic()
+        target = self._poll if self._read is not None else self._watch
+        self._thread = threading.Thread(target=target, name="twin-mirror", daemon=True)
         self._thread.start()
         return self
 
     def stop(self) -> None:
         self._stop.set()
-        if self._thread is not None:
+        if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(timeout=2.0)
+
+    @property
+    def faulted(self) -> bool:
+        return self._faulted
+
+    def push(self, q: np.ndarray, measured_at: float) -> None:
+        """A measurement taken at `measured_at` (time.monotonic seconds)."""
+        if self._stop.is_set():
+            return
+        self._update(np.asarray(q, dtype=float), measured_at)
 
     def _fault(self, reason: str) -> None:
         if not self._faulted:
             self._faulted = True
+            self._stop.set()
             self._on_fault(reason)
 
-    def _loop(self) -> None:
-        next_tick, next_publish, diverged_since = time.monotonic(), 0.0, None
+    def _update(self, q: np.ndarray, measured_at: float) -> None:
+        with self._lock:
+            self._data.qpos[self._adr] = q
+            mujoco.mj_kinematics(self._model, self._data)
+            self.measured = q
+            self._last_measured_at = measured_at
+        updated = time.monotonic()
+        commanded = self._commanded() if self._commanded is not None else None
+        error = float(np.max(np.abs(q - commanded))) if commanded is not None else 0.0
+        with self._lock:
+            self._lags.append(updated - measured_at)
+            self._stamps.append(updated)
+            self._errors.append(error)
+            self.updates += 1
+        if error > self._divergence:
+            self._diverged_since = self._diverged_since if self._diverged_since is not None else updated
+            if updated - self._diverged_since > self._divergence_s:
+                self._fault(f"real arm diverged from its command by {np.degrees(error):.1f} deg "
+                            f"for {updated - self._diverged_since:.2f} s")
+        else:
+            self._diverged_since = None
+        if self._bus is not None and updated >= self._next_publish:
+            self._bus.publish(JointStateEvent(time=updated, measured=q.copy(),
+                                              commanded=None if commanded is None else commanded.copy()))
+            self._next_publish = updated + self._publish_period
+
+    def _poll(self) -> None:
+        next_tick = time.monotonic()
         while not self._stop.is_set():
             sent = time.monotonic()
             try:
@@ -78,33 +123,17 @@ class TwinMirror:
             except Exception as error:  # a dead link: stop everything, never mirror zeros
                 self._fault(f"twin mirror lost the arm's joint state: {error}")
                 return
-            with self._lock:
-                self._data.qpos[self._adr] = q
-                mujoco.mj_kinematics(self._model, self._data)
-                self.measured = q
-            updated = time.monotonic()
-            commanded = self._commanded() if self._commanded is not None else None
-            error = float(np.max(np.abs(q - commanded))) if commanded is not None else 0.0
-            with self._lock:
-                self._lags.append(updated - sent)
-                self._stamps.append(updated)
-                self._errors.append(error)
-                self.updates += 1
-            if error > self._divergence:
-                diverged_since = diverged_since if diverged_since is not None else updated
-                if updated - diverged_since > self._divergence_s:
-                    self._fault(f"real arm diverged from its command by {np.degrees(error):.1f} deg "
-                                f"for {updated - diverged_since:.2f} s")
-                    return
-            else:
-                diverged_since = None
-            if self._bus is not None and updated >= next_publish:
-                self._bus.publish(JointStateEvent(time=updated, measured=q.copy(),
-                                                  commanded=None if commanded is None else commanded.copy()))
-                next_publish = updated + self._publish_period
-            next_tick += self._period
+            self._update(q, sent)
+            next_tick = max(next_tick + self._period, time.monotonic() - self._period)
             self._stop.wait(max(0.0, next_tick - time.monotonic()))
-            next_tick = max(next_tick, time.monotonic() - self._period)  # never try to catch up a backlog
+
+    def _watch(self) -> None:
+        while not self._stop.wait(self._stale_after_s / 4):
+            age = time.monotonic() - self._last_measured_at
+            if age > self._stale_after_s:
+                self._fault(f"no joint state from the arm for {age:.2f} s (watchdog limit "
+                            f"{self._stale_after_s} s)")
+                return
 
     def stats(self) -> MirrorStats:
         with self._lock:
