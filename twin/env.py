@@ -17,6 +17,7 @@ paper and VPG (method-and-baselines.md):
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -25,7 +26,15 @@ import numpy as np
 from twin.config import CellConfig
 from twin.errors import SafetyError, UnreachableError
 from twin.interfaces import Camera, Robot
-from twin.motion import DEFAULT_PARAMS, GripperSegment, MotionParams, MotionPlan, MotionPlanner, MoveSegment
+from twin.motion import (
+    DEFAULT_PARAMS,
+    GripperSegment,
+    MotionParams,
+    MotionPlan,
+    MotionPlanner,
+    MoveSegment,
+    bin_drop_spots,
+)
 from twin.perception import changed_pixels, make_heightmaps, push_change_threshold
 from twin.safety import SafetyLimits
 from twin.types import Heightmaps, Outcome, Primitive, RGBDFrame
@@ -73,8 +82,10 @@ class CellEnv:
         world: Any = None,
         params: MotionParams = DEFAULT_PARAMS,
         camera_pose: np.ndarray | None = None,
+        preview: Callable[[MotionPlan, Heightmaps], None] | None = None,
     ) -> None:
         self.robot = robot
+        self.preview = preview  # real mode: the twin preview; raises SafetyError to refuse a plan
         self.camera = camera
         self.config = config
         self.world = world
@@ -82,7 +93,9 @@ class CellEnv:
         self.planner = MotionPlanner(kinematics, self.limits, config, params)
         self._camera_pose = camera_pose
         self.park_q = np.radians(np.asarray(config.robot.park_deg, dtype=float))
+        self.drop_spots = bin_drop_spots(config)
         self.n_objects = 0
+        self.grasped = 0  # successful grasps this episode (picks the next drop spot in the bin)
         self.consecutive_failures = 0
         self.last_observation: Observation | None = None
         self._rng = np.random.default_rng(0)
@@ -102,6 +115,7 @@ class CellEnv:
         """Sim: build the scenario's scene from `seed`; real: the table as it is. Then observe."""
         self._rng = np.random.default_rng([seed, 0x7E5])  # perturbations: independent of the scene
         self.consecutive_failures = 0
+        self.grasped = 0
         if self.world is not None:
             self.world.reset(scenario, seed)
             self.robot.gripper_open()
@@ -127,7 +141,10 @@ class CellEnv:
         """Move to the configured park pose (a safe joint-space move) unless already there."""
         q_now = self.robot.joint_positions()
         if np.max(np.abs(q_now - self.park_q)) > PARK_TOLERANCE:
-            self.execute(self.planner.plan_joint_move(q_now, self.park_q, name="park"))
+            plan = self.planner.plan_joint_move(q_now, self.park_q, name="park")
+            if self.preview is not None and self.last_observation is not None:
+                self.preview(plan, self.last_observation.heightmaps)
+            self.execute(plan)
 
     # -- actions ------------------------------------------------------------------------------------
 
@@ -138,11 +155,14 @@ class CellEnv:
         x, y, z = primitive.position
         try:
             if primitive.kind == "grasp":
-                plan = self.planner.plan_grasp(x, y, z, primitive.angle, self.robot.joint_positions())
+                drop = self.drop_spots[self.grasped % len(self.drop_spots)]
+                plan = self.planner.plan_grasp(x, y, z, primitive.angle, self.robot.joint_positions(), drop)
             elif primitive.kind == "push":
                 plan = self.planner.plan_push(x, y, z, primitive.angle, self.robot.joint_positions())
             else:
                 raise UnreachableError(f"unknown primitive kind {primitive.kind!r}; expected push or grasp")
+            if self.preview is not None:
+                self.preview(plan, before.heightmaps)
         except (UnreachableError, SafetyError) as error:
             outcome = Outcome(primitive, success=False, reward=0.0, refused=True, reason=str(error))
             return self._finish(outcome, before, moved=False)
@@ -160,6 +180,7 @@ class CellEnv:
         success = width > GRASP_SUCCESS_GAP
         if success:
             self.execute(plan, start=lift + 1)
+            self.grasped += 1
         else:
             self.robot.gripper_open()
         return Outcome(primitive, success=success, reward=GRASP_REWARD if success else 0.0,
