@@ -24,6 +24,8 @@ import numpy as np
 
 from twin.errors import TwinError
 
+_FAR_M = 100.0  # stands in for "no depth" when looking for depth steps
+
 
 class D415DepthNoise:
     """Seedable D415-like corruption of a depth image in metres (0 = no depth)."""
@@ -106,7 +108,11 @@ class D415DepthNoise:
 
     def _occluded(self, depth: np.ndarray, valid: np.ndarray) -> np.ndarray:
         """Pixels whose match in the right imager is hidden by a nearer pixel to their right, or
-        falls off the right image's left edge."""
+        falls off the right image's left edge.
+
+        Pixel u is hidden when some u + k (k >= 1) has a disparity larger by at least k. That needs a
+        jump of >= 1 px of disparity between two neighbours somewhere in (u, u + k], so only pixels
+        up to `span` columns left of such a jump are tested (a few percent of the image)."""
         disparity = np.divide(
             np.float32(self.fx * self.baseline), depth, out=np.zeros_like(depth), where=valid
         )
@@ -114,15 +120,28 @@ class D415DepthNoise:
         hidden = valid & (cols[None, :] < disparity)  # off the right image
         if not valid.any():
             return hidden
-        span = int(np.ceil(disparity.max() - disparity[valid].min()))
-        for k in range(1, min(span, depth.shape[1] - 1) + 1):
-            # a pixel k columns to the right with a disparity larger by >= k lands on or left of us
-            hidden[:, :-k] |= (disparity[:, k:] - k >= disparity[:, :-k]) & valid[:, :-k]
+        span = min(int(np.ceil(disparity.max() - disparity[valid].min())), depth.shape[1] - 1)
+        if span < 1:
+            return hidden
+        jump = np.zeros(depth.shape, np.uint8)
+        jump[:, :-1] = disparity[:, 1:] - disparity[:, :-1] >= 1.0  # between column u and u + 1
+        # candidates: a jump within the next `span` columns (anchor 0: the window looks right)
+        near_jump = cv2.dilate(jump, np.ones((1, span), np.uint8), anchor=(0, 0)).astype(bool)
+        candidates = np.flatnonzero(near_jump & valid)
+        width = depth.shape[1]
+        col = candidates % width
+        flat = disparity.ravel()
+        own = flat[candidates]
+        blocked = np.zeros(candidates.size, bool)
+        for k in range(1, span + 1):
+            inside = col + k < width
+            blocked[inside] |= flat[candidates[inside] + k] - k >= own[inside]
+        hidden.ravel()[candidates[blocked]] = True
         return hidden
 
     def _edges(self, depth: np.ndarray, valid: np.ndarray) -> np.ndarray:
         """Valid pixels within one pixel of a depth step larger than edge_jump (a pixel without
         depth counts as far away, so the rim of a hole is an edge too)."""
-        filled = np.where(valid, depth, depth.max()).astype(np.float32)
+        filled = np.where(valid, depth, np.float32(_FAR_M))
         kernel = np.ones((3, 3), np.uint8)
         return valid & (cv2.morphologyEx(filled, cv2.MORPH_GRADIENT, kernel) > self.edge_jump)
