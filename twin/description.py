@@ -635,6 +635,7 @@ def urdf_xml(tcp_offset: float = DEFAULT_TCP_OFFSET) -> str:
         for shape in link.collision:
             _urdf_shapes(link_el, "collision", shape, None)
         if link.parent is None:
+            fixed_frame("base", link.name, (0, 0, BASE_HEIGHT))
             continue
         joint = link.joint
         if joint is None:
@@ -657,8 +658,6 @@ def urdf_xml(tcp_offset: float = DEFAULT_TCP_OFFSET) -> str:
             )
             if joint.name == "jaw_right":
                 ET.SubElement(joint_el, "mimic", joint="jaw_left", multiplier="1", offset="0")
-        if link.name == "base_link":
-            fixed_frame("base", "base_link", (0, 0, BASE_HEIGHT))
         if link.name == "link_6":
             fixed_frame("flange", "link_6", (0, 0, 0))
             fixed_frame("tool0", "flange", (0, 0, 0), TOOL0_RPY)

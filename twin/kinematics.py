@@ -76,6 +76,9 @@ class Kinematics:
         self.lower = self.model.lowerPositionLimit.copy()
         self.upper = self.model.upperPositionLimit.copy()
         self.joint_names = JOINT_NAMES
+        missing = [name for name in FRAMES if not self.model.existFrame(name)]
+        if missing:
+            raise RuntimeError(f"the URDF lacks frames {missing}")
         self._frame_ids = {name: self.model.getFrameId(name) for name in FRAMES}
         self._base_link_from_base = pin.SE3(np.eye(3), np.array([0.0, 0.0, BASE_HEIGHT]))
         self._seeds = self._branch_seeds()

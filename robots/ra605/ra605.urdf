@@ -35,6 +35,12 @@
       </geometry>
     </collision>
   </link>
+  <link name="base" />
+  <joint name="base_link-base" type="fixed">
+    <origin xyz="0 0 0.375" rpy="0 0 0" />
+    <parent link="base_link" />
+    <child link="base" />
+  </joint>
   <link name="link_1">
     <inertial>
       <origin xyz="0 0.0075 -0.03899999999999999" rpy="0 0 0" />
