@@ -93,3 +93,22 @@ def test_depth_unit_rounds_and_bad_parameters_raise() -> None:
         D415DepthNoise(edge_dropout=1.5)
     with pytest.raises(TwinError, match=r"depth image shape \(4,\)"):
         D415DepthNoise().apply(np.zeros(4))
+
+
+def test_occlusion_holes_match_a_brute_force_stereo_check() -> None:
+    """Many blocks at many depths (steps of 1..20 px of disparity): the holes are exactly the pixels
+    whose right-imager match some nearer pixel covers, tested here for every shift."""
+    rng = np.random.default_rng(11)
+    depth = plane(0.62)
+    for _ in range(40):
+        r, c = rng.integers(0, 440), rng.integers(0, 600)
+        depth[r : r + rng.integers(5, 40), c : c + rng.integers(3, 40)] = rng.uniform(0.35, 0.61)
+    depth[100:110, 100:300] = 0.0  # and a hole already there
+    holes = D415DepthNoise(seed=0, edge_dropout=0.0).apply(depth) == 0
+    valid = depth > 0
+    disparity = np.where(valid, 617.0 * 0.055 / np.where(valid, depth, 1.0), 0.0)
+    expected = ~valid | (np.arange(640)[None, :] < disparity)
+    for k in range(1, 640):
+        expected[:, :-k] |= (disparity[:, k:] - k >= disparity[:, :-k]) & valid[:, :-k]
+    assert np.array_equal(holes, expected)
+    assert expected[:, 100:].sum() > 1000  # the scene really has occlusion bands
