@@ -16,6 +16,7 @@ convention: pixel (u, v) is centred at u, v), so both backends and twin.percepti
 
 from __future__ import annotations
 
+import functools
 import importlib
 import logging
 import os
@@ -30,6 +31,7 @@ from twin.types import CameraIntrinsics
 Backend = Literal["auto", "gl", "raycast"]
 VISIBLE_GROUPS = np.array([1, 1, 1, 0, 0, 0], dtype=np.uint8)  # as mujoco.MjvOption's default
 RAY_THREADS = 2
+MAX_SCENE_GEOMS = 2000  # the cell has ~60 geoms; a smaller scene allocates faster per reset
 log = logging.getLogger(__name__)
 
 
@@ -65,8 +67,9 @@ def _gl_context_class() -> type | None:
     return None
 
 
+@functools.cache
 def gl_available() -> bool:
-    """Whether an offscreen OpenGL context can be created in this process."""
+    """Whether an offscreen OpenGL context can be created in this process (probed once)."""
     context_cls = _gl_context_class()
     if context_cls is None:
         return False
@@ -162,7 +165,7 @@ class RGBDRenderer:
         model = self.model
         self._gl_context = _gl_context_class()(self.width, self.height)
         self._gl_context.make_current()
-        self._scene = mujoco.MjvScene(model, maxgeom=10000)
+        self._scene = mujoco.MjvScene(model, maxgeom=MAX_SCENE_GEOMS)
         for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
                      mujoco.mjtRndFlag.mjRND_SKYBOX):
             self._scene.flags[flag] = False
