@@ -1,13 +1,15 @@
 """The simulated cell's world: geometry from the config, scenes that settle inside the workspace,
 determinism, the spec hook, dynamic nudges and the object bookkeeping (workspace / bin / lost)."""
 
+import colorsys
+
 import mujoco
 import numpy as np
 import pytest
 
 from twin.config import load_cell_config
 from twin.description import jaw_gap
-from twin.sim.objects import SHAPES, SIZE_RANGES, random_object
+from twin.sim.objects import SHAPES, SIZE_RANGES, distinct_colors, random_object
 from twin.sim.render import RGBDRenderer
 from twin.sim.world import SimWorld, yaw_quat
 
@@ -168,3 +170,13 @@ def test_object_masses_are_those_of_wood(world):
         # 700 kg/m^3, between the prism (half its box) and a full box.
         assert 0.45 * 700 * box_volume < mass <= 700 * box_volume * 1.001, name
         assert 0.003 < mass < 0.06
+
+
+def test_colours_are_distinct_and_saturated():
+    for seed in range(5):
+        colours = np.array(distinct_colors(16, np.random.default_rng(seed)))
+        hsv = np.array([colorsys.rgb_to_hsv(*c) for c in colours])
+        assert hsv[:, 1].min() >= 0.7 and hsv[:, 2].min() >= 0.75  # never grey like the table
+        hues = np.sort(hsv[:, 0])
+        gaps = np.diff(np.append(hues, hues[0] + 1.0))
+        assert gaps.min() > 0.9 / 16  # evenly spread round the hue circle
