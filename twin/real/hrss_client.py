@@ -348,7 +348,9 @@ class HRSSClient:
                 self._latest = (q, stamp)
                 if on_joints is not None:
                     on_joints(q, stamp)
-                next_time = max(next_time + period, time.monotonic())
+                next_time += period
+                if next_time < time.monotonic() - period:  # far behind: skip ticks, do not burst
+                    next_time = time.monotonic()
                 self._closing.wait(max(0.0, next_time - time.monotonic()))
 
         self._poller = threading.Thread(target=poll, name="hrss-joints", daemon=True)

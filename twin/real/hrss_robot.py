@@ -48,7 +48,7 @@ class HRSSRobotSettings:
     max_override_pct: float = 20.0  # the cell's cap (config safety.max_override_pct)
     ptp_speed_pct: int = 100
     ptp_acc_time_s: float = 0.3
-    poll_hz: float = 100.0  # steady joint reading
+    poll_hz: float = 200.0  # steady joint reading (twice the twin's 100 Hz mirroring: margin for jitter)
     joint_max_age_s: float = 0.25  # older than this: no measurement (StaleStateError)
     status_period_s: float = 0.02  # motion state + alarms while moving
     goal_tolerance_deg: float = 0.25
