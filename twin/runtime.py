@@ -169,7 +169,7 @@ class Runner:
 
 # -- `twin run` ----------------------------------------------------------------------------------------
 
-def _progress_line(episode: int, step: int, result: StepResult, trial: TrialRecord) -> None:
+def print_progress(episode: int, step: int, result: StepResult, trial: TrialRecord) -> None:
     outcome = result.outcome
     x, y, z = outcome.primitive.position
     verdict = "refused" if outcome.refused else ("ok" if outcome.success else "fail")
@@ -217,7 +217,7 @@ def run_command(args: argparse.Namespace) -> int:
         sinks = start_sinks(args, bus, control, world)
     started = time.perf_counter()
     try:
-        runner = Runner(env, policy, bus, control, progress=_progress_line)
+        runner = Runner(env, policy, bus, control, progress=print_progress)
         trials = runner.run(scenario, args.episodes, args.seed)
     finally:
         for sink in sinks:
@@ -228,11 +228,11 @@ def run_command(args: argparse.Namespace) -> int:
                    per_trial=[{"n_objects": t.n_objects, "actions": t.actions, "grasps": t.grasps,
                             "successful_grasps": t.successful_grasps, "pushes": t.pushes,
                             "completed": t.completed, "reason": t.reason} for t in trials])
-    _print_summary(summary, as_json=args.json)
+    print_summary(summary, as_json=args.json)
     return 0
 
 
-def _print_summary(summary: dict, as_json: bool) -> None:
+def print_summary(summary: dict, as_json: bool) -> None:
     if as_json:
         print(json.dumps(summary), flush=True)
         return

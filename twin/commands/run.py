@@ -26,7 +26,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     real = parser.add_argument_group("real mode")
     real.add_argument("--robot", metavar="HOST", help="HRSS controller address")
-    real.add_argument("--camera", default="realsense", help="realsense | bag:FILE | emulator")
+    real.add_argument("--robot-ports", default="1503,1504,1505", metavar="CMD,EVENT,FILE",
+                      help="the controller's command, event and file ports")
+    real.add_argument("--camera", default="realsense",
+                      help="realsense[:SERIAL] | bag:FILE | emulator[:PORT] (on the robot's host)")
     real.add_argument("--calibration", metavar="FILE", help="camera-to-base calibration file")
     real.add_argument("--train", action="store_true", help="keep training online on the real cell")
     real.add_argument("--dry-run", action="store_true", help="do everything except send motion")

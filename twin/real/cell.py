@@ -1,0 +1,244 @@
+"""`twin run --mode real`: the sim loop on the HIWIN cell (or its emulator), behind guards.
+
+Only what sits behind the Robot and Camera interfaces differs from sim, plus what real hardware needs:
+- the camera is a RealSense, a recording, or the emulator's stream; the calibration file corrects its
+  frames (intrinsics, depth scale) and gives the camera pose the heightmaps are built with;
+- every plan runs in the twin preview first (twin.real.preview), against the observed heightmap;
+- the twin mirror follows the measured joints (>= 100 Hz) and is the watchdog: a silent link, or an
+  arm that diverges from its command, aborts the motion and ends the run;
+- the first motion needs confirmation (or --yes); --dry-run sends no motion at all;
+- Ctrl-C, a viewer's stop, an alarm, a camera that stops or freezes: motion is aborted and the run
+  ends with the reason and a non-zero exit.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import threading
+import time
+
+import numpy as np
+
+from twin.errors import ConfigError, SafetyError, TwinError
+from twin.interfaces import Camera
+from twin.types import RGBDFrame
+
+
+class RunStopped(TwinError):
+    """The run was stopped by a guard; the message is the guard's reason."""
+
+
+def open_camera(spec: str, robot_host: str | None) -> Camera:
+    """realsense | realsense:SERIAL | bag:FILE | emulator | emulator:PORT (on the robot's host)."""
+    kind, _, detail = spec.partition(":")
+    if kind == "realsense":
+        from twin.real.realsense import RealSenseCamera
+
+        return RealSenseCamera(serial=detail or None)
+    if kind == "bag" and detail:
+        from twin.real.realsense import RecordingCamera
+
+        return RecordingCamera(detail)
+    if kind == "emulator":
+        from twin.real.emulator_camera import DEFAULT_CAMERA_PORT, EmulatorCamera
+
+        if detail and not detail.isdigit():
+            raise ConfigError(f"--camera {spec!r}: expected emulator:PORT with a port number")
+        return EmulatorCamera(robot_host or "127.0.0.1", int(detail) if detail else DEFAULT_CAMERA_PORT)
+    raise ConfigError(f"--camera {spec!r}: expected realsense[:SERIAL], bag:FILE or emulator[:PORT]")
+
+
+class CalibratedCamera:
+    """A camera whose frames carry the calibration's intrinsics and depth scale."""
+
+    def __init__(self, camera: Camera, calibration) -> None:
+        self._camera, self._calibration = camera, calibration
+        self._checked = False
+
+    def read(self) -> RGBDFrame:
+        frame = self._camera.read()
+        if not self._checked:
+            self._calibration.check_matches(frame.intrinsics, serial=getattr(self._camera, "serial", None))
+            self._checked = True
+        return dataclasses.replace(frame, depth=frame.depth * np.float32(self._calibration.depth_scale),
+                                   intrinsics=self._calibration.intrinsics)
+
+    def close(self) -> None:
+        close = getattr(self._camera, "close", None)
+        if close is not None:
+            close()
+
+
+class StopSignal:
+    """The first reason any guard gives for stopping; tripping it aborts the arm and the loop."""
+
+    def __init__(self, on_trip) -> None:
+        self._on_trip, self.reason, self._lock = on_trip, "", threading.Lock()
+
+    def trip(self, reason: str) -> None:
+        with self._lock:
+            if self.reason:
+                return
+            self.reason = reason
+        self._on_trip(reason)
+
+    def raise_if_tripped(self) -> None:
+        if self.reason:
+            raise RunStopped(self.reason)
+
+
+class GuardedRobot:
+    """The real arm behind the run's guards: nothing moves after a stop, the first motion is
+    confirmed, and a dry run checks every command without sending it."""
+
+    def __init__(self, robot, stop: StopSignal, assume_yes: bool, dry_run: bool) -> None:
+        self._robot, self._stop, self._assume_yes, self.dry_run = robot, stop, assume_yes, dry_run
+        self._confirmed = False
+        self.dry_run_commands: list[str] = []
+
+    @property
+    def commanded(self) -> np.ndarray | None:
+        return self._robot.commanded
+
+    def _before_motion(self, what: str) -> bool:
+        """True when the motion may be sent; raises when the run is stopped or the operator says no."""
+        self._stop.raise_if_tripped()
+        if self.dry_run:
+            self.dry_run_commands.append(what)
+            print(f"dry run: would send {what}", flush=True)
+            return False
+        if not self._confirmed:
+            from twin.real.confirm import confirm_motion
+
+            override = self._robot.settings.override_pct
+            confirm_motion(f"First motion of the real arm ({what}) at {override} % speed: go?",
+                           self._assume_yes)
+            self._confirmed = True
+        return True
+
+    def joint_positions(self) -> np.ndarray:
+        return self._robot.joint_positions()
+
+    def follow_trajectory(self, times: np.ndarray, positions: np.ndarray) -> None:
+        times, positions = np.asarray(times, dtype=float), np.asarray(positions, dtype=float)
+        what = f"a trajectory of {len(times)} points over {times[-1]:.2f} s"
+        if self._before_motion(what):
+            self._robot.follow_trajectory(times, positions)  # checks the safety limits itself
+        else:  # a dry run still proves every command would pass the limits
+            q_start = self._robot.joint_positions() if times[0] > 0 else None
+            self._robot.safety.check_joint_trajectory(times, positions, q_start=q_start)
+        self._stop.raise_if_tripped()
+
+    def stop(self) -> None:
+        self._robot.stop()
+
+    def gripper_open(self) -> None:
+        if self._before_motion("gripper open"):
+            self._robot.gripper_open()
+
+    def gripper_close(self, force: float = 1.0) -> float:
+        if self._before_motion(f"gripper close (force {force:.2f})"):
+            return self._robot.gripper_close(force)
+        return 0.001  # a dry run grasps nothing: the jaws would close fully
+
+    def gripper_width(self) -> float:
+        return 0.001 if self.dry_run else self._robot.gripper_width()
+
+
+def _require(value, option: str, why: str):
+    if not value:
+        raise ConfigError(f"--mode real needs {option} ({why})")
+    return value
+
+
+def run_real(args: argparse.Namespace) -> int:
+    """Build the real cell from the arguments, run the episodes, stop the arm whatever happens."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from calibration.calib_file import load_calibration
+    from twin.commands.robot import parse_ports
+    from twin.config import load_cell_config
+    from twin.env import CellEnv
+    from twin.events import EventBus
+    from twin.policies import make_policy
+    from twin.real.hrss_robot import HRSSRobot
+    from twin.real.mirror import TwinMirror
+    from twin.real.preview import TwinPreview
+    from twin.runtime import RunControl, Runner, print_progress, print_summary
+
+    host = _require(args.robot, "--robot HOST", "the HRSS controller's address")
+    calibration_file = _require(args.calibration, "--calibration FILE", "twin calibrate writes one")
+    calibration = load_calibration(calibration_file)
+    config = load_cell_config(args.cell)
+    if args.episodes < 1:
+        raise ConfigError(f"--episodes {args.episodes}: expected at least 1")
+    bus, control = EventBus(), RunControl()
+    preview = TwinPreview(config)
+    twin_world = preview.world  # the mirror writes the measured joints here; viewers draw it
+    robot_box: dict = {}
+
+    def abort(reason: str) -> None:
+        print(f"twin run: stopping: {reason}", flush=True)
+        if "robot" in robot_box:
+            robot_box["robot"].stop()
+        control.request_stop()
+
+    stop = StopSignal(abort)
+    mirror = TwinMirror(twin_world.model, twin_world.data, twin_world.arm_qpos_adr, on_fault=stop.trip,
+                        commanded=lambda: robot_box["robot"].commanded if "robot" in robot_box else None,
+                        bus=bus)
+    ports = parse_ports(args.robot_ports)
+    robot = HRSSRobot.from_config(host, config, ports, override_pct=args.max_speed, on_joints=mirror.push)
+    robot_box["robot"] = robot
+    camera = CalibratedCamera(open_camera(args.camera, host), calibration)
+    sinks, started = [], time.perf_counter()
+    try:
+        robot.connect()
+        robot.client.on_failure(stop.trip)
+        mirror.start()
+        if not args.dry_run:
+            robot.enable()
+        guarded = GuardedRobot(robot, stop, assume_yes=args.yes, dry_run=args.dry_run)
+
+        def run_preview(plan, heightmaps) -> None:
+            preview.update_scene(heightmaps)
+            preview.check(plan)
+
+        kinematics = robot.safety.kinematics
+        env = CellEnv(guarded, camera, config, kinematics, world=None, camera_pose=calibration.camera_pose,
+                      preview=run_preview)
+        options = {"checkpoint": args.checkpoint} if args.checkpoint else {}
+        policy = make_policy(args.policy, **options)
+        if args.viewer != "none" or args.record:
+            from viewer.sinks import start_sinks
+
+            sinks = start_sinks(args, bus, control, twin_world)
+        runner = Runner(env, policy, bus, control, progress=print_progress)
+        trials = runner.run(None, args.episodes, args.seed)
+        stop.raise_if_tripped()
+    except KeyboardInterrupt:
+        stop.trip("interrupted (Ctrl-C)")
+        raise
+    except TwinError as error:
+        stop.trip(str(error))
+        raise RunStopped(stop.reason) from None
+    finally:
+        mirror.stop()
+        for sink in sinks:
+            sink.close()
+        camera.close()
+        robot.close()
+    from twin.metrics import summarize
+
+    stats = mirror.stats()
+    summary = summarize(trials).as_dict()
+    summary.update(wall_s=time.perf_counter() - started, mode="real", policy=args.policy, scenario="real",
+                   seed=args.seed, episodes=len(trials), dry_run=bool(args.dry_run),
+                   mirror_rate_hz=stats.rate_hz, mirror_lag_p99_ms=stats.lag_p99_ms,
+                   tracking_error_deg=stats.tracking_error_deg)
+    print_summary(summary, as_json=args.json)
+    return 0
+
+
+__all__ = ["CalibratedCamera", "GuardedRobot", "RunStopped", "SafetyError", "open_camera", "run_real"]
