@@ -25,7 +25,7 @@ from typing import Any, Literal
 import numpy as np
 
 from twin.config import CellConfig
-from twin.errors import UnreachableError
+from twin.errors import SafetyError, UnreachableError
 from twin.safety import SafetyLimits
 
 GripperAction = Literal["open", "close"]
@@ -132,10 +132,19 @@ class MotionPlanner:
 
     # -- primitives -------------------------------------------------------------------------------
 
-    def plan_grasp(self, x: float, y: float, z: float, phi: float, q_current: np.ndarray) -> MotionPlan:
+    def plan_grasp(
+        self,
+        x: float,
+        y: float,
+        z: float,
+        phi: float,
+        q_current: np.ndarray,
+        drop_xy: tuple[float, float] | None = None,
+    ) -> MotionPlan:
         """Open, move above (x, y), descend, close, lift, carry to above the bin, release.
 
-        z is the surface height (Base frame) at the grasp point, e.g. from the depth heightmap.
+        z is the surface height (Base frame) at the grasp point, e.g. from the depth heightmap;
+        drop_xy where over the bin to release (default its centre; see bin_drop_spots).
         """
         p = self.params
         self._check_in_workspace(x, y)
@@ -144,20 +153,20 @@ class MotionPlanner:
         above_z = grasp_z + p.approach_height
         carry_z = max(table + p.carry_height, above_z)
         yaw, q_above = self._choose_yaw(x, y, above_z, phi, q_current)
-        bin_x, bin_y = self.config.bin.center
+        bin_x, bin_y = self.config.bin.center if drop_xy is None else drop_xy
         targets = {
             "above": (x, y, above_z),
             "grasp": (x, y, grasp_z),
             "lift": (x, y, carry_z),
             "bin": (bin_x, bin_y, carry_z),
         }
-        approach = self._joint_move("approach", q_current, q_above)
+        approach = self._transit("approach", q_current, q_above)
         descend = self._line("descend", q_above, targets["above"], targets["grasp"], yaw, p.contact_speed)
         lift = self._line("lift", descend.q[-1], targets["grasp"], targets["lift"], yaw, p.contact_speed)
         carry = self._line("carry", lift.q[-1], targets["lift"], targets["bin"], yaw, p.linear_speed)
         segments: list[Segment] = [
             GripperSegment("open", "open"),
-            approach,
+            *approach,
             descend,
             GripperSegment("close", "close", p.grasp_force),
             lift,
@@ -187,13 +196,13 @@ class MotionPlanner:
             "end": (end_x, end_y, push_z),
             "retreat": (end_x, end_y, above_z),
         }
-        approach = self._joint_move("approach", q_current, q_above)
+        approach = self._transit("approach", q_current, q_above)
         descend = self._line("descend", q_above, targets["above"], targets["start"], yaw, p.contact_speed)
         push = self._line("push", descend.q[-1], targets["start"], targets["end"], yaw, p.contact_speed)
         retreat = self._line("retreat", push.q[-1], targets["end"], targets["retreat"], yaw, p.contact_speed)
         segments: list[Segment] = [
             GripperSegment("close", "close", p.grasp_force),
-            approach,
+            *approach,
             descend,
             push,
             retreat,
@@ -204,7 +213,7 @@ class MotionPlanner:
     def plan_joint_move(self, q_current: np.ndarray, q_target: np.ndarray, name: str = "move") -> MotionPlan:
         """A single safe joint-space move (parking, homing)."""
         self.limits.check_joint_limits(np.asarray(q_target, dtype=float))
-        return MotionPlan("move", [self._joint_move(name, q_current, q_target)])
+        return MotionPlan("move", self._transit(name, q_current, q_target))
 
     # -- building blocks ----------------------------------------------------------------------------
 
@@ -219,7 +228,8 @@ class MotionPlanner:
     def _choose_yaw(
         self, x: float, y: float, z: float, phi: float, q_current: np.ndarray
     ) -> tuple[float, np.ndarray]:
-        """phi or phi + pi, whichever the wrist (J6) reaches with less turning; with its IK solution."""
+        """phi or phi + pi, whichever the arm reaches with less joint motion (mostly the wrist, J6);
+        with its IK solution."""
         solutions: list[tuple[float, float, np.ndarray]] = []
         failure: UnreachableError | None = None
         for yaw in (phi, phi + np.pi):
@@ -229,11 +239,59 @@ class MotionPlanner:
             except UnreachableError as error:
                 failure = error
                 continue
-            solutions.append((abs(q[5] - q_current[5]), yaw, np.asarray(q, dtype=float)))
+            distance = float(np.linalg.norm(np.asarray(q) - q_current))  # J6 alone ties with a flipped wrist
+            solutions.append((distance, yaw, np.asarray(q, dtype=float)))
         if not solutions:
             raise UnreachableError(f"no IK solution above ({x:.3f}, {y:.3f}, {z:.3f}): {failure}")
         _, yaw, q = min(solutions, key=lambda item: item[0])
         return yaw, q
+
+    def _transit(self, name: str, q_start: np.ndarray, q_end: np.ndarray) -> list[MoveSegment]:
+        """A free move: straight in joint space when that is safe. Otherwise (a long swing of J1
+        with the arm stretched out sweeps the tool in a wide circle, out of the box) an arc around
+        the base with the tool pointing down: azimuth, radius, height and yaw interpolated."""
+        try:
+            return [self._joint_move(name, q_start, q_end)]
+        except SafetyError as direct_error:
+            try:
+                return [self._arc(name, q_start, q_end)]
+            except (SafetyError, UnreachableError) as arc_error:
+                raise SafetyError(f"{direct_error}; around the base: {arc_error}") from None
+
+    def _arc(self, name: str, q_start: np.ndarray, q_end: np.ndarray) -> MoveSegment:
+        """Tool-down arc about the J1 axis from q_start to q_end (both tool-down poses).
+
+        With the tool down, the tcp's azimuth turns with J1 and its yaw with J1 - J6, so following
+        the joints' own changes keeps the IK chain on the branch that ends exactly at q_end."""
+        p = self.params
+        q_start, q_end = np.asarray(q_start, dtype=float), np.asarray(q_end, dtype=float)
+        start, end = self.kinematics.fk(q_start, frame="tcp"), self.kinematics.fk(q_end, frame="tcp")
+        if start[2, 2] > -0.99 or end[2, 2] > -0.99:
+            raise UnreachableError(f"{name}: an arc needs the tool pointing down at both ends")
+        r0, r1 = np.hypot(*start[:2, 3]), np.hypot(*end[:2, 3])
+        theta0 = np.arctan2(start[1, 3], start[0, 3])
+        yaw0 = np.arctan2(start[1, 1], start[0, 1])  # the jaw axis is the tool's y axis
+        turn, twist = q_end[0] - q_start[0], (q_end[0] - q_start[0]) - (q_end[5] - q_start[5])
+        length = float(np.hypot(0.5 * (r0 + r1) * abs(turn), np.hypot(r1 - r0, end[2, 3] - start[2, 3])))
+        count = max(2, int(np.ceil(1.5 * length / (2 * p.waypoint_spacing))) + 1)
+        _, s = _smoothstep(count)
+        q = np.empty((count, 6))
+        q[0] = q_start
+        for k in range(1, count):
+            radius, theta = r0 + s[k] * (r1 - r0), theta0 + s[k] * turn
+            z = start[2, 3] + s[k] * (end[2, 3] - start[2, 3])
+            pose = tool_down_pose(radius * np.cos(theta), radius * np.sin(theta), z, yaw0 + s[k] * twist)
+            q[k] = self.kinematics.ik(pose, frame="tcp", q_current=q[k - 1])
+            if np.max(np.abs(q[k] - q[k - 1])) > p.max_branch_jump:
+                raise UnreachableError(f"{name}: the arc around the base needs an IK branch change")
+        if np.max(np.abs(q[-1] - q_end)) > 1e-3:
+            raise UnreachableError(
+                f"{name}: the arc ends at {np.degrees(q[-1]).round(1).tolist()} deg, on another IK branch "
+                f"than the target {np.degrees(q_end).round(1).tolist()} deg")
+        q[-1] = q_end
+        times = self._retime(np.linspace(0.0, max(0.1, 1.5 * length / p.linear_speed), count), q)
+        self.limits.check_joint_trajectory(times, q)
+        return MoveSegment(name, times, q)
 
     def _joint_move(self, name: str, q_start: np.ndarray, q_end: np.ndarray) -> MoveSegment:
         p = self.params
@@ -286,6 +344,19 @@ class MotionPlanner:
         speeds = np.abs(np.diff(q, axis=0)) / np.diff(times)[:, None]
         ratio = float(np.max(speeds / caps)) if len(q) > 1 else 0.0
         return times * ratio if ratio > 1.0 else times
+
+
+def bin_drop_spots(
+    config: CellConfig, margin: float = 0.035, spacing: float = 0.045
+) -> list[tuple[float, float]]:
+    """Release points on a grid over the bin, `margin` inside its walls: dropping every object on
+    the bin's centre would stack them above the walls."""
+    (cx, cy), (sx, sy) = config.bin.center, config.bin.size
+    xs = np.arange(cx - sx / 2 + margin, cx + sx / 2 - margin + 1e-9, spacing)
+    ys = np.arange(cy - sy / 2 + margin, cy + sy / 2 - margin + 1e-9, spacing)
+    xs = xs + (cx - xs.mean()) if len(xs) else np.array([cx])
+    ys = ys + (cy - ys.mean()) if len(ys) else np.array([cy])
+    return [(float(x), float(y)) for y in ys for x in xs]
 
 
 def plan_grasp(
