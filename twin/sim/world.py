@@ -232,7 +232,7 @@ class SimWorld:
             names = [f"obj_{i:02d}" for i in range(len(objects))]
             placements = self._drop_placements(objects, rng)
             self._compile(list(zip(names, objects, placements, strict=True)))
-            self.settle(max_time=2.0)
+            self.settle(max_time=3.0)  # a block leaning on another can rock for a while
             self._redrop_escaped(rng)
 
     def _arranged(self, arrangement_name: str) -> list[tuple[str, ObjectSpec, Placement]]:
