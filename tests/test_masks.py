@@ -267,5 +267,9 @@ def test_centres_from_given_labels_match_and_bad_labels_raise() -> None:
     s = separated_scene()
     labels = segment_objects(s.depth, s.color)
     assert object_centres(s.depth, labels=labels) == object_centres(s.depth, s.color)
+    sparse = np.where(labels == 2, 7, np.where(labels == 3, -1, labels))  # numbers skipped, a -1
+    assert object_centres(s.depth, labels=sparse) == [
+        object_centres(s.depth, labels=labels)[i] for i in (0, 3, 1)
+    ]
     with pytest.raises(TwinError, match="labels shape"):
         object_centres(s.depth, labels=labels[:10])

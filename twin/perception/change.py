@@ -14,9 +14,9 @@ from __future__ import annotations
 import numpy as np
 
 from twin.errors import TwinError
+from twin.perception.heightmap import DEFAULT_RESOLUTION
 
-PUSH_CHANGE_PIXELS = 300
-DEFAULT_RESOLUTION = 0.30 / 224  # metres per pixel that PUSH_CHANGE_PIXELS is defined at
+PUSH_CHANGE_PIXELS = 300  # at DEFAULT_RESOLUTION
 
 
 def changed_pixels(

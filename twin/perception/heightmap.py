@@ -15,6 +15,8 @@ import numpy as np
 from twin.errors import TwinError
 from twin.types import CameraIntrinsics, Heightmaps, RGBDFrame, Workspace
 
+DEFAULT_RESOLUTION = 0.30 / 224  # metres per pixel of the default cell's heightmaps (224 px over 30 cm)
+
 # Heights are quantised to this step only to order points inside a cell (the stored height is exact).
 _ORDER_STEP_M = 5e-5
 _ORDER_BITS = 20  # up to 2**20 * 50 um = 52 m of height range: far more than any cell needs

@@ -25,6 +25,7 @@ import numpy as np
 
 from twin.description import JAW_CLOSED_GAP, JAW_PLATE_X, JAW_PLATE_Z
 from twin.errors import TwinError
+from twin.perception.heightmap import DEFAULT_RESOLUTION
 
 MaskKind = Literal["none", "binary", "centre", "centre-on-object"]
 MASK_KINDS: tuple[str, ...] = ("none", "binary", "centre", "centre-on-object")
@@ -35,7 +36,6 @@ MIN_OBJECT_HEIGHT = 0.005
 # Fewer connected object pixels than this are noise, not an object (45 px = 0.8 cm^2 at 1.34 mm/px;
 # the smallest object's top face is about 1.5 x 1.5 cm = 125 px).
 MIN_OBJECT_PX = 45
-DEFAULT_RESOLUTION = 0.30 / 224  # metres per heightmap pixel of the default cell
 # A step in height between neighbouring pixels larger than this separates two objects; a sloped
 # face (a lying prism or cylinder, up to ~75 deg) changes less than this across the 3x3 gradient.
 DEPTH_EDGE_M = 0.010
@@ -222,20 +222,24 @@ def object_centres(
         labels = segment_objects(depth_hm, color_hm)
     elif np.shape(labels) != np.shape(depth_hm):
         raise TwinError(f"labels shape {np.shape(labels)}: expected the heightmap's {np.shape(depth_hm)}")
+    else:
+        labels = np.maximum(np.asarray(labels, dtype=np.int64), 0)  # watershed's -1 counts as background
     count = int(labels.max())
     if count == 0:
         return []
     rows, cols = np.indices(labels.shape)
     flat = labels.ravel()
     sizes = np.bincount(flat, minlength=count + 1)[1:]
-    mean_row = np.bincount(flat, rows.ravel(), count + 1)[1:] / sizes
-    mean_col = np.bincount(flat, cols.ravel(), count + 1)[1:] / sizes
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean_row = np.bincount(flat, rows.ravel(), count + 1)[1:] / sizes
+        mean_col = np.bincount(flat, cols.ravel(), count + 1)[1:] / sizes
     centres = []
-    for label in range(1, count + 1):
-        centre = (int(round(mean_row[label - 1])), int(round(mean_col[label - 1])))
+    for label in np.flatnonzero(sizes) + 1:  # given labels may skip numbers
+        row, col = mean_row[label - 1], mean_col[label - 1]
         if method == "on-object":
-            centre = _onto_object(labels == label, mean_row[label - 1], mean_col[label - 1])
-        centres.append(centre)
+            centres.append(_onto_object(labels == label, row, col))
+        else:
+            centres.append((int(round(row)), int(round(col))))
     return centres
 
 
