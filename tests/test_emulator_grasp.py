@@ -1,0 +1,56 @@
+"""Primitives planned by the twin's motion planner and sent through the HRSS driver really push and
+grasp objects in the emulator's own physics (what real mode's end-to-end run relies on)."""
+
+import dataclasses
+
+import numpy as np
+
+from twin.config import load_cell_config
+from twin.env import GRASP_SUCCESS_GAP
+from twin.motion import MotionPlanner, MoveSegment
+from twin.real.emulator import Emulator, EmulatorSettings
+from twin.real.hrss_robot import HRSSRobot
+
+
+def execute(robot: HRSSRobot, plan) -> list[float]:
+    """Run a plan's segments on the robot; the jaw gaps measured after each close."""
+    gaps = []
+    for segment in plan.segments:
+        if isinstance(segment, MoveSegment):
+            robot.follow_trajectory(segment.times, segment.q)
+        elif segment.action == "close":
+            gaps.append(robot.gripper_close(segment.force))
+        else:
+            robot.gripper_open()
+    return gaps
+
+
+def test_push_then_grasp_a_cube_in_the_emulated_cell():
+    config = load_cell_config()
+    config = dataclasses.replace(config, safety=dataclasses.replace(config.safety, max_override_pct=100))
+    settings = EmulatorSettings(ports=(0, 0, 0), camera=False, scenario="random-1", seed=3)
+    with (
+        Emulator(config, settings) as emulator,
+        HRSSRobot.from_config("127.0.0.1", config, emulator.ports, override_pct=100) as robot,
+    ):
+        robot.enable()
+        world = emulator.cell.world
+        (name,) = world.object_names
+        assert world.objects[name].shape == "cube"
+        planner = MotionPlanner(robot.safety.kinematics, robot.safety, config)
+        table = config.workspace.table_z
+
+        before = world.object_poses()[name][:3, 3]
+        push = planner.plan_push(before[0] - 0.04, before[1], table, 0.0, robot.joint_positions())
+        execute(robot, push)
+        after = world.object_poses()[name][:3, 3]
+        assert after[0] - before[0] > 0.02, (before, after)  # pushed along +x by the closed jaws
+        assert abs(after[1] - before[1]) < 0.02
+
+        pose = world.object_poses()[name]
+        top = pose[2, 3] + world.objects[name].extents[2] / 2
+        yaw = np.arctan2(pose[1, 0], pose[0, 0])
+        grasp = planner.plan_grasp(pose[0, 3], pose[1, 3], top, yaw + np.pi / 2, robot.joint_positions())
+        (gap,) = execute(robot, grasp)
+        assert gap > GRASP_SUCCESS_GAP  # the jaws stopped on the cube
+        assert world.objects_in_bin() == [name]
