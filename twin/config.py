@@ -84,6 +84,7 @@ class SafetyConfig:
     link_floor_z: float
     max_override_pct: float
     max_joint_speed_deg_s: tuple[float, ...]
+    watchdog_s: float  # real mode: no fresh joint state for this long stops the arm
 
 
 @dataclass(frozen=True)

@@ -187,7 +187,7 @@ def run_real(args: argparse.Namespace) -> int:
     stop = StopSignal(abort)
     mirror = TwinMirror(twin_world.model, twin_world.data, twin_world.arm_qpos_adr, on_fault=stop.trip,
                         commanded=lambda: robot_box["robot"].commanded if "robot" in robot_box else None,
-                        bus=bus)
+                        bus=bus, stale_after_s=config.safety.watchdog_s)
     ports = parse_ports(args.robot_ports)
     robot = HRSSRobot.from_config(host, config, ports, override_pct=args.max_speed, on_joints=mirror.push)
     robot_box["robot"] = robot
