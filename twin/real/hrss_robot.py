@@ -125,6 +125,7 @@ class HRSSRobot:
         self.gripper = XEG32Gripper(self.client, self.settings.gripper)
         self._on_joints = on_joints
         self._stop_requested = threading.Event()
+        self._send_lock = threading.Lock()
         self._override = self.settings.override_pct
         self.commanded: np.ndarray | None = None  # the last target sent (radians), the twin's ghost
 
@@ -278,7 +279,10 @@ class HRSSRobot:
         self._start_motion()
         try:
             for q, dt in zip(points, segment_times, strict=True):
-                self.client.spline_point(np.degrees(q), float(dt))
+                with self._send_lock:  # stop() cannot slip between this check and the send
+                    if self._stop_requested.is_set():
+                        raise MotionError("motion stopped on request")
+                    self.client.spline_point(np.degrees(q), float(dt))
             self.commanded = points[-1].copy()
             self._wait(points[-1], float(times[-1]))
         except BaseException:
@@ -299,7 +303,12 @@ class HRSSRobot:
         self.safety.check_joint_trajectory(np.array([duration]), q_target[None, :], q_start=q_now)
         self._start_motion()
         try:
-            self.client.ptp_joint_with_velocity(np.degrees(q_target), ratio_pct, self.settings.ptp_acc_time_s)
+            with self._send_lock:
+                if self._stop_requested.is_set():
+                    raise MotionError("motion stopped on request")
+                self.client.ptp_joint_with_velocity(
+                    np.degrees(q_target), ratio_pct, self.settings.ptp_acc_time_s
+                )
             self.commanded = q_target.copy()
             ramps = self.settings.ptp_acc_time_s * 100 / self._override  # accelerate + brake
             self._wait(q_target, (duration + ramps) * self._override / 100)
@@ -310,7 +319,8 @@ class HRSSRobot:
     def stop(self) -> None:
         """Abort motion now, from any thread; a dead link has already stopped the arm."""
         self._stop_requested.set()
-        self._abort_quietly()
+        with self._send_lock:
+            self._abort_quietly()
 
     def gripper_open(self) -> None:
         self._require_ready()
