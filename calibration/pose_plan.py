@@ -28,21 +28,27 @@ from twin.types import CameraIntrinsics
 if TYPE_CHECKING:
     from calibration.twin_check import TwinCheck
 
-# The plate sits on standoffs above the XEG-32 body's +z side (body z +-16.5 mm), its printed face
-# 36 mm above the flange axis so the flange (radius 33 mm) never hides its near edge.
-BOARD_FACE_Z = 0.036
+# The plate sits on standoffs above the XEG-32 body's +z side (body z +-16.5 mm), the middle of its
+# printed face 40 mm above the flange axis, so the wedged plate's low end clears the body.
+BOARD_FACE_Z = 0.040
 BOARD_CENTRE_ON_FLANGE = (0.005, 0.060)  # flange x, y (m): over the middle of the gripper body
+# The plate sits on a wedge: its face is turned this far from flange +z towards the flange (-y).
+# Square-on to a downward camera, a flat plate needs the wrist (J5) bent ~105 deg, 10 deg from its
+# limit, which blocks tilts one way; with the wedge every tilt of +-20..30 deg stays reachable.
+BOARD_WEDGE_DEG = 20.0
 MIN_TILT_DEG = 8.0  # |tilt| below this about both axes is too close to square-on
 
 
 def nominal_board_mount(spec: BoardSpec) -> np.ndarray:
     """flange <- board for a board plate on the gripper body's +z side, printed side out.
 
-    Board x = flange x, board y = -flange y, board z = -flange z (OpenCV's board z points into the
-    board, so the printed face looks along flange +z). Nominal only: the solve estimates the real
-    mount, so a plate glued a few millimetres off costs nothing.
+    Without the wedge: board x = flange x, board y = -flange y, board z = -flange z (OpenCV's board z
+    points into the board, so the printed face looks along flange +z); the wedge then turns the
+    board about its x axis by BOARD_WEDGE_DEG. Nominal only: the solve estimates the real mount,
+    so a plate glued a few millimetres or a degree off costs nothing.
     """
-    rotation = np.diag([1.0, -1.0, -1.0])
+    wedge = Rotation.from_euler("x", BOARD_WEDGE_DEG, degrees=True).as_matrix()
+    rotation = np.diag([1.0, -1.0, -1.0]) @ wedge
     centre = np.array([*BOARD_CENTRE_ON_FLANGE, BOARD_FACE_Z])
     return make_pose(rotation, centre - rotation @ spec.centre)
 
