@@ -102,13 +102,15 @@ def validate_size(shape: str, size: tuple[float, ...]) -> str | None:
 
 def distinct_colors(count: int, rng: np.random.Generator) -> list[tuple[float, float, float]]:
     """Saturated colours with hues spread evenly (random offset and order), so that colour alone
-    separates touching objects and none looks like the grey table."""
+    separates touching objects and none looks like the grey table. Neighbouring hues alternate
+    between a vivid and a softer tone, so that they differ in brightness too."""
     offset = rng.uniform(0.0, 1.0)
     colors = []
     for i in range(count):
         hue = (offset + i / max(count, 1)) % 1.0
-        saturation = rng.uniform(0.7, 1.0)
-        value = rng.uniform(0.75, 1.0)
+        vivid = i % 2 == 0
+        saturation = rng.uniform(0.9, 1.0) if vivid else rng.uniform(0.7, 0.8)
+        value = rng.uniform(0.92, 1.0) if vivid else rng.uniform(0.75, 0.85)
         colors.append(tuple(float(c) for c in colorsys.hsv_to_rgb(hue, saturation, value)))
     order = rng.permutation(count)
     return [colors[i] for i in order]

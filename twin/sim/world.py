@@ -119,8 +119,10 @@ def _add_camera(spec: mujoco.MjSpec, config: CellConfig) -> None:
 def _add_lights(spec: mujoco.MjSpec, config: CellConfig) -> None:
     ws = config.workspace
     centre = [(ws.x_min + ws.x_max) / 2, (ws.y_min + ws.y_max) / 2]
+    # Directional (even over the table, like diffuse ceiling light), no shadows (speed).
     spec.worldbody.add_light(name="ceiling", pos=[centre[0], centre[1], ws.table_z + 2.0], dir=[0, 0, -1],
-                             diffuse=[0.6, 0.6, 0.6], specular=[0.1, 0.1, 0.1], castshadow=False)
+                             type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, diffuse=[0.6, 0.6, 0.6],
+                             specular=[0.1, 0.1, 0.1], castshadow=False)
     spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
     spec.visual.headlight.diffuse = [0.4, 0.4, 0.4]
     spec.visual.headlight.specular = [0.0, 0.0, 0.0]
