@@ -330,6 +330,8 @@ class SimWorld:
         `probability`, given a horizontal velocity of `speed` m/s (lying cylinders a third of it,
         across their axis, so they roll), then the physics runs until all rest. A draw that would
         push an object out of the workspace is undone and drawn again. Returns the names nudged."""
+        if self.scenario is None and (probability is None or speed is None):
+            return []  # no scene yet: nothing to nudge
         probability = self.scenario.perturb_probability if probability is None else probability
         speed = self.scenario.perturb_speed if speed is None else speed
         inside = self.objects_in_workspace()
