@@ -41,8 +41,8 @@ class MotionParams:
     push_clearance: float = 0.012  # tcp above the surface under the push's start point
     push_length: float = 0.05
     carry_height: float = 0.15  # tcp above the table while carrying to the bin
-    linear_speed: float = 0.40  # peak tool speed on free straight lines (m/s)
-    contact_speed: float = 0.15  # peak tool speed on descents, lifts and pushes (m/s)
+    linear_speed: float = 0.50  # peak tool speed on free straight lines (m/s)
+    contact_speed: float = 0.25  # peak tool speed on descents, lifts and pushes (m/s)
     joint_speed_fraction: float = 0.6  # of the safety speed caps
     waypoint_spacing: float = 0.008  # m between IK waypoints on straight lines
     joint_spacing: float = 0.03  # rad between samples of joint-space moves
