@@ -1,6 +1,9 @@
 """The scenario registry, `twin scenarios`, and that a scenario + seed fixes the scene."""
 
 import json
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -62,3 +65,21 @@ def test_same_scenario_and_seed_give_the_same_scene(name):
     if not get_scenario(name).arrangement:
         b.reset(name, seed=22)
         assert a.objects != b.objects
+
+
+def test_same_scene_in_separate_processes():
+    # Nothing may depend on the interpreter (hash seeds, import order): two fresh processes agree.
+    script = (
+        "import hashlib, numpy as np\n"
+        "from twin.config import load_cell_config\n"
+        "from twin.sim.world import SimWorld\n"
+        "w = SimWorld(load_cell_config()); w.reset('dynamic-medium', seed=5)\n"
+        "w.perturb(np.random.default_rng(2))\n"
+        "print(hashlib.sha256(w.data.qpos.tobytes()).hexdigest())\n"
+    )
+    digests = {
+        subprocess.run([sys.executable, "-c", script], env={**os.environ, "PYTHONHASHSEED": hash_seed},
+                       capture_output=True, text=True, timeout=120, check=True).stdout.strip()
+        for hash_seed in ("1", "2")
+    }
+    assert len(digests) == 1
