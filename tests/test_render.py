@@ -54,6 +54,12 @@ def test_gl_and_raycast_agree(world, config, raycast_image):
     objects = depth_rc < depth_rc.max() - 0.003
     agree = np.argmax(rgb_gl[objects], axis=1) == np.argmax(rgb_rc[objects], axis=1)
     assert agree.mean() > 0.95
+    # And the heightmaps the policy sees are the same from either backend.
+    ws, k = config.workspace, config.camera.intrinsics
+    maps = [make_heightmaps(RGBDFrame(rgb, depth, k, 0.0), world.camera_pose, ws.bounds, ws.heightmap_size)
+            for rgb, depth in ((rgb_gl, depth_gl), (rgb_rc, depth_rc))]
+    height_diff = np.abs(maps[0].depth - maps[1].depth)
+    assert np.percentile(height_diff, 99.5) < 1e-3 and maps[0].depth.max() > 0.02
 
 
 def test_depth_is_along_the_optical_axis(config, raycast_image):
