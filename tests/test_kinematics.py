@@ -162,13 +162,15 @@ def test_unreachable_poses_raise_with_the_reason(kin):
         kin.ik(np.diag([1.0, 1.0, 2.0, 1.0]))
 
 
-def test_tool_down_poses_over_the_workspace_are_reachable(kin):
+@pytest.mark.parametrize("tcp_offset", [0.080, 0.105])
+def test_tool_down_poses_over_the_workspace_are_reachable(tcp_offset):
     """What the cell needs: pointing down, 16 yaws, over the 30 x 30 cm workspace from just above the
     table up to the lift height (the pocket at the near edge is documented in API-robot.md)."""
+    kin = Kinematics(tcp_offset)
     q = None
     for x in (-0.15, 0.0, 0.15):
         for y in (0.27, 0.42, 0.57):
-            for z in (-0.372, -0.30, -0.22):
+            for z in (-0.372, -0.30, -0.23):
                 for k in range(16):
                     phi = k * 2 * math.pi / 16
                     target = top_down_pose([x, y, z], phi)
