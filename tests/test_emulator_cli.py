@@ -59,6 +59,21 @@ def test_jog_moves_the_arm_and_unsafe_moves_are_refused_unsent(emulator_process,
     assert len(motions) == 1 and motions[0]["args"]["joints_deg"][0] == pytest.approx(85.0, abs=0.01)
 
 
+def test_reset_clears_controller_alarms(tmp_path, capsys):
+    from twin.config import load_cell_config
+    from twin.real.emulator import Emulator, EmulatorSettings, Fault
+
+    settings = EmulatorSettings(ports=(0, 0, 0), camera=False, faults=(Fault("alarm", value=0x010203),))
+    with Emulator(load_cell_config(), settings) as emulator:
+        base = ["robot", "--robot", "127.0.0.1", "--ports", ",".join(map(str, emulator.ports)), "--json"]
+        assert main([*base, "status"]) == 0
+        assert json.loads(capsys.readouterr().out.splitlines()[-1])["alarms"] == ["Err01-02-03"]
+        assert main([*base, "--yes", "home"]) == 2
+        assert "controller alarm Err01-02-03" in capsys.readouterr().err
+        assert main([*base, "reset"]) == 0
+        assert json.loads(capsys.readouterr().out.splitlines()[-1])["alarms"] == []
+
+
 def test_bad_fault_spec_is_a_one_line_error(capsys):
     assert main(["emulate", "--fault", "melt@3", "--duration", "0"]) == 2
     err = capsys.readouterr().err.strip()

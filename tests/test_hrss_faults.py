@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from twin.config import load_cell_config
+from twin.errors import TwinError
 from twin.real.emulator import Emulator, EmulatorSettings, Fault
 from twin.real.hrss_client import AlarmError, HRSSClient, HRSSError, LinkError
 from twin.real.hrss_robot import HRSSRobot
@@ -107,12 +108,25 @@ def test_stop_from_another_thread_aborts_within_half_a_second(emulator, robot):
     assert "MOTION_ABORT" in names
 
 
-def test_dropped_idle_link_raises_instead_of_reading_zeros(emulator, robot):
+def test_dropped_idle_link_raises_instead_of_reading_zeros_and_tells_once(emulator, robot):
+    reasons = []
+    robot.client.on_failure(reasons.append)
     assert np.any(robot.joint_positions() != 0)
     emulator.drop_connections()
     time.sleep(0.1)
     with pytest.raises(LinkError):
         robot.joint_positions()
+    with pytest.raises(LinkError):
+        robot.client.motion_state()
+    assert len(reasons) == 1 and "closed the connection" in reasons[0]
+
+
+def test_fault_specs_parse_from_the_command_line_form():
+    assert Fault.parse("delay=2@motion+0.3") == Fault("delay", in_motion_s=0.3, value=2.0)
+    assert Fault.parse("garbage@40") == Fault("garbage", after_commands=40)
+    assert Fault.parse("alarm=0x0a0b0c") == Fault("alarm", value=float(0x0A0B0C))
+    with pytest.raises(TwinError, match="expected KIND"):
+        Fault.parse("delay=soon")
 
 
 def test_silent_controller_fails_connect_within_the_reply_timeout(emulator):

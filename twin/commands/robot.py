@@ -1,4 +1,4 @@
-"""`twin robot`: a technician's view of the HRSS controller: status, home, move, jog.
+"""`twin robot`: a technician's view of the HRSS controller: status, reset, home, move, jog.
 
 Every motion is checked against the cell's safety limits before it is sent, runs at the override
 given by --speed (never above the cell's safety.max_override_pct), and asks for confirmation
@@ -34,6 +34,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     actions = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
     actions.add_parser("status", help="connection, modes, alarms, joints and tool pose")
+    actions.add_parser("reset", help="clear the controller's alarms (ControllerReset); the arm does not move")
     actions.add_parser("home", help="PTP to the cell's home joints")
     move = actions.add_parser("move", help="PTP to absolute joints")
     move.add_argument(
@@ -80,7 +81,9 @@ def run(args: argparse.Namespace) -> int:
     robot = HRSSRobot.from_config(args.robot, config, ports, override_pct=args.speed)
     kinematics = robot.safety.kinematics
     with robot:
-        if args.action != "status":
+        if args.action == "reset":
+            robot.client.clear_alarms()
+        elif args.action != "status":
             q_now = robot.joint_positions()
             if args.action == "home":
                 target = np.radians(config.robot.home_deg)

@@ -165,7 +165,7 @@ class HRSSClient:
         self._failure_callbacks.append(callback)
 
     def _fail(self, reason: str) -> None:
-        """Mark the link dead: last-gasp MotionAbort, close everything, tell the callbacks."""
+        """Mark the link dead: last-gasp MotionAbort, then close every socket."""
         if self._dead is not None:
             return
         self._dead = reason
@@ -180,6 +180,8 @@ class HRSSClient:
         for sock in self._sockets:
             with contextlib.suppress(OSError):
                 sock.close()
+
+    def _notify_failure(self, reason: str) -> None:
         for callback in self._failure_callbacks:
             try:
                 callback(reason)
@@ -227,21 +229,18 @@ class HRSSClient:
                 self._command.settimeout(self.settings.reply_timeout_s)
                 self._command.sendall(frame)
                 deadline = time.monotonic() + self.settings.reply_timeout_s
-                raw = _recv_exact(self._command, self.assumptions.reply_size, deadline)
+                reply = hp.decode_reply(_recv_exact(self._command, self.assumptions.reply_size, deadline))
+                if reply.cmd_id == cmd_id:
+                    return reply
+                reason = f"reply carries cmd_id 0x{reply.cmd_id:04X} (garbled or stray frame)"
             except LinkError as error:
-                self._fail(f"{_name(cmd_id)}: {error}")
-                raise LinkError(f"{_name(cmd_id)}: {error}") from None
+                reason = str(error)
             except OSError as error:
-                self._fail(f"{_name(cmd_id)}: send failed: {error}")
-                raise LinkError(f"{_name(cmd_id)}: send failed: {error}") from None
-            reply = hp.decode_reply(raw)
-            if reply.cmd_id != cmd_id:
-                reason = (
-                    f"{_name(cmd_id)}: reply carries cmd_id 0x{reply.cmd_id:04X}, a garbled or stray frame"
-                )
-                self._fail(reason)
-                raise LinkError(reason)
-            return reply
+                reason = f"send failed: {error}"
+            reason = f"{_name(cmd_id)}: {reason}"
+            self._fail(reason)
+        self._notify_failure(reason)  # outside the lock: callbacks may call the client (and get LinkError)
+        raise LinkError(reason)
 
     def command(self, cmd_id: int, params: Sequence[int] = ()) -> Reply:
         """request() plus a result check: a non-zero result raises ControllerError with its meaning."""
