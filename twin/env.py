@@ -193,7 +193,7 @@ class CellEnv:
 
     def _finish(self, outcome: Outcome, before: Observation, moved: bool) -> StepResult:
         if moved and self.world is not None:
-            self.world.perturb(self._rng)
+            outcome.info["perturbed"] = self.world.perturb(self._rng)
         after = self.observe() if moved else before
         if outcome.primitive.kind == "push" and not outcome.refused:
             changed = changed_pixels(before.heightmaps.depth, after.heightmaps.depth)
