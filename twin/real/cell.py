@@ -97,10 +97,24 @@ class GuardedRobot:
         self._robot, self._stop, self._assume_yes, self.dry_run = robot, stop, assume_yes, dry_run
         self._confirmed = False
         self.dry_run_commands: list[str] = []
+        self._trajectory: np.ndarray | None = None  # the path in progress, densely sampled
 
     @property
     def commanded(self) -> np.ndarray | None:
-        return self._robot.commanded
+        """The target of the motion in progress, else the last one sent (the viewer's ghost)."""
+        trajectory = self._trajectory
+        return trajectory[-1].copy() if trajectory is not None else self._robot.commanded
+
+    def deviation(self, q: np.ndarray) -> float:
+        """How far (rad, worst joint) the measured joints are from the commanded path: the nearest
+        point of the trajectory in progress, or the last target once it ended. Path, not timing:
+        the controller may run behind the stream of points (the driver times the motion out)."""
+        trajectory = self._trajectory
+        if trajectory is None:
+            target = self._robot.commanded
+            return 0.0 if target is None else float(np.max(np.abs(q - target)))
+        nearest = trajectory[int(np.argmin(np.sum((trajectory - q) ** 2, axis=1)))]
+        return float(np.max(np.abs(q - nearest)))
 
     def _before_motion(self, what: str) -> bool:
         """True when the motion may be sent; raises when the run is stopped or the operator says no."""
@@ -125,11 +139,26 @@ class GuardedRobot:
         times, positions = np.asarray(times, dtype=float), np.asarray(positions, dtype=float)
         what = f"a trajectory of {len(times)} points over {times[-1]:.2f} s"
         if self._before_motion(what):
-            self._robot.follow_trajectory(times, positions)  # checks the safety limits itself
+            if times[0] > 0:  # the arm starts where it is
+                times = np.concatenate([[0.0], times])
+                positions = np.vstack([self._robot.joint_positions(), positions])
+            self._trajectory = self._densify(positions)
+            try:
+                self._robot.follow_trajectory(times, positions)  # checks the safety limits itself
+            finally:
+                self._trajectory = None
         else:  # a dry run still proves every command would pass the limits
             q_start = self._robot.joint_positions() if times[0] > 0 else None
             self._robot.safety.check_joint_trajectory(times, positions, q_start=q_start)
         self._stop.raise_if_tripped()
+
+    @staticmethod
+    def _densify(q: np.ndarray, max_step: float = np.radians(0.5)) -> np.ndarray:
+        steps = [q[:1]]
+        for a, b in zip(q[:-1], q[1:], strict=True):
+            count = max(1, int(np.ceil(np.max(np.abs(b - a)) / max_step)))
+            steps.append(a + (b - a) * (np.arange(1, count + 1)[:, None] / count))
+        return np.vstack(steps)
 
     def stop(self) -> None:
         self._robot.stop()
@@ -177,6 +206,7 @@ def run_real(args: argparse.Namespace) -> int:
     preview = TwinPreview(config)
     twin_world = preview.world  # the mirror writes the measured joints here; viewers draw it
     robot_box: dict = {}
+    guard_box: dict = {}
 
     def abort(reason: str) -> None:
         print(f"twin run: stopping: {reason}", flush=True)
@@ -186,7 +216,8 @@ def run_real(args: argparse.Namespace) -> int:
 
     stop = StopSignal(abort)
     mirror = TwinMirror(twin_world.model, twin_world.data, twin_world.arm_qpos_adr, on_fault=stop.trip,
-                        commanded=lambda: robot_box["robot"].commanded if "robot" in robot_box else None,
+                        commanded=lambda: guard_box["guard"].commanded if "guard" in guard_box else None,
+                        deviation=lambda q: guard_box["guard"].deviation(q) if "guard" in guard_box else 0.0,
                         bus=bus, stale_after_s=config.safety.watchdog_s)
     ports = parse_ports(args.robot_ports)
     robot = HRSSRobot.from_config(host, config, ports, override_pct=args.max_speed, on_joints=mirror.push)
@@ -200,6 +231,7 @@ def run_real(args: argparse.Namespace) -> int:
         if not args.dry_run:
             robot.enable()
         guarded = GuardedRobot(robot, stop, assume_yes=args.yes, dry_run=args.dry_run)
+        guard_box["guard"] = guarded
 
         def run_preview(plan, heightmaps) -> None:
             preview.update_scene(heightmaps)

@@ -4,7 +4,8 @@ Joint measurements reach the mirror either by polling (`read_joints`, called at 
 mirror's own thread) or pushed by a driver that already polls the controller (`push(q, measured_at)`,
 e.g. HRSSRobot's `on_joints`). Each one is written into the twin's MjData and forward kinematics runs,
 so the viewer and the preview always start from where the real arm is. The mirror measures its lag
-(measurement taken -> twin updated) and the tracking error against the commanded joints, and calls
+(measurement taken -> twin updated) and the tracking error (`deviation(q)`, by default the distance to
+the commanded joints), and calls
 `on_fault` once, with the reason, when the link fails, when no measurement arrives for
 `stale_after_s` (the watchdog), or when the arm diverges from its command for `divergence_s`:
 the caller stops the arm.
@@ -38,11 +39,13 @@ class TwinMirror:
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, arm_qpos_adr: np.ndarray,
                  on_fault: Callable[[str], None], read_joints: Callable[[], np.ndarray] | None = None,
-                 commanded: Callable[[], np.ndarray | None] | None = None, bus: EventBus | None = None,
+                 commanded: Callable[[], np.ndarray | None] | None = None,
+                 deviation: Callable[[np.ndarray], float] | None = None, bus: EventBus | None = None,
                  rate_hz: float = 200.0, publish_hz: float = 30.0, divergence_deg: float = 5.0,
                  divergence_s: float = 0.25, stale_after_s: float = 0.2, window: int = 400) -> None:
         self._model, self._data, self._adr = model, data, np.asarray(arm_qpos_adr)
         self._on_fault, self._read, self._commanded, self._bus = on_fault, read_joints, commanded, bus
+        self._deviation = deviation
         self._period, self._publish_period = 1.0 / rate_hz, 1.0 / publish_hz
         self._divergence, self._divergence_s = np.radians(divergence_deg), divergence_s
         self._stale_after_s = stale_after_s
@@ -96,7 +99,10 @@ class TwinMirror:
             self._last_measured_at = measured_at
         updated = time.monotonic()
         commanded = self._commanded() if self._commanded is not None else None
-        error = float(np.max(np.abs(q - commanded))) if commanded is not None else 0.0
+        if self._deviation is not None:
+            error = self._deviation(q)
+        else:
+            error = float(np.max(np.abs(q - commanded))) if commanded is not None else 0.0
         with self._lock:
             self._lags.append(updated - measured_at)
             self._stamps.append(updated)
