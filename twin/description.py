@@ -115,8 +115,12 @@ class Link:
     mass: float
     extents: Box  # the body's bounding box: the inertia is that of a solid box of this size
     collision: tuple[Shape, ...]
-    visual: tuple[Shape, ...]
+    visual: tuple[Shape, ...]  # () = drawn as its collision shapes
     material: str
+
+    @property
+    def visual_shapes(self) -> tuple[Shape, ...]:
+        return self.visual or self.collision
 
 
 def _deg(values: tuple[float, float]) -> tuple[float, float]:
@@ -138,99 +142,41 @@ X, Y, Z = (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)
 
 # Joint table (origins in the parent frame, rpy = 0) and link extents: cell-hardware.md.
 # Efforts (actuator torque limits) and masses are estimates: total arm ~25 kg, wrist links light.
+# fmt: off
 ARM_LINKS: tuple[Link, ...] = (
-    Link(
-        "base_link",
-        None,
-        (0, 0, 0),
-        None,
-        6.0,
-        Box((-0.105, -0.115, 0.0), (0.107, 0.107, 0.237)),
-        (Cylinder((0.001, -0.004, 0.0), (0.001, -0.004, 0.237), 0.106),),
-        (Cylinder((0.001, -0.004, 0.0), (0.001, -0.004, 0.237), 0.106),),
-        "arm_white",
-    ),
-    Link(
-        "link_1",
-        "base_link",
-        (0, 0, 0.375),
-        _arm_joint(1, Z, (-165, 165), 360, 500.0),
-        5.5,
-        Box((-0.092, -0.090, -0.145), (0.092, 0.105, 0.067)),
-        (
-            Capsule((0, 0.005, -0.060), (0, 0.005, -0.020), 0.085),
-            Capsule((-0.025, 0.030, 0.0), (0.025, 0.030, 0.0), 0.067),
-        ),
-        (
-            Capsule((0, 0.005, -0.060), (0, 0.005, -0.020), 0.085),
-            Capsule((-0.025, 0.030, 0.0), (0.025, 0.030, 0.0), 0.067),
-        ),
-        "arm_white",
-    ),
-    Link(
-        "link_2",
-        "link_1",
-        (0, 0.030, 0),
-        _arm_joint(2, X, (-125, 85), 288, 500.0),
-        6.0,
-        Box((-0.120, -0.074, -0.070), (0.100, 0.070, 0.399)),
-        (
-            Capsule((-0.010, 0, 0.0), (-0.010, 0, 0.340), 0.070),
-            Capsule((-0.050, 0, 0.0), (0.030, 0, 0.0), 0.070),
-            Capsule((-0.050, 0, 0.340), (0.030, 0, 0.340), 0.059),
-        ),
-        (
-            Capsule((-0.010, 0, 0.0), (-0.010, 0, 0.340), 0.070),
-            Capsule((-0.050, 0, 0.0), (0.030, 0, 0.0), 0.070),
-            Capsule((-0.050, 0, 0.340), (0.030, 0, 0.340), 0.059),
-        ),
-        "arm_white",
-    ),
-    Link(
-        "link_3",
-        "link_2",
-        (0, 0, 0.340),
-        _arm_joint(3, X, (-55, 185), 420, 300.0),
-        3.0,
-        Box((-0.060, -0.090, -0.050), (0.060, 0.094, 0.090)),
-        (Capsule((0, -0.030, 0.020), (0, 0.034, 0.020), 0.060),),
-        (Capsule((0, -0.030, 0.020), (0, 0.034, 0.020), 0.060),),
-        "arm_white",
-    ),
-    Link(
-        "link_4",
-        "link_3",
-        (0, 0, 0.040),
-        _arm_joint(4, Y, (-190, 190), 444, 100.0),
-        2.5,
-        Box((-0.060, 0.0945, -0.0525), (0.060, 0.380, 0.0525)),
-        (Capsule((0, 0.147, 0), (0, 0.300, 0), 0.0525),),
-        (Capsule((0, 0.147, 0), (0, 0.300, 0), 0.0525),),
-        "arm_white",
-    ),
-    Link(
-        "link_5",
-        "link_4",
-        (0, 0.338, 0),
-        _arm_joint(5, X, (-115, 115), 450, 100.0),
-        1.0,
-        Box((-0.031, -0.040, -0.040), (0.031, 0.0725, 0.040)),
-        (Capsule((0, 0.0, 0), (0, 0.0325, 0), 0.040),),
-        (Capsule((0, 0.0, 0), (0, 0.0325, 0), 0.040),),
-        "arm_grey",
-    ),
-    Link(
-        "link_6",
-        "link_5",
-        (0, 0.0865, 0),
-        _arm_joint(6, Y, (-360, 360), 720, 60.0),
-        0.3,
-        Box((-0.033, -0.016, -0.033), (0.033, 0.0, 0.033)),
-        (Box((-0.033, -0.016, -0.033), (0.033, 0.0, 0.033)),),
-        (Cylinder((0, -0.016, 0), (0, 0.0, 0), 0.033),),
-        "flange_dark",
-    ),
+    Link("base_link", None, (0, 0, 0), None, 6.0,
+         Box((-0.105, -0.115, 0.0), (0.107, 0.107, 0.237)),
+         (Cylinder((0.001, -0.004, 0.0), (0.001, -0.004, 0.237), 0.106),),
+         (), "arm_white"),
+    Link("link_1", "base_link", (0, 0, 0.375), _arm_joint(1, Z, (-165, 165), 360, 500.0), 5.5,
+         Box((-0.092, -0.090, -0.145), (0.092, 0.105, 0.067)),
+         (Capsule((0, 0.005, -0.060), (0, 0.005, -0.020), 0.085),
+          Capsule((-0.025, 0.030, 0.0), (0.025, 0.030, 0.0), 0.067)),
+         (), "arm_white"),
+    Link("link_2", "link_1", (0, 0.030, 0), _arm_joint(2, X, (-125, 85), 288, 500.0), 6.0,
+         Box((-0.120, -0.074, -0.070), (0.100, 0.070, 0.399)),
+         (Capsule((-0.010, 0, 0.0), (-0.010, 0, 0.340), 0.070),
+          Capsule((-0.050, 0, 0.0), (0.030, 0, 0.0), 0.070),
+          Capsule((-0.050, 0, 0.340), (0.030, 0, 0.340), 0.059)),
+         (), "arm_white"),
+    Link("link_3", "link_2", (0, 0, 0.340), _arm_joint(3, X, (-55, 185), 420, 300.0), 3.0,
+         Box((-0.060, -0.090, -0.050), (0.060, 0.094, 0.090)),
+         (Capsule((0, -0.030, 0.020), (0, 0.034, 0.020), 0.060),),
+         (), "arm_white"),
+    Link("link_4", "link_3", (0, 0, 0.040), _arm_joint(4, Y, (-190, 190), 444, 100.0), 2.5,
+         Box((-0.060, 0.0945, -0.0525), (0.060, 0.380, 0.0525)),
+         (Capsule((0, 0.147, 0), (0, 0.300, 0), 0.0525),),
+         (), "arm_white"),
+    Link("link_5", "link_4", (0, 0.338, 0), _arm_joint(5, X, (-115, 115), 450, 100.0), 1.0,
+         Box((-0.031, -0.040, -0.040), (0.031, 0.0725, 0.040)),
+         (Capsule((0, 0.0, 0), (0, 0.0325, 0), 0.040),),
+         (), "arm_grey"),
+    Link("link_6", "link_5", (0, 0.0865, 0), _arm_joint(6, Y, (-360, 360), 720, 60.0), 0.3,
+         Box((-0.033, -0.016, -0.033), (0.033, 0.0, 0.033)),
+         (Box((-0.033, -0.016, -0.033), (0.033, 0.0, 0.033)),),
+         (Cylinder((0, -0.016, 0), (0, 0.0, 0), 0.033),), "flange_dark"),
 )
+# fmt: on
 
 
 def gripper_links(tcp_offset: float) -> tuple[Link, ...]:
@@ -249,17 +195,8 @@ def gripper_links(tcp_offset: float) -> tuple[Link, ...]:
             (max(sign * jaw.lo[0], sign * jaw.hi[0]), jaw.hi[1], jaw.hi[2]),
         )
         joint = Joint(name, "slide", (sign, 0.0, 0.0), 0.0, JAW_TRAVEL, JAW_SPEED, jaw_effort)
-        return Link(
-            f"{name}_link",
-            "xeg32",
-            (sign * half_gap, 0.0, 0.0),
-            joint,
-            0.03,
-            mirrored,
-            (mirrored,),
-            (mirrored,),
-            "jaw_metal",
-        )
+        origin = (sign * half_gap, 0.0, 0.0)
+        return Link(f"{name}_link", "xeg32", origin, joint, 0.03, mirrored, (mirrored,), (), "jaw_metal")
 
     return (
         Link(
@@ -272,7 +209,7 @@ def gripper_links(tcp_offset: float) -> tuple[Link, ...]:
             (adapter, body),
             (Cylinder((0, 0, 0), (0, 0.016, 0), 0.0315), body),
             "gripper_black",
-        ),
+        ),  # fmt: skip
         jaw_link("jaw_left", 1.0),
         jaw_link("jaw_right", -1.0),
     )
@@ -450,7 +387,7 @@ def mjcf_xml(tcp_offset: float = DEFAULT_TCP_OFFSET) -> str:
                 # Joint damping (implicit in every integrator) caps the free jaw speed at JAW_SPEED.
                 jattrs.update(damping=_f(GRIP_FORCE_N / JAW_SPEED), armature="0.01")
             ET.SubElement(body, "joint", jattrs)
-        for shape in link.visual:
+        for shape in link.visual_shapes:
             _mjcf_geom(body, shape, "visual", link.material)
         cls = "jaw_pad" if link.name.startswith("jaw_") else "collision"
         for k, shape in enumerate(link.collision):
@@ -630,7 +567,7 @@ def urdf_xml(tcp_offset: float = DEFAULT_TCP_OFFSET) -> str:
         ET.SubElement(inertial, "mass", value=_f(link.mass))
         ixx, iyy, izz = box_inertia(link.mass, link.extents)
         ET.SubElement(inertial, "inertia", ixx=_f(ixx), ixy="0", ixz="0", iyy=_f(iyy), iyz="0", izz=_f(izz))
-        for shape in link.visual:
+        for shape in link.visual_shapes:
             _urdf_shapes(link_el, "visual", shape, link.material)
         for shape in link.collision:
             _urdf_shapes(link_el, "collision", shape, None)
