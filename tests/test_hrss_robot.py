@@ -151,3 +151,21 @@ def test_status_reports_modes_and_joints(robot):
     assert status["hrss_mode"] == "EXT" and status["operation_mode"] == "AUTO" and status["servo_on"]
     assert status["alarms"] == [] and status["motion_state"] == "IDLE"
     np.testing.assert_allclose(status["joints_deg"], np.degrees(robot.joint_positions()), atol=0.05)
+
+
+def test_operator_rights_fall_back_to_the_second_permission_level(tmp_path):
+    settings = EmulatorSettings(
+        ports=(0, 0, 0), camera=False, operator_level=1, log_path=tmp_path / "log.jsonl"
+    )
+    with Emulator(fast_config(), settings) as emu:
+        with HRSSRobot.from_config("127.0.0.1", fast_config(), emu.ports) as robot:
+            robot.enable()
+            assert robot.client.servo_on()
+        sent = [(r["name"], r["args"]["p"][:1], r["result"]) for r in emu.log_records()]
+        sent = [s for s in sent if s[0] in ("GET_PERMISSIONS", "SET_ROBOT_MODE")]
+        assert sent == [
+            ("GET_PERMISSIONS", [], 0),  # level 0, the library's choice (a zero word is trimmed)
+            ("SET_ROBOT_MODE", [1], 4000),  # an observer may not
+            ("GET_PERMISSIONS", [1], 0),
+            ("SET_ROBOT_MODE", [1], 0),
+        ]

@@ -38,6 +38,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--hrss-mode", choices=sorted(HRSS_MODES), default="ext", help="pendant mode (default ext)"
     )
+    parser.add_argument(
+        "--operator-level", type=int, help="GetPermissions level that grants operator rights (default: any)"
+    )
     parser.add_argument("--no-camera", action="store_true", help="no camera stream")
     parser.add_argument("--no-camera-noise", action="store_true", help="exact depth (no D415 noise model)")
     parser.add_argument(
@@ -89,6 +92,7 @@ def _settings(args: argparse.Namespace):
         seed=args.seed,
         log_path=Path(args.log),
         hrss_mode=HRSS_MODES[args.hrss_mode],
+        operator_level=args.operator_level,
         camera=not args.no_camera,
         camera_noise=not args.no_camera_noise,
         differences=differences,

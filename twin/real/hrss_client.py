@@ -256,8 +256,10 @@ class HRSSClient:
     def robot_version(self) -> str:
         return hp.parse_string(self.command(CommandId.GET_ROBOT_VERSION))
 
-    def get_permissions(self) -> None:
-        self.command(CommandId.GET_PERMISSIONS, [self.assumptions.permissions_level])
+    def get_permissions(self, level: int | None = None) -> None:
+        """Ask for operator rights with `level` (default: the assumed permissions_level)."""
+        chosen = self.assumptions.permissions_level if level is None else level
+        self.command(CommandId.GET_PERMISSIONS, [chosen])
 
     def hrss_mode(self) -> int:
         return self.command(CommandId.GET_HRSS_MODE).data[1]

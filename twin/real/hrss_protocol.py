@@ -74,6 +74,18 @@ MOTION_COMMANDS = frozenset(
 )
 
 
+# Commands an observer connection may not send (HRSDK: observers get a subset of commands). Abort
+# and every read are allowed to anyone.
+OPERATOR_COMMANDS = MOTION_COMMANDS | {
+    CommandId.SET_PTP_SPEED,
+    CommandId.SET_OVERRIDE_RATIO,
+    CommandId.SET_SERVO_AMP,
+    CommandId.SET_ROBOT_MODE,
+    CommandId.CONTROLLER_RESET,
+    CommandId.SET_LOG_LEVEL,
+}
+
+
 class HrssMode(enum.IntEnum):
     """GetHrssMode d1 [M 4.8.1]. Only EXT lets a PC move the arm; the operator sets it on the pendant."""
 
@@ -151,8 +163,11 @@ class ProtocolAssumptions:
     shows up only against a real controller: change it here.
     """
 
-    # 7.1: GetPermissions p0. The library sends 0; HIWIN's sample connects with 1.
+    # 7.1: GetPermissions p0. The library sends 0; HIWIN's sample connects with 1. When a command
+    # that needs operator rights is refused with 4000/2006, the driver asks once more with the
+    # fallback level (None: never).
     permissions_level: int = 0
+    permissions_fallback_level: int | None = 1
     # 7.2: which GetMotionState values mean "the arm is done" (HRSDK: 1 idle). The library's
     # isInMotion() is true only for 5; HRSDK's 2 (running) and 5 (queued) are both "not done".
     idle_states: tuple[int, ...] = (MotionState.IDLE,)

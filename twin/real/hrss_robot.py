@@ -29,6 +29,7 @@ from twin.real.gripper import GripperSettings, XEG32Gripper
 from twin.real.hrss_client import (
     AlarmError,
     ClientSettings,
+    ControllerError,
     HRSSClient,
     HRSSError,
     NotReadyError,
@@ -203,7 +204,20 @@ class HRSSRobot:
         """Auto mode, PTP speed, capped override, servo on; refuses unless EXT and alarm-free."""
         self._require_remote_and_no_alarm()
         c = self.client
-        c.set_operation_mode(hp.OperationMode.AUTO)  # resets override to 10 %: set it after
+        try:
+            c.set_operation_mode(hp.OperationMode.AUTO)  # resets override to 10 %: set it after
+        except ControllerError as error:
+            fallback = c.assumptions.permissions_fallback_level
+            refused = (hp.Result.NOT_ALLOWED_IN_MODE, hp.Result.NOT_ACCEPTED_IN_STATE)
+            if error.result not in refused or fallback is None:
+                raise
+            log.warning(
+                "operator rights refused at level %d; asking with level %d",
+                c.assumptions.permissions_level,
+                fallback,
+            )
+            c.get_permissions(fallback)
+            c.set_operation_mode(hp.OperationMode.AUTO)
         c.set_ptp_speed(self.settings.ptp_speed_pct)
         c.set_override(self._override)
         if not c.servo_on():

@@ -48,6 +48,7 @@ class EmulatedController:
         assumptions: ProtocolAssumptions | None = None,
         hrss_mode: hp.HrssMode = hp.HrssMode.EXT,
         version: str = "HRSS 3.3.29 twin-emulator",
+        operator_level: int | None = None,
     ) -> None:
         self.plant = plant
         self.assumptions = assumptions or ProtocolAssumptions()
@@ -62,10 +63,14 @@ class EmulatedController:
         self.servo_on_at = -np.inf
         self.alarms: list[hp.Alarm] = []
         self.log_level = 0
+        # None: every client is an operator. Else operator commands need GetPermissions(operator_level)
+        # first (one controller state for all connections: the emulator does not track observers).
+        self.operator_level = operator_level
+        self.operator = operator_level is None
         self._settled = True
         self.on_alarm: Callable[[hp.Alarm], None] | None = None
         self._handlers: dict[int, Callable[[Sequence[int]], tuple[int, list[int]]]] = {
-            CommandId.GET_PERMISSIONS: lambda p: (Result.OK, []),
+            CommandId.GET_PERMISSIONS: self._get_permissions,
             CommandId.SET_LOG_LEVEL: self._set_log_level,
             CommandId.GET_ROBOT_VERSION: lambda p: (Result.OK, hp.string_payload(self.version)),
             CommandId.GET_HRSS_MODE: lambda p: (Result.OK, [self.hrss_mode]),
@@ -95,8 +100,15 @@ class EmulatedController:
         handler = self._handlers.get(cmd_id)
         if handler is None:
             return Result.FUNCTION_FAULT, []
+        if cmd_id in hp.OPERATOR_COMMANDS and not self.operator:
+            return Result.NOT_ALLOWED_IN_MODE, []
         with self.lock:
             return handler(params)
+
+    def _get_permissions(self, params: Sequence[int]) -> tuple[int, list[int]]:
+        if self.operator_level is not None:
+            self.operator = params[0] == self.operator_level
+        return Result.OK, []
 
     def _set_log_level(self, params: Sequence[int]) -> tuple[int, list[int]]:
         if params[0] > 4:

@@ -52,6 +52,7 @@ class EmulatorSettings:
     seed: int = 0
     log_path: Path | None = None  # JSONL of every command received
     hrss_mode: int = hp.HrssMode.EXT
+    operator_level: int | None = None  # GetPermissions level that grants operator rights (None: all)
     accel_time_s: float = 0.3  # time to reach top joint speed at 100 %
     event_period_s: float = 0.5
     camera: bool = True
@@ -118,7 +119,13 @@ class Emulator:
         limits = ArmLimits.from_speeds_deg(self.config.safety.max_joint_speed_deg_s, s.accel_time_s)
         cell = self.cell
         self.controller = EmulatedController(
-            cell, limits, cell.joint_lower, cell.joint_upper, s.assumptions, hp.HrssMode(s.hrss_mode)
+            cell,
+            limits,
+            cell.joint_lower,
+            cell.joint_upper,
+            s.assumptions,
+            hp.HrssMode(s.hrss_mode),
+            operator_level=s.operator_level,
         )
         self.controller.on_alarm = self._announce_alarm
         if s.log_path is not None:
