@@ -189,9 +189,10 @@ class RGBDRenderer:
         mujoco.mjr_render(self._rect, self._scene, self._context)
         mujoco.mjr_readPixels(self._rgb, self._zbuffer, self._rect, self._context)
         near, far = self._near, self._far
-        z = self._zbuffer[::-1].astype(np.float64)  # GL rows run bottom-up
+        z = self._zbuffer[::-1]  # GL rows run bottom-up
         # Invert the reverse-z perspective mapping: z = 1 at the near plane, 0 at the far plane.
-        depth = (far * near / (z * (far - near) + near)).astype(np.float32)
+        # float32 is ample: at 0.6 m its rounding moves depth by ~1e-7 m.
+        depth = np.float32(far * near) / (z * np.float32(far - near) + np.float32(near))
         depth[depth >= 0.99 * far] = 0.0  # nothing there: the far plane
         return self._rgb[::-1].copy(), depth
 
