@@ -177,3 +177,29 @@ def test_short_run_learns_that_grasps_across_the_bar_succeed(tmp_path, object_pi
     rows = (tmp_path / "transitions.jsonl").read_text().splitlines()
     assert len(rows) == 150
     assert (tmp_path / "learning_curve.png").stat().st_size > 1000
+
+
+def test_greedy_policy_with_avoid_repeats_never_repeats_a_failed_action(object_pixel_masks):
+    from twin.learning.agent import LearnedPolicy
+    from twin.learning.network import PushGraspNet
+
+    torch.manual_seed(0)
+    env = BarEnv()
+    observation = env.reset("bar", 5)
+    policy = LearnedPolicy(PushGraspNet(), LearningConfig(precision="fp32"), np.random.default_rng(0),
+                           epsilon=0.0, avoid_repeats=True)
+    tried = []
+    for _ in range(6):
+        decision = policy.decide(observation.heightmaps)
+        p = decision.primitive
+        assert observation.heightmaps.depth[p.pixel] > 0  # still inside the mask
+        tried.append((p.kind, p.rotation % 8, p.pixel))
+        failed = Outcome(primitive=p, success=False, reward=0.0)
+        policy.observe_outcome(decision, failed, observation.heightmaps)
+    assert len(set(tried)) == len(tried)
+    # without the option, the same state gives the same action every time
+    plain = LearnedPolicy(policy.net, policy.config, np.random.default_rng(0), epsilon=0.0)
+    first = plain.decide(observation.heightmaps).primitive
+    plain.observe_outcome(plain.decide(observation.heightmaps), Outcome(first, False, 0.0),
+                          observation.heightmaps)
+    assert plain.decide(observation.heightmaps).primitive == first
