@@ -52,33 +52,32 @@ def camera_intrinsics(model: mujoco.MjModel, camera: int | str, width: int, heig
     return CameraIntrinsics(width, height, float(fx), float(fy), float(cx), float(cy))
 
 
+@functools.cache
 def _gl_context_class() -> type | None:
-    """MuJoCo's offscreen GL context class, or None when MUJOCO_GL disables GL. When mujoco was
-    imported before twin.sim could choose (MUJOCO_GL unset: GLFW, which needs a display) and there
-    is no display, EGL (then OSMesa) is used instead."""
+    """The first of MuJoCo's offscreen GL context classes that can make a context here, or None
+    (no GL, or MUJOCO_GL=disable). MUJOCO_GL's choice comes first, except GLFW without a display
+    (mujoco was imported before twin.sim could pick a headless backend); then EGL, then OSMesa."""
     default = getattr(mujoco, "GLContext", None)
-    if default is None or not default.__module__.startswith("mujoco.glfw") or os.environ.get("DISPLAY"):
-        return default
-    for module in ("mujoco.egl", "mujoco.osmesa"):
+    if default is None:
+        return None
+    candidates = []
+    if not default.__module__.startswith("mujoco.glfw") or os.environ.get("DISPLAY"):
+        candidates.append(lambda: default)
+    candidates += [lambda name=name: importlib.import_module(name).GLContext
+                   for name in ("mujoco.egl", "mujoco.osmesa")]
+    for candidate in candidates:
         try:
-            return importlib.import_module(module).GLContext
-        except (ImportError, RuntimeError, OSError):
+            context_cls = candidate()
+            context_cls(16, 16).free()
+        except Exception:  # noqa: BLE001  (any failure to load or make a context: try the next)
             continue
+        return context_cls
     return None
 
 
-@functools.cache
 def gl_available() -> bool:
     """Whether an offscreen OpenGL context can be created in this process (probed once)."""
-    context_cls = _gl_context_class()
-    if context_cls is None:
-        return False
-    try:
-        context = context_cls(16, 16)
-        context.free()
-    except Exception:  # noqa: BLE001  (any failure to make a context means: no GL here)
-        return False
-    return True
+    return _gl_context_class() is not None
 
 
 class RGBDRenderer:
