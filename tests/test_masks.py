@@ -273,3 +273,38 @@ def test_centres_from_given_labels_match_and_bad_labels_raise() -> None:
     ]
     with pytest.raises(TwinError, match="labels shape"):
         object_centres(s.depth, labels=labels[:10])
+
+
+@pytest.mark.parametrize("sigma", [3.0, 8.0])
+def test_camera_colour_noise_and_shading_neither_split_nor_merge_objects(sigma: float) -> None:
+    """A real camera's colour noise (RMS per channel) and shaded faces: still one centre per object,
+    touching objects of different colours still apart."""
+    rng = np.random.default_rng(int(sigma))
+    s = Scene()
+    s.rect(30, 30, 22, 14, 0.025, (200, 40, 40))
+    s.disc(60, 150, 12, 0.03, (40, 200, 40))
+    s.rect(100, 60, 20, 20, 0.02, (200, 40, 40))
+    s.rect(100, 80, 20, 20, 0.02, (40, 40, 200))  # touching, same height
+    s.rect(100, 100, 20, 20, 0.02, (40, 200, 40))
+    color = s.color.astype(np.float32)
+    color[60:75, 130:170] *= 0.6  # the disc's shaded half
+    color[100:110, 60:120] *= 0.7  # and the row's
+    color[s.depth == 0] = (200, 200, 190)
+    color = np.clip(color + rng.normal(0, sigma, color.shape), 0, 255).astype(np.uint8)
+    depth = np.maximum(s.depth + rng.normal(0, 0.00085, s.depth.shape), 0).astype(np.float32)
+    match(object_centres(depth, color), s.regions, tol=1.5)
+
+
+def test_dark_objects_under_colour_noise_are_never_shattered() -> None:
+    """Dark colours carry little hue, so noise dominates it: such objects may merge with a touching
+    neighbour but must never break into several objects."""
+    rng = np.random.default_rng(2)
+    s = Scene()
+    s.rect(40, 40, 30, 20, 0.02, (40, 20, 20))
+    s.disc(150, 150, 14, 0.025, (20, 20, 45))
+    s.rect(100, 60, 20, 20, 0.02, (20, 40, 20))
+    s.rect(100, 80, 20, 20, 0.02, (40, 20, 20))
+    color = np.clip(s.color + rng.normal(0, 6.0, s.color.shape), 0, 255).astype(np.uint8)
+    for centre in object_centres(s.depth, color):
+        assert object_mask(s.depth)[centre]
+    assert 3 <= len(object_centres(s.depth, color)) <= 4

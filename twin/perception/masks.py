@@ -39,10 +39,12 @@ MIN_OBJECT_PX = 45
 # A step in height between neighbouring pixels larger than this separates two objects; a sloped
 # face (a lying prism or cylinder, up to ~75 deg) changes less than this across the 3x3 gradient.
 DEPTH_EDGE_M = 0.010
-# A change in chromaticity (r, g, b divided by their sum) larger than this separates two objects.
-CHROMA_EDGE = 0.08
-# Below this r + g + b a pixel's chromaticity is mostly noise (see _chromaticity).
-MIN_BRIGHTNESS = 60
+# A change in chromaticity (r, g, b divided by their sum) larger than this separates two objects,
+# plus a margin for camera noise: a pixel of brightness S = r + g + b has chromaticity noise of about
+# COLOUR_NOISE / S, so dark pixels need a larger change (below ~100 colour hardly counts).
+CHROMA_EDGE = 0.06
+COLOUR_NOISE = 4.0  # RMS per 8-bit channel assumed for a real camera (the sim renders none)
+NOISE_MARGIN = 3.0
 # A distance-transform peak is an object's core when it reaches this fraction of its region's maximum.
 CORE_FRACTION = 0.5
 
@@ -105,22 +107,24 @@ def object_mask(
     return keep[labels]
 
 
-def _edges(depth: np.ndarray, chroma: np.ndarray | None) -> np.ndarray:
+def _edges(depth: np.ndarray, chroma: np.ndarray | None, brightness: np.ndarray | None) -> np.ndarray:
     """bool (H, W): pixels next to a height step or a change of chromaticity."""
     kernel = np.ones((3, 3), np.uint8)
     edges = cv2.morphologyEx(depth, cv2.MORPH_GRADIENT, kernel) > DEPTH_EDGE_M
     if chroma is not None:
         spread = cv2.morphologyEx(chroma, cv2.MORPH_GRADIENT, kernel)
-        edges |= np.maximum(np.maximum(spread[..., 0], spread[..., 1]), spread[..., 2]) > CHROMA_EDGE
+        spread = np.maximum(np.maximum(spread[..., 0], spread[..., 1]), spread[..., 2])
+        local = np.maximum(cv2.blur(brightness, (3, 3)), 1.0)
+        edges |= spread > CHROMA_EDGE + NOISE_MARGIN * np.sqrt(2) * COLOUR_NOISE / local
     return edges
 
 
-def _chromaticity(color_hm: np.ndarray) -> np.ndarray:
-    """(H, W, 3) float32 r, g, b over their sum: blind to shading. Dark pixels divide by
-    MIN_BRIGHTNESS instead, so their noisy hue shrinks towards 0 rather than swinging wildly."""
-    rgb = np.asarray(color_hm, dtype=np.float32)
+def _chromaticity(color_hm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """((H, W, 3) r, g, b over their sum, (H, W) the sum), float32: chromaticity is blind to
+    shading. A 3x3 median first takes out single-pixel colour noise."""
+    rgb = cv2.medianBlur(np.ascontiguousarray(color_hm, dtype=np.uint8), 3).astype(np.float32)
     total = rgb[..., 0] + rgb[..., 1] + rgb[..., 2]
-    return rgb / np.maximum(total, MIN_BRIGHTNESS)[..., None]
+    return rgb / np.maximum(total, 1.0)[..., None], total
 
 
 def segment_objects(depth_hm: np.ndarray, color_hm: np.ndarray | None = None) -> np.ndarray:
@@ -131,9 +135,11 @@ def segment_objects(depth_hm: np.ndarray, color_hm: np.ndarray | None = None) ->
     objects = object_mask(depth)
     if not objects.any():
         return np.zeros(depth.shape, np.int32)
-    chroma = None if color_hm is None else _chromaticity(_fill_empty_cells(np.asarray(color_hm), objects))
+    chroma = brightness = None
+    if color_hm is not None:
+        chroma, brightness = _chromaticity(_fill_empty_cells(np.asarray(color_hm), objects))
     # A 3x3 median drops single-cell holes and noise spikes but keeps the steps between objects.
-    interior = (objects & ~_edges(cv2.medianBlur(depth, 3), chroma)).astype(np.uint8)
+    interior = (objects & ~_edges(cv2.medianBlur(depth, 3), chroma, brightness)).astype(np.uint8)
     markers = _core_markers(interior, objects)
     # Watershed floods from the markers over an image whose edges are height and colour steps.
     image = np.zeros(depth.shape + (3,), np.uint8)
