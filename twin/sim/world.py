@@ -16,6 +16,7 @@ import mujoco
 import numpy as np
 
 from twin.config import CellConfig
+from twin.description import ARM_ACTUATORS, GRIPPER_ACTUATOR, JAW_JOINTS, JOINT_NAMES, robot_spec
 from twin.sim.objects import ObjectSpec, add_object
 
 TIMESTEP = 0.002
@@ -47,12 +48,6 @@ class Placement:
 def yaw_quat(yaw: float) -> tuple[float, float, float, float]:
     """Quaternion (w, x, y, z) of a rotation by `yaw` radians about +z."""
     return (float(np.cos(yaw / 2)), 0.0, 0.0, float(np.sin(yaw / 2)))
-
-
-def _robot_spec(tcp_offset: float) -> mujoco.MjSpec:
-    from twin.description import robot_spec
-
-    return robot_spec(tcp_offset)
 
 
 def _add_table(spec: mujoco.MjSpec, config: CellConfig) -> None:
@@ -136,7 +131,7 @@ def build_cell_spec(
     """The whole cell as an MjSpec: options, table, bin, robot, camera, lights, objects."""
     # The robot's spec is the root (attaching it would prefix its names): its joints then lead
     # qpos whatever the objects are, and its names stay those of twin.description.
-    spec = _robot_spec(config.robot.tcp_offset)
+    spec = robot_spec(config.robot.tcp_offset)
     for key in list(spec.keys):
         spec.delete(key)  # a keyframe's qpos would no longer match once objects are added
     spec.body("base_link").pos = [0.0, 0.0, config.workspace.table_z]
@@ -188,8 +183,6 @@ class SimWorld:
         mujoco.mj_forward(self.model, self.data)
 
     def _index_joints(self) -> None:
-        from twin.description import ARM_ACTUATORS, GRIPPER_ACTUATOR, JOINT_NAMES
-
         m = self.model
         joints = [m.joint(name) for name in JOINT_NAMES]
         self.arm_joint_ids = np.array([j.id for j in joints], dtype=int)
@@ -197,7 +190,7 @@ class SimWorld:
         self.arm_dof_adr = np.array([m.jnt_dofadr[j.id] for j in joints], dtype=int)
         self.arm_actuator_ids = np.array([m.actuator(name).id for name in ARM_ACTUATORS], dtype=int)
         self.gripper_actuator_id = m.actuator(GRIPPER_ACTUATOR).id
-        self.jaw_qpos_adr = np.array([m.jnt_qposadr[m.joint(n).id] for n in ("jaw_left", "jaw_right")])
+        self.jaw_qpos_adr = np.array([m.jnt_qposadr[m.joint(n).id] for n in JAW_JOINTS])
         self.object_body_ids = {name: m.body(name).id for name in self.objects}
         self.object_qpos_adr = {name: m.jnt_qposadr[m.joint(f"{name}/free").id] for name in self.objects}
         self.object_dof_adr = {name: m.jnt_dofadr[m.joint(f"{name}/free").id] for name in self.objects}
