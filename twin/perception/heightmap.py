@@ -25,6 +25,7 @@ _MAX_SIZE = 1 << ((63 - _ORDER_BITS - _POINT_BITS) // 2)  # the cell index gets 
 
 
 _RAY_CACHE: dict = {}
+_RAY_CACHE_SIZE = 4
 
 
 def _base_rays(
@@ -41,7 +42,8 @@ def _base_rays(
         optical = np.stack([*np.meshgrid(u, v), np.ones(shape)], axis=-1).reshape(-1, 3)
         base = (optical @ pose[:3, :3].T).astype(np.float32)
         rays = tuple(np.ascontiguousarray(base[:, k]) for k in range(3))
-        _RAY_CACHE.clear()
+        if len(_RAY_CACHE) >= _RAY_CACHE_SIZE:  # a few cameras/poses at a time, never unbounded
+            _RAY_CACHE.clear()
         _RAY_CACHE[key] = rays
     return rays
 
