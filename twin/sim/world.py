@@ -17,6 +17,8 @@ import numpy as np
 
 from twin.config import CellConfig
 from twin.description import ARM_ACTUATORS, GRIPPER_ACTUATOR, JAW_JOINTS, JOINT_NAMES, robot_spec
+from twin.scenarios import Scenario, get_scenario
+from twin.sim.arrangements import load_arrangement
 from twin.sim.objects import ObjectSpec, add_object
 
 TIMESTEP = 0.002
@@ -168,7 +170,7 @@ class SimWorld:
         self.config = config
         self.seed = seed
         self.extra_spec = extra_spec
-        self.scenario = None
+        self.scenario: Scenario | None = None
         self.objects: dict[str, ObjectSpec] = {}
         self._compile([])
 
@@ -208,11 +210,9 @@ class SimWorld:
         self.data.ctrl[self.gripper_actuator_id] = jaw_open
 
     # -- scenes ---------------------------------------------------------------------------------
-    def reset(self, scenario=None, seed: int | None = None) -> None:
+    def reset(self, scenario: Scenario | str | None = None, seed: int | None = None) -> None:
         """Build a new scene: `scenario` is a twin.scenarios.Scenario or its name (default
         static-medium); the same scenario and seed give the same scene, bit for bit."""
-        from twin.scenarios import get_scenario
-
         if scenario is None or isinstance(scenario, str):
             scenario = get_scenario(scenario or "static-medium")
         seed = self.seed if seed is None else seed
@@ -231,8 +231,6 @@ class SimWorld:
             self._redrop_escaped(rng)
 
     def _arranged(self, arrangement_name: str) -> list[tuple[str, ObjectSpec, Placement]]:
-        from twin.sim.arrangements import load_arrangement
-
         arrangement = load_arrangement(arrangement_name, self.config.workspace.bounds)
         table_z = self.config.workspace.table_z
         items = []
