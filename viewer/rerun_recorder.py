@@ -116,6 +116,7 @@ class RerunRecorder:
         """Log the meshes of the twin's model: robot and fixed cell parts once, objects again for
         every new scene (a SimWorld recompiles on reset)."""
         first = self.model is None
+        self.stream.set_time("step", sequence=self._step)  # this thread's clock (Rerun's is per thread)
         self.model = model
         self._pose = ModelPose(model, qpos)
         self._logged.clear()

@@ -31,7 +31,7 @@ from viewer.run_state import RunState
 from viewer.sinks import Sink, ensure_port_free
 
 JOINT_RATE_HZ = 60.0
-POINT_STRIDE = 2  # camera pixels per point-cloud point along each image axis
+POINT_STRIDE = 3  # camera pixels per point-cloud point along each image axis (34 k points at 640x480)
 GHOST_COLOR = (255, 150, 40)
 PRIMITIVE_COLORS = {"pending": (70, 200, 255), "success": (60, 220, 90), "failure": (240, 70, 60)}
 QMAP_LIFT = 0.004  # metres above the tallest thing in the heightmap
