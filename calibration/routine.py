@@ -144,11 +144,7 @@ def run_routine(
             if count == 0:
                 continue
             if camera_guess is None:
-                camera_guess = (
-                    rough_camera_pose(samples, intrinsics)
-                    if len(samples) >= MIN_POSES
-                    else config.camera.pose
-                )
+                camera_guess = rough_camera_pose(samples, intrinsics)
             twin.camera_pose = camera_guess
             last_round = number == len(rounds) - 1 or rounds[-1][0] == 0
             plan = plan_poses(
@@ -181,13 +177,15 @@ def run_routine(
             samples += got
             skipped += missed
             poses += plan.poses
+            if len(samples) < MIN_POSES:
+                break  # the board is not seen: more poses would not help
         move_through(robot, planner, [*plan.return_via, start], "back to the start")
     except BaseException:
         robot.stop()
         raise
     if len(samples) < MIN_VIEWS:
         raise TwinError(
-            f"only {len(samples)} of {len(poses)} poses gave a usable board view (need {MIN_VIEWS}): "
-            + "; ".join(skipped[:3])
+            f"only {len(samples)} of {len(poses)} poses gave a usable board view (need {MIN_VIEWS}); "
+            f"first failure: {skipped[0] if skipped else 'none'}"
         )
     return RoutineResult(samples, skipped, analyse(samples, intrinsics), poses)

@@ -59,8 +59,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     board.add_argument("--dpi", type=int, default=600, help="board image resolution")
     real = parser.add_argument_group("real mode")
     real.add_argument("--robot", metavar="HOST", help="HRSS controller address")
-    real.add_argument("--ports", default="1503,1504,1505", help="command,event,file ports")
-    real.add_argument("--camera", default="realsense", help="realsense | emulator[:HOST:PORT]")
+    real.add_argument("--robot-ports", default="1503,1504,1505", metavar="CMD,EVENT,FILE")
+    real.add_argument("--camera", default="realsense", help="realsense[:SERIAL] | bag:FILE | emulator[:PORT]")
     real.add_argument("--max-speed", type=float, default=None, metavar="PCT", help="override ratio percent")
     real.add_argument("--yes", action="store_true", help="do not ask before the first motion")
     parser.set_defaults(func=run)
@@ -188,67 +188,51 @@ def _verify(args: argparse.Namespace, config) -> int:
     return 0
 
 
-def _confirm(question: str, assume_yes: bool) -> None:
-    from twin.errors import TwinError
-
-    if assume_yes:
-        return
-    if not sys.stdin.isatty():
-        raise TwinError("refusing to move the arm without confirmation: run interactively or pass --yes")
-    if input(f"{question} [y/N] ").strip().lower() not in ("y", "yes"):
-        raise TwinError("calibration cancelled before any motion")
-
-
 def _real(args: argparse.Namespace, config, calibration=None) -> int:
-    """The same routine through the HRSS driver and a real camera, slowly, after a confirmation."""
+    """The same routine through the HRSS driver and a real camera, behind real mode's guards
+    (twin.real.cell): confirmation before the first motion, the override cap, and any link failure
+    or error stops the arm."""
     from calibration.session import CellHandles, calibrate, intrinsics_from_tour
     from calibration.stillness import WallClock
     from calibration.verify import run_touch_test
     from twin.commands.robot import parse_ports
     from twin.errors import TwinError
+    from twin.real.cell import GuardedRobot, StopSignal, open_camera
     from twin.real.hrss_robot import HRSSRobot
 
     if not args.robot:
         raise TwinError("--mode real needs --robot HOST (the HRSS controller)")
-    camera = _real_camera(args.camera)
-    robot = HRSSRobot.from_config(args.robot, config, parse_ports(args.ports), override_pct=args.max_speed)
+    robot = HRSSRobot.from_config(
+        args.robot, config, parse_ports(args.robot_ports), override_pct=args.max_speed
+    )
+    camera = open_camera(args.camera, args.robot)
     try:
         with robot:
-            intrinsics = getattr(camera, "intrinsics", config.camera.intrinsics)
-            serial = str(getattr(camera, "serial", "unknown"))
+            stop = StopSignal(lambda reason: robot.stop())
+            robot.client.on_failure(stop.trip)
+            frame = camera.read()
+            serial = getattr(camera, "serial", None)
             if calibration is not None:
-                calibration.check_matches(
-                    intrinsics=intrinsics, serial=serial if serial != "unknown" else None
-                )
-            _confirm(
-                f"move the arm through {args.poses} calibration poses at {robot.settings.override_pct} %?",
-                args.yes,
-            )
+                calibration.check_matches(intrinsics=frame.intrinsics, serial=serial)
             robot.enable()
-            cell = CellHandles(robot, camera, robot.safety.kinematics, WallClock(), intrinsics, serial)
+            guarded = GuardedRobot(robot, stop, assume_yes=args.yes, dry_run=False)
+            cell = CellHandles(
+                guarded,
+                camera,
+                robot.safety.kinematics,
+                WallClock(),
+                frame.intrinsics,
+                str(serial or "unknown"),
+            )
             if calibration is not None:
-                _emit(
-                    args,
-                    {
-                        "mode": "real",
-                        **run_touch_test(
-                            robot,
-                            camera,
-                            cell.kinematics,
-                            config,
-                            calibration,
-                            cell.clock,
-                            args.seed,
-                            6,
-                            _progress,
-                        ),
-                    },
+                figures = run_touch_test(
+                    guarded, camera, cell.kinematics, config, calibration, cell.clock, args.seed, 6, _progress
                 )
+                _emit(args, {"mode": "real", **figures})
                 return 0
             if args.action == "intrinsics":
-                _save_intrinsics(
-                    args, intrinsics_from_tour(cell, config, _board(args), args.seed, args.poses, _progress)
-                )
+                figures = intrinsics_from_tour(cell, config, _board(args), args.seed, args.poses, _progress)
+                _save_intrinsics(args, figures)
                 return 0
             return _real_calibration(args, config, cell, calibrate)
     finally:
@@ -280,21 +264,3 @@ def _real_calibration(args: argparse.Namespace, config, cell, calibrate) -> int:
             "calibration refused: " + "; ".join(reasons) + " (use --force to save it anyway)"
         )
     return 0
-
-
-def _real_camera(spec: str):
-    from twin.errors import TwinError
-
-    if spec == "realsense":
-        from twin.real.realsense import RealSenseCamera
-
-        return RealSenseCamera()
-    if spec.startswith("emulator"):
-        from twin.real.emulator_camera import EmulatorCamera
-
-        parts = spec.split(":")
-        if len(parts) == 1:
-            return EmulatorCamera()
-        if len(parts) == 3 and parts[2].isdigit():
-            return EmulatorCamera(parts[1], int(parts[2]))
-    raise TwinError(f"--camera {spec!r}: expected realsense or emulator[:HOST:PORT]")
