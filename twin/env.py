@@ -166,10 +166,12 @@ class CellEnv:
         except (UnreachableError, SafetyError) as error:
             outcome = Outcome(primitive, success=False, reward=0.0, refused=True, reason=str(error))
             return self._finish(outcome, before, moved=False)
+        planned_wall = time.perf_counter()
         execute = self._grasp if primitive.kind == "grasp" else self._push
         outcome = execute(primitive, plan)
         outcome.info["plan_s"] = plan.duration
-        outcome.info["wall_s"] = time.perf_counter() - started_wall
+        outcome.info["plan_wall_s"] = planned_wall - started_wall
+        outcome.info["execute_wall_s"] = time.perf_counter() - planned_wall
         outcome.sim_time = self._sim_time() - started_sim
         return self._finish(outcome, before, moved=True)
 

@@ -42,7 +42,7 @@ class MotionParams:
     push_length: float = 0.05
     carry_height: float = 0.15  # tcp above the table while carrying to the bin
     linear_speed: float = 0.50  # peak tool speed on free straight lines (m/s)
-    contact_speed: float = 0.25  # peak tool speed on descents, lifts and pushes (m/s)
+    contact_speed: float = 0.25  # peak tool speed on descents and pushes (m/s)
     joint_speed_fraction: float = 0.6  # of the safety speed caps
     waypoint_spacing: float = 0.008  # m between IK waypoints on straight lines
     joint_spacing: float = 0.03  # rad between samples of joint-space moves
@@ -162,7 +162,7 @@ class MotionPlanner:
         }
         approach = self._transit("approach", q_current, q_above)
         descend = self._line("descend", q_above, targets["above"], targets["grasp"], yaw, p.contact_speed)
-        lift = self._line("lift", descend.q[-1], targets["grasp"], targets["lift"], yaw, p.contact_speed)
+        lift = self._line("lift", descend.q[-1], targets["grasp"], targets["lift"], yaw, p.linear_speed)
         carry = self._line("carry", lift.q[-1], targets["lift"], targets["bin"], yaw, p.linear_speed)
         segments: list[Segment] = [
             GripperSegment("open", "open"),
