@@ -48,6 +48,7 @@ TABLE_TRIES_AFTER_SOLUTION = 2  # ... and after the first solution this many mor
 STALL_WINDOW = 8  # iterations between progress checks in damped least squares ...
 STALL_RATIO = 0.25  # ... which stops when the squared error did not shrink by this factor
 TABLE_ROTATION_WEIGHT = 0.1  # m per unit of Frobenius rotation distance in the seed metric
+_TURNS = np.arange(-2.0, 3.0)  # whole turns tried when choosing among equal joint angles
 _BOX_CORNERS = np.array(list(itertools.product((-1.0, 1.0), repeat=3)))
 _AXIS_OFFSETS = np.vstack([np.eye(3), -np.eye(3)])
 
@@ -192,13 +193,10 @@ class Kinematics:
         angles; pick the one nearest the reference that is inside the limits."""
         q = q.copy()
         for i in range(6):
-            turns = np.round((reference[i] - q[i]) / (2 * math.pi))
-            for k in (turns, turns - 1, turns + 1, 0.0):
-                candidate = q[i] + 2 * math.pi * k
-                if self.lower[i] <= candidate <= self.upper[i]:
-                    if abs(candidate - reference[i]) < abs(q[i] - reference[i]) or k == turns:
-                        q[i] = candidate
-                    break
+            candidates = q[i] + 2 * math.pi * _TURNS
+            inside = candidates[(candidates >= self.lower[i]) & (candidates <= self.upper[i])]
+            if inside.size:
+                q[i] = inside[np.argmin(np.abs(inside - reference[i]))]
         return q
 
     def _build_seed_table(self, size: int, seed: int) -> None:
