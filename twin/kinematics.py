@@ -5,10 +5,13 @@ committed files agree), with the jaws locked open. Every pose is a 4x4 transform
 controller Base frame (0.375 m above base_link, same axes); joints are radians J1..J6.
 
 IK is damped least squares on the SE(3) log error (Pinocchio's log6/Jlog6), clamping to the joint
-limits at each step. It starts from q_current (the arm's branch: the nearest solution in practice);
-only when that fails does it try a fixed set of branch seeds (shoulder front/back, elbow up/down,
-wrist flip), nearest q_current first, and returns the first that converges. A pose it cannot reach raises
-UnreachableError saying which limit stops it and by how much, never a nearest-miss solution.
+limits at each step. It starts from q_current (the arm's branch: the nearest solution in practice).
+Only when that fails does it seed from a fixed, seeded table of joint samples whose wrist centre and
+wrist orientation are nearest the target, keeping the solution nearest q_current among the few that
+converge; then from branch seeds (shoulder front/back, elbow up/down, wrist flip). A pose it cannot
+reach raises UnreachableError saying which limit stops it and by how much, never a nearest miss.
+
+An instance holds one Pinocchio Data: use one instance per thread.
 """
 
 from __future__ import annotations
@@ -38,11 +41,6 @@ FRAMES = ("base", "flange", "tool0", "tcp") + tuple(f"link_{i}" for i in range(1
 HOME = np.radians([0.0, 0.0, 0.0, 0.0, -90.0, 0.0])
 POSITION_TOL = 1e-6  # m: IK stops when the frame is this close ...
 ROTATION_TOL = 1e-6  # rad: ... and this well aligned
-# Shoulder (joint_2 axis) to wrist centre (link_5 origin) at full stretch: 340 + sqrt(40^2 + 338^2) mm.
-_UPPER_ARM = 0.340
-_FOREARM = math.hypot(0.040, 0.338)
-_SHOULDER_OFFSET = 0.030  # joint_2 sits 30 mm forward of the J1 axis
-_WRIST_IN_LINK_6 = np.array([0.0, -0.0865, 0.0])  # link_5's origin, on joint_6's axis
 TABLE_SEEDS = 8  # table samples tried when q_current does not converge ...
 TABLE_TRIES_AFTER_SOLUTION = 2  # ... and after the first solution this many more: nearest q_current wins
 STALL_WINDOW = 8  # iterations between progress checks in damped least squares ...
@@ -81,6 +79,11 @@ class Kinematics:
         if missing:
             raise RuntimeError(f"the URDF lacks frames {missing}")
         self._frame_ids = {name: self.model.getFrameId(name) for name in FRAMES}
+        placements = [self.model.jointPlacements[j].translation for j in range(1, 7)]
+        self._shoulder_offset = float(placements[1][1])  # joint_2 sits 30 mm forward of the J1 axis
+        # shoulder (joint_2) to wrist centre (link_5's origin) at full stretch: 340 + |(40, 338)| mm
+        self._reach = float(np.linalg.norm(placements[2]) + np.linalg.norm(placements[3] + placements[4]))
+        self._wrist_in_link_6 = -placements[5]  # link_5's origin, on joint_6's axis
         self._base_link_from_base = pin.SE3(np.eye(3), np.array([0.0, 0.0, BASE_HEIGHT]))
         self._seeds = self._branch_seeds()
         self._build_seed_table(seed_table_size, seed)
@@ -208,7 +211,7 @@ class Kinematics:
         for i, q in enumerate(self._table_q):
             pin.forwardKinematics(self.model, self.data, q)
             placement = self.data.oMi[6]
-            wrists[i] = placement.act(_WRIST_IN_LINK_6)
+            wrists[i] = placement.act(self._wrist_in_link_6)
             rotations[i] = placement.rotation.ravel()
         self._table_wrist, self._table_rot = wrists, rotations
 
@@ -218,7 +221,7 @@ class Kinematics:
         if frame.parentJoint != 6:
             return self._table_q[:0]
         joint_pose = desired * frame.placement.inverse()
-        wrist = joint_pose.act(_WRIST_IN_LINK_6)
+        wrist = joint_pose.act(self._wrist_in_link_6)
         cost = np.sum((self._table_wrist - wrist) ** 2, axis=1) + TABLE_ROTATION_WEIGHT**2 * np.sum(
             (self._table_rot - joint_pose.rotation.ravel()) ** 2, axis=1
         )
@@ -249,7 +252,7 @@ class Kinematics:
         frame = self.model.frames[fid]
         if frame.parentJoint != 6:
             return desired.translation
-        return desired.act(frame.placement.actInv(_WRIST_IN_LINK_6))
+        return desired.act(frame.placement.actInv(self._wrist_in_link_6))
 
     def _seeds_for(self, desired: pin.SE3, fid: int) -> list[np.ndarray]:
         wrist = self._wrist_centre(fid, desired)
@@ -270,10 +273,10 @@ class Kinematics:
         wrist = self._wrist_centre(fid, desired)
         facing = math.atan2(-wrist[0], wrist[1])
         shoulder = np.array(
-            [-math.sin(facing) * _SHOULDER_OFFSET, math.cos(facing) * _SHOULDER_OFFSET, BASE_HEIGHT]
+            [-math.sin(facing) * self._shoulder_offset, math.cos(facing) * self._shoulder_offset, BASE_HEIGHT]
         )
         distance = float(np.linalg.norm(wrist - shoulder))
-        reach = _UPPER_ARM + _FOREARM
+        reach = self._reach
         where = f"{frame} at {np.round((desired.translation - [0, 0, BASE_HEIGHT]) * 1000, 1).tolist()} mm"
         if distance > reach + 1e-6:
             beyond = 1000 * (distance - reach)
