@@ -13,6 +13,8 @@ late see the current state and several browsers can watch at once.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import math
 import time
 from typing import Any
@@ -318,9 +320,10 @@ class ViserSink(Sink):
         announce: bool = True,
     ) -> None:
         ensure_port_free(host, port, "viser viewer")
-        server = viser.ViserServer(host=host, port=port, label="twin", verbose=False)
+        with contextlib.redirect_stdout(io.StringIO()):  # viser prints a banner: we print one line
+            server = viser.ViserServer(host=host, port=port, label="twin", verbose=False)
         if server.get_port() != port:  # someone took the port between the probe and the bind
-            server.stop()
+            _stop_quietly(server)
             raise TwinError(f"viser viewer cannot listen on {host}:{port} (port busy); choose another with "
                             f"--viewer-port")
         self.server = server
@@ -331,7 +334,7 @@ class ViserSink(Sink):
             model, qpos = drawable_model(world, config)
             self.viewer.set_model(model, qpos)
         except BaseException:
-            server.stop()
+            _stop_quietly(server)
             raise
         super().__init__(bus, name="viser-viewer")
         if announce:
@@ -348,7 +351,13 @@ class ViserSink(Sink):
         self.viewer.tick()
 
     def shutdown(self) -> None:
-        self.server.stop()
+        _stop_quietly(self.server)
+
+
+def _stop_quietly(server: viser.ViserServer) -> None:
+    """Stop the server without its "Server stopped" line (stop() joins the thread that prints it)."""
+    with contextlib.redirect_stdout(io.StringIO()):
+        server.stop()
 
 
 def wait_for_clients(server: viser.ViserServer, count: int = 1, timeout: float = 20.0) -> bool:
