@@ -188,3 +188,14 @@ def test_arm_tracks_a_trajectory_in_physics(model):
         worst = max(worst, float(np.max(np.abs(data.qpos[:6] - reference(data.time)[0]))))
     assert math.degrees(worst) < 0.5
     np.testing.assert_allclose(data.qpos[:6], q1, atol=math.radians(0.01))
+
+
+def test_urdf_loads_in_yourdfpy_with_the_mimic_jaw():
+    yourdfpy = pytest.importorskip("yourdfpy")
+    urdf = yourdfpy.URDF.load(str(description.URDF_PATH))
+    assert urdf.actuated_joint_names == [*description.JOINT_NAMES, "jaw_left"]  # jaw_right mimics it
+    urdf.update_cfg(np.radians([0, 0, 0, 0, -90, 0, 0]) + np.r_[np.zeros(6), description.JAW_TRAVEL])
+    tool0 = urdf.get_transform("tool0", "base")
+    np.testing.assert_allclose(tool0[:3, 3], [0, 0.368, 0.2935], atol=1e-12)
+    left, right = urdf.get_transform("jaw_left_link", "tool0"), urdf.get_transform("jaw_right_link", "tool0")
+    assert left[1, 3] - right[1, 3] == pytest.approx(description.jaw_gap(description.JAW_TRAVEL))
