@@ -34,10 +34,20 @@ def planned():
     planner = MotionPlanner(kinematics, limits, CONFIG)
     twin = TwinCheck(CONFIG, BOARD, nominal_board_mount(BOARD))
     start = np.radians(CONFIG.robot.park_deg)
-    plan = plan_poses(kinematics, CONFIG.camera.pose, CONFIG.camera.intrinsics, BOARD, start,
-                      limits.check_configuration, planner.plan_joint_move, limits.max_speed, seed=5,
-                      params=PosePlanParams(count=20), twin=twin,
-                      via_candidates=(np.radians(CONFIG.robot.home_deg),))
+    plan = plan_poses(
+        kinematics,
+        CONFIG.camera.pose,
+        CONFIG.camera.intrinsics,
+        BOARD,
+        start,
+        limits.check_configuration,
+        planner.plan_joint_move,
+        limits.max_speed,
+        seed=5,
+        params=PosePlanParams(count=20),
+        twin=twin,
+        via_candidates=(np.radians(CONFIG.robot.home_deg),),
+    )
     return kinematics, limits, planner, twin, start, plan
 
 
@@ -89,7 +99,10 @@ def test_the_tour_is_shorter_than_random_orders(planned) -> None:
 
     def travel(order: list[int]) -> float:
         points = [start, *[joints[i] for i in order]]
-        return sum(float(np.max(np.abs(b - a) / limits.max_speed)) for a, b in zip(points[:-1], points[1:]))
+        return sum(
+            float(np.max(np.abs(b - a) / limits.max_speed))
+            for a, b in zip(points[:-1], points[1:], strict=True)
+        )
 
     greedy = travel(list(range(len(joints))))  # the plan is already in travel order
     rng = np.random.default_rng(0)
@@ -103,6 +116,15 @@ def test_a_camera_the_arm_cannot_serve_is_a_clear_error() -> None:
     far_camera = CONFIG.camera.pose.copy()
     far_camera[:3, 3] = [0.0, 2.5, 0.225]  # 2.5 m away: nothing under it is reachable
     with pytest.raises(PosePlanError, match="reachable"):
-        plan_poses(kinematics, far_camera, CONFIG.camera.intrinsics, BOARD, np.radians(CONFIG.robot.park_deg),
-                   limits.check_configuration, lambda a, b: None, limits.max_speed, seed=0,
-                   params=PosePlanParams(count=5, max_candidates=50))
+        plan_poses(
+            kinematics,
+            far_camera,
+            CONFIG.camera.intrinsics,
+            BOARD,
+            np.radians(CONFIG.robot.park_deg),
+            limits.check_configuration,
+            lambda a, b: None,
+            limits.max_speed,
+            seed=0,
+            params=PosePlanParams(count=5, max_candidates=50),
+        )

@@ -72,3 +72,32 @@ def test_heightmaps_with_the_calibrated_pose_match_the_truth_within_a_pixel(cali
     assert np.median(np.abs(truth.depth - estimate.depth)[on_objects]) < 0.001
     # The configured (uncalibrated) pose would be off by many pixels.
     assert heightmap_shift(CONFIG.camera.pose, rig.true_camera_pose, CONFIG.workspace.bounds, size)[0] > 5.0
+
+
+class _CappedLens:
+    """The camera with its lens cap on: frames come, the board never shows."""
+
+    def __init__(self, camera) -> None:
+        self.camera = camera
+
+    def read(self):
+        import dataclasses
+
+        frame = self.camera.read()
+        return dataclasses.replace(frame, rgb=np.zeros_like(frame.rgb))
+
+
+def test_a_board_never_seen_stops_after_the_first_round_with_the_reason() -> None:
+    from calibration.routine import FIRST_ROUND
+    from twin.errors import TwinError
+
+    rig = build_sim_rig(CONFIG, BOARD, seed=1)
+    try:
+        with pytest.raises(TwinError, match=r"only 0 of 8 poses .* not found: 0 corners"):
+            run_routine(rig.robot, _CappedLens(rig.camera), rig.kinematics, rig.config, BOARD, rig.clock,
+                        seed=1, plan_params=PosePlanParams(count=25))
+        assert FIRST_ROUND == 8
+        world = rig.world
+        assert np.allclose(world.data.qpos[world.arm_qpos_adr], np.radians(CONFIG.robot.park_deg), atol=2e-3)
+    finally:
+        rig.close()
