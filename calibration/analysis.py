@@ -147,6 +147,7 @@ def analyse(samples: list[Sample], intrinsics: CameraIntrinsics) -> Analysis:
     chosen = min(candidates, key=lambda r: r.heldout_px)
 
     disagreeing, warnings = [], []
+    spread_mm, spread_deg = 0.0, 0.0  # how far the agreeing methods lie from the chosen pose
     for r in results:
         if r.solution is None:
             warnings.append(f"method {r.name} failed: {r.failure}")
@@ -154,6 +155,8 @@ def analyse(samples: list[Sample], intrinsics: CameraIntrinsics) -> Analysis:
         mm, deg = pose_error(r.solution.fixed, chosen.solution.fixed)
         if mm > DISAGREE_MM or deg > DISAGREE_DEG:
             disagreeing.append(r.name)
+        else:
+            spread_mm, spread_deg = max(spread_mm, mm), max(spread_deg, deg)
     if disagreeing:
         warnings.append(
             f"methods {', '.join(disagreeing)} disagree with {chosen.name} by more than "
@@ -188,6 +191,8 @@ def analyse(samples: list[Sample], intrinsics: CameraIntrinsics) -> Analysis:
         "heldout_px": chosen.heldout_px,
         "reprojection_px": float(np.median([p["reprojection_px"] for p in per_pose])),
         "depth_median_mm": depth_median_mm if np.isfinite(depth_median_mm) else 0.0,
+        "consensus_spread_mm": spread_mm,
+        "consensus_spread_deg": spread_deg,
     }
     return Analysis(
         chosen,

@@ -116,6 +116,9 @@ def format_report(analysis: Analysis) -> str:
         f"{s['max_deg']:.3f} deg; held-out median {s['heldout_median_mm']:.3f} mm / "
         f"{s['heldout_median_deg']:.3f} deg over {len(analysis.held_out)} poses"
     )
+    lines.append(f"consensus: methods that agree lie within {s['consensus_spread_mm']:.2f} mm / "
+                 f"{s['consensus_spread_deg']:.3f} deg of the chosen pose; held-out reprojection "
+                 f"{s['heldout_px']:.3f} px")
     lines.append(
         f"depth check: scale {analysis.depth_scale:.4f} (true/measured), "
         f"median depth error {s['depth_median_mm']:.2f} mm"
