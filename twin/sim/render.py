@@ -31,6 +31,7 @@ from twin.types import CameraIntrinsics
 Backend = Literal["auto", "gl", "raycast"]
 VISIBLE_GROUPS = np.array([1, 1, 1, 0, 0, 0], dtype=np.uint8)  # as mujoco.MjvOption's default
 RAY_THREADS = 2
+LIGHT_LEVELS = 512  # ray-cast shading resolution (finer than 8-bit colour steps)
 MAX_SCENE_GEOMS = 2000  # the cell has ~60 geoms; a smaller scene allocates faster per reset
 log = logging.getLogger(__name__)
 
@@ -111,6 +112,8 @@ class RGBDRenderer:
         # Camera-frame (OpenCV) ray directions with unit z, so a hit distance is the optical depth.
         self._rays_cv = np.stack([(u - k.cx) / k.fx, (v - k.cy) / k.fy, np.ones_like(u, float)], axis=-1)
         self._rays_cv = self._rays_cv.reshape(-1, 3)
+        self._rays_world: np.ndarray | None = None
+        self._rays_rotation: np.ndarray | None = None
         n = self._rays_cv.shape[0]
         self._geom_id = np.empty(n, dtype=np.int32)
         self._dist = np.empty(n, dtype=np.float64)
@@ -127,6 +130,10 @@ class RGBDRenderer:
         self._ambient = float(m.vis.headlight.ambient.mean() + m.light_ambient.mean(axis=1).sum())
         self._headlight = float(m.vis.headlight.diffuse.mean()) if m.vis.headlight.active else 0.0
         self._light_diffuse = m.light_diffuse.mean(axis=1) if m.nlight else np.zeros(0)
+        self._light_max = self._ambient + self._headlight + float(self._light_diffuse.sum())
+        levels = np.linspace(0.0, self._light_max, LIGHT_LEVELS, dtype=np.float32)
+        shaded = self._albedo[:, None, :] * levels[None, :, None] * 255.0 + 0.5
+        self._shaded = np.clip(shaded, 0, 255).astype(np.uint8)  # (geoms + 1, levels, 3)
 
     def _cast(self, data: mujoco.MjData, start: int, stop: int, origin: np.ndarray, rays: np.ndarray) -> None:
         mujoco.mj_multiRay(self.model, data, origin, rays[start:stop].reshape(-1), VISIBLE_GROUPS, True, -1,
@@ -135,19 +142,29 @@ class RGBDRenderer:
 
     def _shade(self, data: mujoco.MjData, forward: np.ndarray) -> np.ndarray:
         """Colour per pixel: the hit geom's albedo times ambient + Lambert terms of the lights (the
-        headlight is directional along the camera's optical axis, as in MuJoCo)."""
-        hit = self._geom_id >= 0
-        normal = np.where(hit[:, None], self._normal, 0.0)
-        light = self._ambient + self._headlight * np.abs(normal @ forward)
-        for i, diffuse in enumerate(self._light_diffuse):
-            light = light + diffuse * np.clip(-(normal @ data.light_xdir[i]), 0.0, None)
-        colour = self._albedo[self._geom_id] * light[:, None].astype(np.float32)
-        return np.clip(colour * 255.0 + 0.5, 0, 255).astype(np.uint8)
+        headlight is directional along the camera's optical axis, as in MuJoCo), looked up in a
+        table of LIGHT_LEVELS light levels per geom (one gather instead of float maths per pixel)."""
+        self._normal[self._geom_id < 0] = 0.0  # no hit: no normal (the albedo there is black)
+        directions = np.vstack([forward, -data.light_xdir]).astype(np.float32)  # towards the lights
+        cosines = self._normal.astype(np.float32) @ directions.T
+        light = self._ambient + self._headlight * np.abs(cosines[:, 0])
+        if len(self._light_diffuse):
+            light += np.clip(cosines[:, 1:], 0.0, None) @ self._light_diffuse.astype(np.float32)
+        level = (light * np.float32((LIGHT_LEVELS - 1) / self._light_max) + np.float32(0.5)).astype(np.intp)
+        return self._shaded[self._geom_id, level]
+
+    def _world_rays(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
+        """Ray directions in the world and the camera's rotation (OpenCV), recomputed only when
+        the camera moved."""
+        rot_cv = data.cam_xmat[self.camera_id].reshape(3, 3) @ np.diag([1.0, -1.0, -1.0])
+        if self._rays_world is None or not np.array_equal(rot_cv, self._rays_rotation):
+            self._rays_world = np.ascontiguousarray(self._rays_cv @ rot_cv.T)
+            self._rays_rotation = rot_cv
+        return self._rays_world, rot_cv
 
     def _render_raycast(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
-        rot_cv = data.cam_xmat[self.camera_id].reshape(3, 3) @ np.diag([1.0, -1.0, -1.0])
+        rays, rot_cv = self._world_rays(data)
         origin = data.cam_xpos[self.camera_id].copy()
-        rays = np.ascontiguousarray(self._rays_cv @ rot_cv.T)
         jobs = [self._pool.submit(self._cast, data, a, b, origin, rays)
                 for a, b in zip(self._bounds[:-1], self._bounds[1:], strict=True)]
         for job in jobs:
