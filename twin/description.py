@@ -37,7 +37,6 @@ JOINT_NAMES = tuple(f"joint_{i}" for i in range(1, 7))
 JAW_JOINTS = ("jaw_left", "jaw_right")
 ARM_ACTUATORS = JOINT_NAMES
 GRIPPER_ACTUATOR = "gripper"
-FRAME_SITES = ("base", "flange", "tool0", "tcp")
 
 # XEG-32 (flange frame, approach = +y). Jaw travel and gap from HIWIN's hiwin_xeg_32_support.
 JAW_TRAVEL = 0.016  # per jaw, metres
