@@ -82,6 +82,15 @@ def test_link_fault_mid_motion_raises_within_a_second_and_stops_the_arm(emulator
         robot.client.joints_deg()
 
 
+def test_replies_slower_than_usual_but_within_the_timeout_are_fine(emulator, robot):
+    q0 = robot.joint_positions()
+    target = q0 + np.radians([5.0, 0, 0, 0, 0, 0]) * (1 if q0[0] < 0.5 else -1)
+    emulator.inject(Fault("delay", value=0.05))  # a 50 ms round trip: slow, but well within 0.4 s
+    robot.follow_trajectory(np.array([0.3]), target[None, :])
+    np.testing.assert_allclose(robot.joint_positions(), target, atol=np.radians(0.25))
+    assert robot.client.alive
+
+
 def test_alarm_mid_motion_raises_alarm_error_with_its_code(emulator, robot):
     times, positions = long_swing(robot)
     emulator.inject(Fault("alarm", in_motion_s=0.3, value=0x0A0B0C))

@@ -51,7 +51,8 @@ class HRSSRobotSettings:
     ptp_acc_time_s: float = 0.3
     poll_hz: float = 200.0  # steady joint reading (twice the twin's 100 Hz mirroring: margin for jitter)
     joint_max_age_s: float = 0.25  # older than this: no measurement (StaleStateError)
-    status_period_s: float = 0.02  # motion state + alarms while moving
+    status_period_s: float = 0.02  # motion state while moving
+    alarm_period_s: float = 0.1  # alarms while moving
     goal_tolerance_deg: float = 0.25
     start_tolerance_deg: float = 1.0  # a trajectory starting at times[0] = 0 must start here
     motion_timeout_factor: float = 1.5  # x the expected duration at the override, plus the margin
@@ -367,11 +368,14 @@ class HRSSRobot:
         deadline = time.monotonic() + limit
         tolerance = np.radians(self.settings.goal_tolerance_deg)
         idle_away_since: float | None = None
+        next_alarm_check = 0.0
         while True:
             if self._stop_requested.is_set():
                 raise MotionError("motion stopped on request")
             state = self.client.motion_state()
-            self._raise_on_alarms()
+            if time.monotonic() >= next_alarm_check:
+                self._raise_on_alarms()
+                next_alarm_check = time.monotonic() + self.settings.alarm_period_s
             error = float(np.max(np.abs(self.joint_positions() - target)))
             if state in self.client.assumptions.idle_states:
                 if error <= tolerance:
