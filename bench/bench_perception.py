@@ -6,7 +6,8 @@ found in rendered scenes of the simulated cell (against MuJoCo's ground-truth se
 Timings are medians over `repeats` calls on a rendered 640x480 frame of the cell (static-hard,
 10 objects). Segmentation is scored per scene: objects present (ground truth, >= 45 heightmap px),
 objects with exactly one centre, duplicates (extra centres on one object), missed objects, and
-centres off their object (plain centroid and on-object variant). Not a test: it prints and saves.
+centres off their object (plain centroid and on-object variant); "dynamic-hard+nudged" is that
+scene after 3 strong random nudges (seeded). Not a test: it prints and saves.
 """
 
 from __future__ import annotations
@@ -53,7 +54,9 @@ SCENES = [
     "packed-mixed-rows",
     "packed-two-clusters",
     "packed-wall-and-cubes",
+    "dynamic-hard+nudged",  # dynamic-hard after 3 strong nudges: objects pressed together, rolled
 ]
+NUDGES = 3
 
 
 def median_ms(fn, repeats: int) -> dict[str, float]:
@@ -137,7 +140,11 @@ def main() -> int:
     scenes = []
     for name in SCENES:
         for seed in range(args.seeds):
-            world.reset(name, seed=seed)
+            world.reset(name.split("+")[0], seed=seed)
+            if name.endswith("+nudged"):
+                nudge_rng = np.random.default_rng(seed)
+                for _ in range(NUDGES):
+                    world.perturb(nudge_rng, probability=0.8, speed=(0.2, 0.4))
             with RGBDRenderer(world.model, "d415", config.camera.width, config.camera.height) as renderer:
                 rgb, clean = renderer.render(world.data)
                 gt = ground_truth_heightmap(world, renderer, clean, workspace)
