@@ -2,9 +2,10 @@
 
 from twin.perception.change import PUSH_CHANGE_PIXELS, changed_pixels, push_change_threshold, scene_changed
 from twin.perception.depth_noise import D415DepthNoise
-from twin.perception.heightmap import base_to_pixel, make_heightmaps, pixel_to_base
+from twin.perception.heightmap import DEFAULT_RESOLUTION, base_to_pixel, make_heightmaps, pixel_to_base
 from twin.perception.masks import (
     MASK_KINDS,
+    default_push_radii,
     grasp_mask,
     object_centres,
     object_mask,
@@ -14,11 +15,13 @@ from twin.perception.masks import (
 )
 
 __all__ = [
+    "DEFAULT_RESOLUTION",
     "D415DepthNoise",
     "MASK_KINDS",
     "PUSH_CHANGE_PIXELS",
     "base_to_pixel",
     "changed_pixels",
+    "default_push_radii",
     "grasp_mask",
     "make_heightmaps",
     "object_centres",
