@@ -91,10 +91,14 @@ def calibrate_in_sim(
     force: bool,
     out: str | None,
     progress: Progress | None = None,
+    intrinsics: CameraIntrinsics | None = None,
 ) -> tuple[str, dict]:
-    """The routine against the twin; (report text, figures including the error against the truth)."""
+    """The routine against the twin; (report text, figures including the error against the truth).
+    `intrinsics` replaces the camera's own (e.g. from `twin calibrate intrinsics`)."""
     start = time.perf_counter()
     rig, cell = sim_cell(config, board, seed)
+    if intrinsics is not None:
+        cell.intrinsics = intrinsics
     try:
         result, calibration, reasons = calibrate(
             cell, config, board, seed, count, thresholds, force, out, progress

@@ -47,6 +47,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="output file: the calibration JSON (run), board PNG/PDF (board), intrinsics JSON (intrinsics)",
     )
     parser.add_argument("--calibration", metavar="FILE", help="calibration file to verify")
+    parser.add_argument(
+        "--intrinsics",
+        metavar="FILE",
+        help="intrinsics from `twin calibrate intrinsics --out` (default: the camera's own)",
+    )
     parser.add_argument("--json", action="store_true", help="print the figures as one JSON object, last")
     parser.add_argument("--force", action="store_true", help="save a calibration even over the thresholds")
     parser.add_argument("--max-residual-mm", type=float, default=2.0, help="median per-pose residual limit")
@@ -128,6 +133,15 @@ def _write_board(args: argparse.Namespace) -> int:
     return 0
 
 
+def _intrinsics_file(args: argparse.Namespace):
+    """The intrinsics the user estimated, or None for the camera's own."""
+    if not args.intrinsics:
+        return None
+    from calibration.intrinsics import load_intrinsics
+
+    return load_intrinsics(args.intrinsics)
+
+
 def _thresholds(args: argparse.Namespace):
     import dataclasses
 
@@ -141,7 +155,15 @@ def _calibrate_sim(args: argparse.Namespace, config) -> int:
     from calibration.session import calibrate_in_sim
 
     text, figures = calibrate_in_sim(
-        config, _board(args), args.seed, args.poses, _thresholds(args), args.force, args.out, _progress
+        config,
+        _board(args),
+        args.seed,
+        args.poses,
+        _thresholds(args),
+        args.force,
+        args.out,
+        _progress,
+        _intrinsics_file(args),
     )
     _emit(args, figures, text)
     if figures["refused"]:
@@ -221,7 +243,7 @@ def _real(args: argparse.Namespace, config, calibration=None) -> int:
                 camera,
                 robot.safety.kinematics,
                 WallClock(),
-                frame.intrinsics,
+                _intrinsics_file(args) or frame.intrinsics,
                 str(serial or "unknown"),
             )
             if calibration is not None:
