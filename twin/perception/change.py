@@ -4,9 +4,10 @@ VPG counts heightmap pixels whose height changed by more than 1 cm (and at most 
 jumps are sensor glitches or the arm) and calls a push successful above 300 such pixels. VPG's
 heightmaps are 2 mm per pixel; ours are 224 px over 30 cm = 1.34 mm per pixel. We keep the count of
 300 at our default resolution on purpose: 300 px is 5.4 cm^2 here (VPG's 300 px are 12 cm^2), but
-our objects are ~2-3 cm across instead of VPG's 5 cm blocks, so 300 px is still about two thirds
-of one object's top face: an object nudged by ~1 cm, as in VPG. `push_change_threshold` scales the
-count by area for any other resolution, so the rule stays 5.4 cm^2 whatever the heightmap size.
+our objects are 2-3 cm across instead of VPG's 5 cm blocks, so 300 px is still between half and
+all of one object's top face: a 2.5 cm object moved by about 1.1 cm (2 x 2.5 x 1.1 cm^2 changes).
+`push_change_threshold` scales the count by area for any other resolution, so the rule stays
+5.4 cm^2 whatever the heightmap size.
 """
 
 from __future__ import annotations
