@@ -44,7 +44,8 @@ class SimErrors:
 
 
 def add_board_body(spec: mujoco.MjSpec, board: BoardSpec, flange_from_board: np.ndarray) -> None:
-    """A thin plate on link_6 (the flange frame) whose +z face shows the printed board.
+    """A thin plate on link_6 (the flange frame) whose +z face shows the printed board. It collides
+    like the arm's own geometry, so the twin check sees a plate that would hit the table or a link.
 
     MuJoCo maps a 2D texture onto a box face with the image's first row at the face's +y edge, so the
     OpenCV board frame sits at (-w/2, +h/2, top) of the geom with axes (x, -y, -z)."""
