@@ -161,3 +161,20 @@ def test_wrong_sizes_and_values_are_refused():
     with pytest.raises(ValueError, match="expected 6"):
         hp.spline_point_params([0.0] * 5, 0.1)
     assert hp.describe_result(4001) == "4001 (servo is off)"
+
+
+def test_decode_cartesian_pose_reply_mm_and_deg_times_1000():
+    # HIWIN's home check value: X 0, Y 368, Z 293.5 mm, A 180, B 0, C 90 deg (cell-hardware.md).
+    raw = frame(
+        0x66, 0x08, 0x00, 0x00, 0x0C, 0x00,
+        0, 0, 0, 0,
+        0x80, 0x9D, 0x05, 0x00,  # 368000
+        0x7C, 0x7A, 0x04, 0x00,  # 293500
+        0x20, 0xBF, 0x02, 0x00,  # 180000
+        0, 0, 0, 0,
+        0x90, 0x5F, 0x01, 0x00,  # 90000
+    )  # fmt: skip
+    xyz, abc = hp.parse_pose(hp.decode_reply(raw), ProtocolAssumptions())
+    np.testing.assert_allclose(xyz, [0.0, 368.0, 293.5])
+    np.testing.assert_allclose(abc, [180.0, 0.0, 90.0])
+    assert hp.encode_request(CommandId.GET_ACTUAL_POSITION, [0]) == frame(0x66, 0x08)

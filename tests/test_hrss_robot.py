@@ -10,6 +10,7 @@ import pytest
 
 from twin.config import load_cell_config
 from twin.errors import SafetyError
+from twin.poses import xyzabc_to_matrix
 from twin.real import hrss_protocol as hp
 from twin.real.emulator import Emulator, EmulatorSettings
 from twin.real.hrss_client import NotReadyError
@@ -151,6 +152,12 @@ def test_status_reports_modes_and_joints(robot):
     assert status["hrss_mode"] == "EXT" and status["operation_mode"] == "AUTO" and status["servo_on"]
     assert status["alarms"] == [] and status["motion_state"] == "IDLE"
     np.testing.assert_allclose(status["joints_deg"], np.degrees(robot.joint_positions()), atol=0.05)
+    # The controller's tool pose (MuJoCo's tool0 site) agrees with the twin's Pinocchio FK.
+    fk = robot.safety.kinematics.fk(np.radians(status["joints_deg"]), frame="tool0")
+    reported = status["tool0_controller"]
+    np.testing.assert_allclose(reported["xyz_mm"], fk[:3, 3] * 1000, atol=0.5)
+    reported_rotation = xyzabc_to_matrix(reported["xyz_mm"], reported["abc_deg"])[:3, :3]
+    np.testing.assert_allclose(reported_rotation, fk[:3, :3], atol=2e-3)
 
 
 def test_operator_rights_fall_back_to_the_second_permission_level(tmp_path):

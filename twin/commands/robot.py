@@ -33,7 +33,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--yes", action="store_true", help="do not ask before moving")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     actions = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
-    actions.add_parser("status", help="connection, modes, alarms, joints and tool pose")
+    actions.add_parser("status", help="connection, modes, alarms, joints, tool pose (FK and controller)")
     actions.add_parser("reset", help="clear the controller's alarms (ControllerReset); the arm does not move")
     actions.add_parser("home", help="PTP to the cell's home joints")
     move = actions.add_parser("move", help="PTP to absolute joints")

@@ -300,6 +300,10 @@ class HRSSClient:
         """Joint positions read now (degrees); raises rather than return anything unread."""
         return hp.parse_joints_deg(self.command(CommandId.GET_ACTUAL_POSITION, [1]))
 
+    def tool_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """The controller's own tool pose: (X Y Z mm, A B C deg) in the Base frame."""
+        return hp.parse_pose(self.command(CommandId.GET_ACTUAL_POSITION, [0]), self.assumptions)
+
     def motion_state(self) -> int:
         return self.command(CommandId.GET_MOTION_STATE).data[1]
 

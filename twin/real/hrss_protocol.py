@@ -182,6 +182,10 @@ class ProtocolAssumptions:
     # 7.6: spline time: True = each point's duration since the previous point; False = time from
     # the first point of the stream.
     spline_time_is_segment: bool = True
+    # 7.7: GetActualPosition in Cartesian space (p0 = 0): X Y Z A B C as int32, assumed mm x 1000
+    # and deg x 1000 by analogy with the joint encoding (HRSDK's +-2147418.112 range fits).
+    pose_wire_per_mm: float = 1000.0
+    pose_wire_per_deg: float = 1000.0
     # 7.8: replies are assumed to be whole 500-byte frames; anything shorter within the reply
     # timeout is an error (never a zero-filled buffer).
     reply_size: int = FRAME_SIZE
@@ -453,6 +457,21 @@ def string_payload(text: str) -> list[int]:
     """Payload words of a response string (the emulator's side of parse_string)."""
     chars = ascii_words(text)
     return [len(chars), *chars]
+
+
+def pose_payload(
+    xyz_mm: Sequence[float], abc_deg: Sequence[float], assumptions: ProtocolAssumptions
+) -> list[int]:
+    """GetActualPosition (Cartesian) payload: 6 int32 from data[1] (the emulator's side)."""
+    values = [round(v * assumptions.pose_wire_per_mm) for v in xyz_mm]
+    values += [round(v * assumptions.pose_wire_per_deg) for v in abc_deg]
+    return int32_list_words(values)
+
+
+def parse_pose(reply: Reply, assumptions: ProtocolAssumptions) -> tuple[np.ndarray, np.ndarray]:
+    """(X Y Z mm, A B C deg) of the tool frame in the Base frame from a Cartesian position reply."""
+    values = np.array(reply.int32s(6), dtype=float)
+    return values[:3] / assumptions.pose_wire_per_mm, values[3:] / assumptions.pose_wire_per_deg
 
 
 def parse_joints_deg(reply: Reply) -> np.ndarray:

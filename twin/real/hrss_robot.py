@@ -73,6 +73,8 @@ class RobotStatus:
     motion_state: int
     alarms: list[hp.Alarm]
     joints_deg: list[float]
+    tool_xyz_mm: list[float]  # the controller's own tool pose (compare with twin.kinematics FK)
+    tool_abc_deg: list[float]
 
     @property
     def hrss_mode_name(self) -> str:
@@ -93,6 +95,7 @@ class RobotStatus:
             "motion_state": self.motion_state_name,
             "alarms": [a.text for a in self.alarms],
             "joints_deg": self.joints_deg,
+            "tool0_controller": {"xyz_mm": self.tool_xyz_mm, "abc_deg": self.tool_abc_deg},
         }
 
 
@@ -189,6 +192,7 @@ class HRSSRobot:
 
     def status(self) -> RobotStatus:
         c = self.client
+        xyz_mm, abc_deg = c.tool_pose()
         return RobotStatus(
             version=c.robot_version(),
             hrss_mode=c.hrss_mode(),
@@ -199,6 +203,8 @@ class HRSSRobot:
             motion_state=c.motion_state(),
             alarms=c.alarms(),
             joints_deg=[round(float(v), 3) for v in c.joints_deg()],
+            tool_xyz_mm=[round(float(v), 2) for v in xyz_mm],
+            tool_abc_deg=[round(float(v), 3) for v in abc_deg],
         )
 
     def enable(self) -> None:

@@ -87,6 +87,9 @@ class EmulatedCell:
             from twin.sim.camera import SimCamera
 
             self._camera = SimCamera(self.world, noise=camera_noise, seed=seed)
+        self._tool0 = model.site("tool0").id
+        self._tool_pose = np.eye(4)
+        self._snapshot_tool_pose()
         self._measured = self.world.data.qpos[self._arm_qpos].copy()
         self._setpoint = self._measured.copy()
         self._time = float(self.world.data.time)
@@ -118,6 +121,10 @@ class EmulatedCell:
 
     def measured_joints(self) -> np.ndarray:
         return self._measured.copy()
+
+    def tool_pose(self) -> np.ndarray:
+        """4x4 pose of the tool0 site in the Base (= MuJoCo world) frame, as of the last step."""
+        return self._tool_pose.copy()
 
     def sim_time(self) -> float:
         return self._time
@@ -200,6 +207,7 @@ class EmulatedCell:
         data.ctrl[self._arm_actuators] = self._setpoint
         mujoco.mj_step(model, data)
         self._measured = data.qpos[self._arm_qpos].copy()
+        self._snapshot_tool_pose()
         self._time = float(data.time)
         moving = (
             data.time - self._gripper_since < 0.05
@@ -208,6 +216,13 @@ class EmulatedCell:
         if self._gripper_request is None:
             motion = hp.GripperMotion.MOVING if moving else hp.GripperMotion.STOPPED
             self._gripper_snapshot = (self._jaw_gap(), motion)
+
+    def _snapshot_tool_pose(self) -> None:
+        data = self.world.data
+        pose = np.eye(4)
+        pose[:3, :3] = data.site_xmat[self._tool0].reshape(3, 3)
+        pose[:3, 3] = data.site_xpos[self._tool0]
+        self._tool_pose = pose
 
     def _serve_renders(self) -> None:
         while True:

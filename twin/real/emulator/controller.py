@@ -15,6 +15,7 @@ from typing import Protocol
 
 import numpy as np
 
+from twin.poses import matrix_to_xyzabc
 from twin.real import hrss_protocol as hp
 from twin.real.emulator.trajectory import ArmLimits, MotionQueue
 from twin.real.hrss_protocol import CommandId, MotionState, ProtocolAssumptions, Result
@@ -28,6 +29,8 @@ class Plant(Protocol):
     """What the controller needs from the physical arm (the emulator's MuJoCo cell)."""
 
     def measured_joints(self) -> np.ndarray: ...
+
+    def tool_pose(self) -> np.ndarray: ...
 
     def sim_time(self) -> float: ...
 
@@ -158,8 +161,11 @@ class EmulatedController:
         return Result.OK, []
 
     def _get_position(self, params: Sequence[int]) -> tuple[int, list[int]]:
+        if params[0] == 0:  # Cartesian: the tool frame (HIWIN tool0) in the Base frame
+            xyz_mm, abc_deg = matrix_to_xyzabc(self.plant.tool_pose())
+            return Result.OK, hp.pose_payload(xyz_mm, abc_deg, self.assumptions)
         if params[0] != 1:
-            return Result.BAD_PARAMETER, []  # only joint space is emulated
+            return Result.BAD_PARAMETER, []  # tool and external spaces are not emulated
         q_deg = np.degrees(self.plant.measured_joints())
         return Result.OK, hp.int32_list_words([hp.deg_to_mdeg(v) for v in q_deg])
 
