@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 
 import cv2
@@ -9,7 +10,7 @@ import numpy as np
 import pytest
 
 from twin.errors import TwinError
-from twin.perception import make_heightmaps, pixel_to_base
+from twin.perception import base_to_pixel, pixel_to_base
 from twin.perception.masks import (
     CLOSED_JAWS_LENGTH,
     JAW_PLATE_ACROSS,
@@ -232,28 +233,31 @@ def test_workspace_is_empty() -> None:
 
 
 @pytest.fixture(scope="module")
-def sim_cell():
-    """The simulated cell with its noisy D415 (rendered by MuJoCo: shading, occlusion holes)."""
+def sim_env():
+    """The simulated cell (MuJoCo physics, rendered noisy D415) behind the environment API."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     from twin.config import load_cell_config
+    from twin.env import CellEnv
+    from twin.kinematics import Kinematics
+    from twin.sim.arm import SimArm
     from twin.sim.camera import SimCamera
     from twin.sim.world import SimWorld
 
-    world = SimWorld(load_cell_config(), seed=0)
+    config = load_cell_config()
+    world = SimWorld(config)
     camera = SimCamera(world, noise=True, seed=0)
-    yield world, camera
+    yield CellEnv(SimArm(world), camera, config, Kinematics(config.robot.tcp_offset), world), world
     camera.close()
 
 
 @pytest.mark.parametrize(
     "scene", ["packed-cubes-3x3", "packed-cylinders-hex", "packed-prisms-row", "packed-two-clusters"]
 )
-def test_rendered_packed_scenes_get_one_centre_per_touching_object(sim_cell, scene: str) -> None:
+def test_rendered_packed_scenes_get_one_centre_per_touching_object(sim_env, scene: str) -> None:
     """Objects that touch in the shipped packed arrangements: exactly one centre on each, within
     3 mm of the object's true position."""
-    world, camera = sim_cell
-    world.reset(scene, seed=0)
-    hm = make_heightmaps(camera.read(), world.camera_pose, world.config.workspace.bounds)
+    env, world = sim_env
+    hm = env.reset(scene, seed=0).heightmaps
     truth = np.array([pose[:2, 3] for pose in world.object_poses().values()])
     centres = object_centres(hm.depth, hm.color)
     found = np.array([pixel_to_base(r, c, hm)[:2] for r, c in centres])
@@ -261,18 +265,6 @@ def test_rendered_packed_scenes_get_one_centre_per_touching_object(sim_cell, sce
     distance = np.linalg.norm(found[:, None] - truth[None], axis=2)
     assert sorted(distance.argmin(axis=1)) == list(range(len(truth)))  # one centre per object
     assert distance.min(axis=1).max() < 0.003
-
-
-def test_centres_from_given_labels_match_and_bad_labels_raise() -> None:
-    s = separated_scene()
-    labels = segment_objects(s.depth, s.color)
-    assert object_centres(s.depth, labels=labels) == object_centres(s.depth, s.color)
-    sparse = np.where(labels == 2, 7, np.where(labels == 3, -1, labels))  # numbers skipped, a -1
-    assert object_centres(s.depth, labels=sparse) == [
-        object_centres(s.depth, labels=labels)[i] for i in (0, 3, 1)
-    ]
-    with pytest.raises(TwinError, match="labels shape"):
-        object_centres(s.depth, labels=labels[:10])
 
 
 @pytest.mark.parametrize("sigma", [3.0, 8.0])
@@ -308,3 +300,45 @@ def test_dark_objects_under_colour_noise_are_never_shattered() -> None:
     for centre in object_centres(s.depth, color):
         assert object_mask(s.depth)[centre]
     assert 3 <= len(object_centres(s.depth, color)) <= 4
+
+
+@pytest.mark.parametrize(("rotation", "edge"), [(3, "inner"), (12, "outer")])
+def test_a_push_from_the_ring_moves_the_object_without_landing_on_it(
+    sim_env, tmp_path, rotation: int, edge: str
+) -> None:
+    """In the physics: a push along phi from the ring's inner or outer edge towards an isolated cube
+    moves it 4-5 cm (inner) or 2-3.5 cm (outer), the closed jaws never pressing on it, and counts as
+    a successful push (changed pixels): the radii of default_push_radii hold in the twin."""
+    from twin.scenarios import Scenario
+    from twin.types import Primitive
+
+    env, world = sim_env
+    scene = tmp_path / "cube.json"
+    cube = {"shape": "cube", "size": [0.025] * 3, "pose": [0.0, 0.42, 0.0], "color": [0.8, 0.2, 0.2]}
+    scene.write_text(json.dumps({"format": "twin-arrangement/1", "objects": [cube]}))
+    hm = env.reset(Scenario("cube", "one cube", 1, arrangement=str(scene)), seed=0).heightmaps
+    start = world.object_poses()["obj_00"][:3, 3].copy()
+    phi = rotation * 2 * np.pi / 16
+    ring = push_mask(hm.depth, "centre", resolution=hm.resolution)
+    behind = [(start[0] - t * np.cos(phi), start[1] - t * np.sin(phi)) for t in np.arange(0.0, 0.08, 0.0005)]
+    on_ring = [p for p in behind if ring[base_to_pixel(*p, hm.workspace)]]
+    x, y = on_ring[0] if edge == "inner" else on_ring[-1]
+    z = pixel_to_base(*base_to_pixel(x, y, hm.workspace), hm)[2]
+    result = env.step(Primitive("push", (x, y, z), phi))
+    moved = world.object_poses()["obj_00"][:3, 3] - start
+    along = float(moved[0] * np.cos(phi) + moved[1] * np.sin(phi))
+    assert result.outcome.success and not result.outcome.refused
+    assert (0.04 <= along <= 0.052) if edge == "inner" else (0.02 <= along <= 0.035)
+    assert abs(moved[2]) < 0.002  # never pressed down or lifted
+
+
+def test_centres_from_given_labels_match_and_bad_labels_raise() -> None:
+    s = separated_scene()
+    labels = segment_objects(s.depth, s.color)
+    assert object_centres(s.depth, labels=labels) == object_centres(s.depth, s.color)
+    sparse = np.where(labels == 2, 7, np.where(labels == 3, -1, labels))  # numbers skipped, a -1
+    assert object_centres(s.depth, labels=sparse) == [
+        object_centres(s.depth, labels=labels)[i] for i in (0, 3, 1)
+    ]
+    with pytest.raises(TwinError, match="labels shape"):
+        object_centres(s.depth, labels=labels[:10])
