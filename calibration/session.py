@@ -92,11 +92,13 @@ def calibrate_in_sim(
     out: str | None,
     progress: Progress | None = None,
     intrinsics: CameraIntrinsics | None = None,
+    errors: SimErrors | None = None,
 ) -> tuple[str, dict]:
     """The routine against the twin; (report text, figures including the error against the truth).
-    `intrinsics` replaces the camera's own (e.g. from `twin calibrate intrinsics`)."""
+    `intrinsics` replaces the camera's own (e.g. from `twin calibrate intrinsics`); `errors` the
+    injected errors (default SimErrors())."""
     start = time.perf_counter()
-    rig, cell = sim_cell(config, board, seed)
+    rig, cell = sim_cell(config, board, seed, errors)
     if intrinsics is not None:
         cell.intrinsics = intrinsics
     try:

@@ -40,6 +40,9 @@ class SimErrors:
     encoder_noise_deg: float = 0.003  # per joint reading
     encoder_resolution_deg: float = 360.0 / 2**17  # 17-bit absolute encoders
     tool_offset_m: float = 0.003  # error of the tcp offset the routine's kinematics is given
+    # Joint zero offsets (mastering errors), per joint. 0 by default: the twin's arm then matches the
+    # kinematic model exactly, which a real arm never does; the bench also runs with them on.
+    joint_zero_deg: float = 0.0
     depth_noise: bool = True  # the D415 model from twin.perception.depth_noise
 
 
@@ -85,20 +88,29 @@ def add_board_body(spec: mujoco.MjSpec, board: BoardSpec, flange_from_board: np.
 
 
 class EncoderNoiseRobot:
-    """A Robot whose joint readings carry encoder noise and quantisation; commands pass through."""
+    """A Robot seen through imperfect encoders: readings carry noise and quantisation, and a fixed
+    per-joint zero offset (a mastering error) that commands share, as on a real controller."""
 
-    def __init__(self, robot, noise_deg: float, resolution_deg: float, seed: int) -> None:
+    def __init__(
+        self,
+        robot,
+        noise_deg: float,
+        resolution_deg: float,
+        seed: int,
+        zero_offsets_deg: np.ndarray | None = None,
+    ) -> None:
         self.robot = robot
         self.noise = np.radians(noise_deg)
         self.resolution = np.radians(resolution_deg)
+        self.offsets = np.radians(np.zeros(6) if zero_offsets_deg is None else np.asarray(zero_offsets_deg))
         self.rng = np.random.default_rng(seed)
 
     def joint_positions(self) -> np.ndarray:
-        q = self.robot.joint_positions() + self.rng.normal(0.0, self.noise, 6)
+        q = self.robot.joint_positions() + self.offsets + self.rng.normal(0.0, self.noise, 6)
         return np.round(q / self.resolution) * self.resolution if self.resolution > 0 else q
 
     def follow_trajectory(self, times: np.ndarray, positions: np.ndarray) -> None:
-        self.robot.follow_trajectory(times, positions)
+        self.robot.follow_trajectory(times, np.asarray(positions, dtype=float) - self.offsets)
 
     def stop(self) -> None:
         self.robot.stop()
@@ -182,7 +194,11 @@ def build_sim_rig(config: CellConfig, board: BoardSpec, seed: int, errors: SimEr
     )
     world = SimWorld(true_config, seed=seed, extra_spec=lambda spec: add_board_body(spec, board, mount))
     robot = EncoderNoiseRobot(
-        SimArm(world), errors.encoder_noise_deg, errors.encoder_resolution_deg, seed + 1
+        SimArm(world),
+        errors.encoder_noise_deg,
+        errors.encoder_resolution_deg,
+        seed + 1,
+        rng.normal(0.0, errors.joint_zero_deg, 6),
     )
     sim_camera = SimCamera(world, noise=errors.depth_noise, seed=seed + 2)
     camera = ImageNoiseCamera(sim_camera, errors.image_noise, seed + 3)
