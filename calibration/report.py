@@ -88,9 +88,12 @@ def build_calibration(
     )
 
 
-def format_report(analysis: Analysis) -> str:
-    """Human-readable figures: the per-pose table, every method against the chosen one, the checks."""
-    lines = [f"{'pose':>4} {'set':>8} {'corners':>7} {'mm':>7} {'deg':>7} {'px':>6}"]
+def format_report(analysis: Analysis, skipped: list[str] = ()) -> str:
+    """Human-readable figures: the per-pose table, every method against the chosen one, the checks,
+    and why any pose gave no view."""
+    lines = [f"skipped {reason}" for reason in skipped] + [
+        f"{'pose':>4} {'set':>8} {'corners':>7} {'mm':>7} {'deg':>7} {'px':>6}"
+    ]
     for p in analysis.per_pose:
         lines.append(
             f"{p['index']:>4} {'held-out' if p['held_out'] else 'solve':>8} {p['corners']:>7} "
@@ -116,9 +119,11 @@ def format_report(analysis: Analysis) -> str:
         f"{s['max_deg']:.3f} deg; held-out median {s['heldout_median_mm']:.3f} mm / "
         f"{s['heldout_median_deg']:.3f} deg over {len(analysis.held_out)} poses"
     )
-    lines.append(f"consensus: methods that agree lie within {s['consensus_spread_mm']:.2f} mm / "
-                 f"{s['consensus_spread_deg']:.3f} deg of the chosen pose; held-out reprojection "
-                 f"{s['heldout_px']:.3f} px")
+    lines.append(
+        f"consensus: methods that agree lie within {s['consensus_spread_mm']:.2f} mm / "
+        f"{s['consensus_spread_deg']:.3f} deg of the chosen pose; held-out reprojection "
+        f"{s['heldout_px']:.3f} px"
+    )
     lines.append(
         f"depth check: scale {analysis.depth_scale:.4f} (true/measured), "
         f"median depth error {s['depth_median_mm']:.2f} mm"

@@ -132,7 +132,7 @@ def calibrate_in_sim(
         "sim_s": rig.clock.now(),
         "wall_s": time.perf_counter() - start,
     }
-    return format_report(result.analysis), figures
+    return format_report(result.analysis, result.skipped), figures
 
 
 def verify_in_sim(

@@ -280,7 +280,7 @@ def _real_calibration(args: argparse.Namespace, config, cell, calibrate) -> int:
         "accepted": not reasons,
         "saved": out if calibration is not None else None,
     }
-    _emit(args, figures, format_report(result.analysis))
+    _emit(args, figures, format_report(result.analysis, result.skipped))
     if calibration is None:
         raise CalibrationRefused(
             "calibration refused: " + "; ".join(reasons) + " (use --force to save it anyway)"
