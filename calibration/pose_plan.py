@@ -1,14 +1,16 @@
 """Calibration poses: the board in the camera's view at a spread of rotations, reachable and safe.
 
-The board is mounted flat on the side of the XEG-32 body (see `nominal_board_mount`): with the
-approach axis horizontal along Base +y and the flange's z axis up, the board faces a downward-looking
-camera square-on. Each pose tilts the board by up to `spread_deg` about its own x and y axes and
-turns it by up to `spread_deg` in its plane (rotation spread matters more than the number of poses;
-square-on views are avoided because their pose is ambiguous), at a random point under the camera.
+The board is mounted on a plate on the side of the XEG-32 body (see `nominal_board_mount`): with the
+approach axis roughly horizontal along Base +y and the flange's z axis up, the board faces a
+downward-looking camera square-on. Each pose tilts the board by up to `spread_deg` about its own x
+and y axes and turns it by up to `spread_deg` in its plane (rotation spread matters more than the
+number of poses; square-on views are avoided because their pose is ambiguous), at a random point
+under the camera.
 A candidate is kept only when IK reaches it, the safety limits accept the configuration, every
-board corner projects inside the image with a margin (for a camera pose only known roughly) and
-no link point sits between the camera and the board. Poses are then ordered greedily by joint-space
-travel time so the arm's path stays short.
+board corner projects inside the image with a margin (for a camera pose only known roughly), and the
+MuJoCo twin (calibration.twin_check) sees every corner unhidden and no collision. Poses are then
+ordered greedily by joint-space travel time so the arm's path stays short, and every leg of the
+tour is a safety-checked joint move (through a via pose where the direct move is not).
 """
 
 from __future__ import annotations

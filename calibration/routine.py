@@ -28,7 +28,7 @@ from twin.types import CameraIntrinsics
 
 MIN_VIEWS = 8
 FIRST_ROUND = 8  # views aimed with the configured camera pose before re-aiming with a solved one
-DEPTH_PATCH = 2  # half-size of the window around a corner whose valid depths are averaged
+DEPTH_PATCH = 2  # half-size of the window around a corner whose valid depths give its median depth
 
 
 @dataclass
