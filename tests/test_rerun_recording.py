@@ -80,8 +80,10 @@ def test_the_recording_has_every_stream_on_the_step_timeline(recording):
     for link in ROBOT_LINKS:  # the arm's transforms move during each step
         assert len(index[link]["steps"]) >= 2 and "Transform3D:translation" in index[link]["components"]
         assert "Mesh3D:vertex_positions" in index[f"{link}/mesh"]["components"]
-    tensor = index["/qmaps/grasp/rotations"]["chunks"][0].column("Tensor:data")[0].as_py()[0]
+    tensor_chunk = index["/qmaps/grasp/rotations"]["chunks"][0]
+    tensor = tensor_chunk.column("Tensor:data")[0].as_py()[0]
     assert tensor["shape"] == [16, 224, 224] and tensor["names"] == ["rotation", "row", "col"]
+    assert {"q_min", "q_max"} <= {name.split(":")[-1] for name in tensor_chunk.column_names}
     assert RrdReader(recording).blueprints(), "no blueprint in the recording"
     assert "/run/info" in index  # the run's settings (seed, scenario) travel with it
 

@@ -204,3 +204,15 @@ def test_sink_thread_ends_on_close():
     sink.close()
     assert not any(t.name == "slow-sink" and t.is_alive() for t in threading.enumerate())
     assert not bus._subscriptions
+
+
+def test_recorded_q_tensors_keep_the_scores_to_within_half_a_percent():
+    from viewer.rerun_recorder import quantise_scores
+
+    maps = np.random.default_rng(0).normal(size=(16, 8, 8)).astype(np.float32)
+    maps[0, 0, 0] = np.nan
+    quantised, low, high = quantise_scores(maps)
+    assert quantised.dtype == np.uint8 and quantised[0, 0, 0] == 0
+    recovered = low + quantised / 255.0 * (high - low)
+    valid = np.isfinite(maps)
+    assert np.max(np.abs(recovered[valid] - maps[valid])) <= 0.5 / 255 * (high - low) + 1e-6

@@ -60,10 +60,10 @@ def select_scores(q_maps: dict[str, np.ndarray], choice: QMapChoice, chosen_kind
 
 
 def max_over_rotations(maps: np.ndarray) -> np.ndarray:
-    """Per-pixel maximum over the rotation axis, ignoring NaN (all-NaN pixels stay NaN)."""
-    finite = np.where(np.isfinite(maps), maps, -np.inf)
-    best = finite.max(axis=0)
-    return np.where(np.isfinite(best), best, np.nan).astype(np.float32)
+    """Per-pixel maximum over the rotation axis, ignoring NaN; pixels with no finite score are NaN."""
+    best = np.fmax.reduce(np.asarray(maps, dtype=np.float32), axis=0)  # fmax skips NaN
+    best[~np.isfinite(best)] = np.nan
+    return best
 
 
 def heat_rgba(scores: np.ndarray, alpha: float = 0.8, fade: float = 0.0) -> np.ndarray:

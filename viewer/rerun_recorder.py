@@ -43,7 +43,8 @@ from viewer.qmaps import MASK_COLORS, OTHER_MASK_COLOR, heat_rgb, max_over_rotat
 from viewer.rerun_server import RerunWebServer
 from viewer.sinks import Sink
 
-JOINT_RATE_HZ = 30.0  # twin transforms per simulated second
+JOINT_RATE_HZ = 30.0  # twin poses recorded per simulated second
+MOTION_BUFFER = 256  # joint-state samples buffered before they are sent as columns
 MOVE_TOLERANCE = 1e-4  # metres / quaternion units: bodies that moved less are not re-logged
 JPEG_QUALITY = 85
 DEPTH_UNITS_PER_METRE = 1000.0  # depth logged as uint16 millimetres
@@ -91,7 +92,9 @@ class RerunRecorder:
         self._pose: ModelPose | None = None
         self._step = 0
         self._last_joint_time = -math.inf
-        self._logged: dict[int, np.ndarray] = {}
+        self._logged: dict[int, np.ndarray] = {}  # body -> last pose sent (xyz, wxyz)
+        self._motion: list[tuple[int, float, np.ndarray, np.ndarray]] = []
+        self._tracked: list[int] = []
         self._decision: DecisionEvent | None = None
         self._log_static(properties or {})
         if model is not None:
@@ -117,8 +120,10 @@ class RerunRecorder:
         every new scene (a SimWorld recompiles on reset)."""
         first = self.model is None
         self.stream.set_time("step", sequence=self._step)  # this thread's clock (Rerun's is per thread)
+        self._flush_motion()
         self.model = model
         self._pose = ModelPose(model, qpos)
+        self._tracked = sorted(self._pose.robot_bodies | set(self._pose.free_bodies))
         self._logged.clear()
         meshes = merged_body_meshes(model)
         moving = self._pose.robot_bodies | set(self._pose.free_bodies)
@@ -177,7 +182,9 @@ class RerunRecorder:
         self.stream.set_time("step", sequence=self._step)
         if isinstance(event, JointStateEvent):
             self._log_joint_state(event)
-        elif isinstance(event, ObservationEvent):
+            return
+        self._flush_motion()  # the motion so far belongs before this step-level event
+        if isinstance(event, ObservationEvent):
             self._log_observation(event)
         elif isinstance(event, DecisionEvent):
             self._log_decision(event)
@@ -189,13 +196,46 @@ class RerunRecorder:
                 f" ({'completed' if event.completed else 'incomplete'})", level=rr.TextLogLevel.INFO))
 
     def _log_joint_state(self, event: JointStateEvent) -> None:
+        """Buffer the moving bodies' poses; `_flush_motion` sends them as columns (one call per body
+        instead of one per body per sample: ~20x less CPU)."""
         if self._pose is None or event.time - self._last_joint_time < 1.0 / JOINT_RATE_HZ:
             return
         self._last_joint_time = event.time
-        self.stream.set_time("sim_time", duration=float(event.time))
         self._pose.set_state(event.measured, event.gripper_width, event.object_poses)
-        self._log_bodies(self._pose.robot_bodies | set(self._pose.free_bodies))
-        self.stream.log(f"{bp.METRICS}/joints_deg", rr.Scalars(np.degrees(np.asarray(event.measured, float))))
+        data, tracked = self._pose.data, self._tracked
+        self._motion.append((self._step, float(event.time),
+                             np.concatenate([data.xpos[tracked], data.xquat[tracked]], axis=1),
+                             np.degrees(np.asarray(event.measured, dtype=float))))
+        if len(self._motion) >= MOTION_BUFFER:
+            self._flush_motion()
+
+    def _flush_motion(self) -> None:
+        if not self._motion:
+            return
+        steps = np.array([sample[0] for sample in self._motion], dtype=np.int64)
+        times = np.array([sample[1] for sample in self._motion], dtype=np.float64)
+        poses = np.stack([sample[2] for sample in self._motion])  # (K, bodies, 7): xyz, wxyz
+        joints = np.stack([sample[3] for sample in self._motion])
+        self._motion.clear()
+        for column, body in enumerate(self._tracked):
+            series = poses[:, column]
+            previous = np.vstack([self._logged.get(body, np.full(7, np.inf)), series[:-1]])
+            moved = np.max(np.abs(series - previous), axis=1) >= MOVE_TOLERANCE
+            if not moved.any():
+                continue
+            self._logged[body] = series[moved][-1]
+            self.stream.send_columns(
+                self._body_entity(body),
+                indexes=[rr.TimeColumn("step", sequence=steps[moved]),
+                         rr.TimeColumn("sim_time", duration=times[moved])],
+                columns=rr.Transform3D.columns(translation=series[moved, :3],
+                                               quaternion=np.roll(series[moved, 3:], -1, axis=1)),
+            )
+        self.stream.send_columns(
+            f"{bp.METRICS}/joints_deg",
+            indexes=[rr.TimeColumn("step", sequence=steps), rr.TimeColumn("sim_time", duration=times)],
+            columns=rr.Scalars.columns(scalars=joints.ravel()).partition([joints.shape[1]] * joints.shape[0]),
+        )
 
     def _log_observation(self, event: ObservationEvent) -> None:
         frame, intr = event.frame, event.frame.intrinsics
@@ -227,9 +267,9 @@ class RerunRecorder:
             maps = np.asarray(maps, dtype=np.float32)
             if maps.ndim == 2:
                 maps = maps[None]
-            finite = np.where(np.isfinite(maps), maps, np.nan).astype(np.float16)
-            tensor = rr.Tensor(finite, dim_names=["rotation", "row", "col"])
-            self.stream.log(bp.qmap_tensor_path(kind), tensor)
+            quantised, low, high = quantise_scores(maps)
+            tensor = rr.Tensor(quantised, dim_names=["rotation", "row", "col"], value_range=[0, 255])
+            self.stream.log(bp.qmap_tensor_path(kind), tensor, rr.AnyValues(q_min=low, q_max=high))
             self.stream.log(bp.qmap_max_path(kind), rr.Image(heat_rgb(max_over_rotations(maps))))
             if kind == primitive.kind:
                 self._log_chosen(f"{bp.qmap_max_path(kind)}/{bp.CHOSEN}", event)
@@ -287,6 +327,7 @@ class RerunRecorder:
 
     def close(self) -> None:
         """Flush everything; the .rrd file appears (atomically) only now."""
+        self._flush_motion()
         self.stream.flush()
         self.stream.disconnect()
         if self.path is not None:
@@ -295,6 +336,25 @@ class RerunRecorder:
                 os.replace(partial, self.path)
         if self.server is not None:
             self.server.close()
+
+
+def quantise_scores(maps: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """Scores -> uint8 over their finite min..max (invalid pixels 0), with that min and max.
+
+    A float tensor of 16 x 224 x 224 per kind per step costs 3 MB and ~10 ms to log; as uint8 it is
+    0.8 MB and ~3 ms, and q = q_min + value / 255 * (q_max - q_min) recovers the scores to 0.4 %.
+    """
+    valid = np.isfinite(maps)
+    all_valid = bool(valid.all())
+    if not all_valid and not valid.any():
+        return np.zeros(maps.shape, np.uint8), 0.0, 0.0
+    finite = maps if all_valid else maps[valid]
+    low, high = float(finite.min()), float(finite.max())
+    scale = np.float32(255.0 / (high - low) if high > low else 0.0)
+    scaled = (maps - np.float32(low)) * scale + np.float32(0.5)
+    if not all_valid:
+        scaled[~valid] = 0.0
+    return scaled.astype(np.uint8), low, high
 
 
 def _millimetres(depth: np.ndarray) -> np.ndarray:

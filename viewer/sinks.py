@@ -34,6 +34,7 @@ class Sink:
         self._stop = threading.Event()
         self._idle = threading.Event()
         self._failed_once = False
+        self.cpu_seconds = 0.0  # CPU time of the sink's own thread, known once it has stopped
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
 
     def start(self) -> None:
@@ -66,6 +67,13 @@ class Sink:
         return self._subscription._queue.empty()
 
     def _run(self) -> None:
+        started_cpu = time.thread_time()
+        try:
+            self._loop()
+        finally:
+            self.cpu_seconds = time.thread_time() - started_cpu
+
+    def _loop(self) -> None:
         last_tick = time.monotonic()
         while not self._stop.is_set():
             event = self._subscription.get(timeout=self.tick_interval)

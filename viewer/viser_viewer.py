@@ -32,7 +32,8 @@ from viewer.qmaps import QMapChoice, heat_rgba, masks_rgba, qmap_choices, select
 from viewer.run_state import RunState
 from viewer.sinks import Sink, ensure_port_free
 
-JOINT_RATE_HZ = 60.0
+JOINT_RATE_HZ = 30.0  # scene updates per wall second from joint states (each costs ~1 ms)
+GHOST_RATE_HZ = 10.0  # the commanded ghost is drawn less often
 POINT_STRIDE = 3  # camera pixels per point-cloud point along each image axis (34 k points at 640x480)
 GHOST_COLOR = (255, 150, 40)
 PRIMITIVE_COLORS = {"pending": (70, 200, 255), "success": (60, 220, 90), "failure": (240, 70, 60)}
@@ -71,6 +72,7 @@ class ViserViewer:
         self._table_top = config.workspace.table_z
         self._qmap_dirty = False
         self._has_points = False
+        self._ghost_drawn = -math.inf
         self.scene_updates = 0
         self._choices: list[QMapChoice] = qmap_choices(["grasp", "push"], ROTATIONS)
         self._setup_static_scene()
@@ -216,7 +218,9 @@ class ViserViewer:
             self.pose.set_state(event.measured, event.gripper_width, event.object_poses)
             self.scene_updates += self.scene_nodes.update(self.pose.data.xpos, self.pose.data.xquat)
             show_ghost = event.commanded is not None and self._show_ghost.value
-            if show_ghost:
+            now = time.monotonic()
+            if show_ghost and now - self._ghost_drawn >= 1.0 / GHOST_RATE_HZ:
+                self._ghost_drawn = now
                 self.commanded_pose.set_state(event.commanded, event.gripper_width)
                 self.ghost_nodes.update(self.commanded_pose.data.xpos, self.commanded_pose.data.xquat)
             if self.ghost_nodes.visible != show_ghost:

@@ -1,0 +1,101 @@
+"""Overhead of watching a run: `twin run` step time with the Viser viewer and the Rerun recorder on,
+against the same run with neither. Target (issue 5): under 5 % of step time.
+
+Not a test. Runs the heuristic policy on the simulated cell (`twin.runtime.run_command`, exactly
+what `twin run` does) for --repeats interleaved pairs (off, on) of one episode each with the same
+seed, and compares the median wall time per action; the process CPU time per action is reported
+too (the sinks work on their own threads, so CPU can rise while wall time does not). No browser is
+connected (a browser would run on the user's machine; here it would compete for the same cores).
+Writes bench/results/viewer_overhead.json with machine, load, versions and seeds.
+
+    MUJOCO_GL=egl .venv/bin/python bench/bench_viewer_overhead.py [--repeats 3] [--scenario static-easy]
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import os
+import platform
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import mujoco  # noqa: E402
+import rerun  # noqa: E402
+import viser  # noqa: E402
+from tqdm import tqdm  # noqa: E402
+
+from twin.runtime import run_command  # noqa: E402
+from viewer.sinks import free_port  # noqa: E402
+
+RESULTS = Path(__file__).resolve().parent / "results" / "viewer_overhead.json"
+
+
+def run_once(scenario: str, seed: int, watch: bool, record_dir: Path) -> dict:
+    """One `twin run` episode; returns wall and CPU seconds per action."""
+    args = argparse.Namespace(
+        mode="sim", cell=None, policy="heuristic", checkpoint=None, scenario=scenario, episodes=1, seed=seed,
+        json=True, viewer="viser" if watch else "none", viewer_host="127.0.0.1", viewer_port=free_port(),
+        viewer_optional=False, record=str(record_dir / f"run_{time.monotonic_ns()}.rrd") if watch else None,
+    )
+    output = io.StringIO()
+    cpu_start = time.process_time()
+    with contextlib.redirect_stdout(output):
+        run_command(args)
+    cpu = time.process_time() - cpu_start
+    summary = json.loads(output.getvalue().strip().splitlines()[-1])
+    actions = max(1, summary["actions"])
+    return {"wall_per_action_s": summary["wall_s"] / actions, "cpu_per_action_s": cpu / actions,
+            "actions": summary["actions"], "wall_s": summary["wall_s"]}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--scenario", default="static-easy")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    runs: dict[str, list[dict]] = {"off": [], "on": []}
+    with tempfile.TemporaryDirectory() as folder, tqdm(total=2 * args.repeats, desc="runs") as bar:
+        run_once(args.scenario, args.seed, True, Path(folder))  # warm caches (GL, meshes, imports)
+        for _ in range(args.repeats):
+            for mode in ("off", "on"):
+                runs[mode].append(run_once(args.scenario, args.seed, mode == "on", Path(folder)))
+                bar.update()
+    medians = {mode: {key: statistics.median(r[key] for r in results)
+                      for key in ("wall_per_action_s", "cpu_per_action_s")} for mode, results in runs.items()}
+    wall_overhead = medians["on"]["wall_per_action_s"] / medians["off"]["wall_per_action_s"] - 1.0
+    cpu_overhead = medians["on"]["cpu_per_action_s"] / medians["off"]["cpu_per_action_s"] - 1.0
+    result = {
+        "benchmark": "viewer_overhead",
+        "target": "viewer + recorder overhead < 5 % of step time (wall per action)",
+        "scenario": args.scenario, "seed": args.seed, "repeats": args.repeats, "policy": "heuristic",
+        "median_wall_per_action_s": medians, "wall_overhead": wall_overhead, "cpu_overhead": cpu_overhead,
+        "meets_target": wall_overhead < 0.05, "runs": runs,
+        "machine": {"platform": platform.platform(), "processor": platform.processor(),
+                    "cpus": os.cpu_count(), "load_average": os.getloadavg()},
+        "versions": {"python": sys.version.split()[0], "mujoco": mujoco.__version__,
+                     "viser": viser.__version__, "rerun": rerun.__version__},
+        "notes": "no browser connected; the machine is shared, so see load_average",
+    }
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    temporary = RESULTS.with_suffix(".json.tmp")
+    temporary.write_text(json.dumps(result, indent=2) + "\n")
+    os.replace(temporary, RESULTS)
+    off, on = medians["off"]["wall_per_action_s"], medians["on"]["wall_per_action_s"]
+    verdict = "met" if result["meets_target"] else "NOT met"
+    print(f"wall per action: off {off * 1000:.0f} ms, on {on * 1000:.0f} ms -> overhead "
+          f"{100 * wall_overhead:+.1f} % (CPU {100 * cpu_overhead:+.1f} %); target < 5 %: {verdict}")
+    print(f"wrote {RESULTS}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
