@@ -7,7 +7,8 @@ Timings are medians over `repeats` calls on a rendered 640x480 frame of the cell
 10 objects). Segmentation is scored per scene: objects present (ground truth, >= 45 heightmap px),
 objects with exactly one centre, duplicates (extra centres on one object), missed objects, and
 centres off their object (plain centroid and on-object variant); "dynamic-hard+nudged" is that
-scene after 3 strong random nudges (seeded). Not a test: it prints and saves.
+scene after 3 strong random nudges (seeded). Finally an isolated cube is pushed, in the physics,
+from the push ring's inner and outer edge towards it at 8 angles. Not a test: it prints and saves.
 """
 
 from __future__ import annotations
@@ -28,17 +29,24 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from twin.config import load_cell_config  # noqa: E402
+from twin.env import CellEnv  # noqa: E402
+from twin.kinematics import Kinematics  # noqa: E402
 from twin.perception import (  # noqa: E402
     MASK_KINDS,
     D415DepthNoise,
+    base_to_pixel,
     grasp_mask,
     make_heightmaps,
     object_centres,
+    pixel_to_base,
     push_mask,
 )
+from twin.scenarios import Scenario  # noqa: E402
+from twin.sim.arm import SimArm  # noqa: E402
+from twin.sim.camera import SimCamera  # noqa: E402
 from twin.sim.render import RGBDRenderer  # noqa: E402
 from twin.sim.world import SimWorld  # noqa: E402
-from twin.types import RGBDFrame  # noqa: E402
+from twin.types import Primitive, RGBDFrame  # noqa: E402
 
 SCENES = [
     "static-easy",
@@ -98,6 +106,48 @@ def score_scene(gt: np.ndarray, depth_hm: np.ndarray, color_hm: np.ndarray) -> d
             "off_object": hits.count(0),
         }
     return result
+
+
+def pushes_from_the_ring(config, directions: int = 8) -> list[dict]:
+    """Push an isolated 25 mm cube from the push ring's inner and outer edge towards it, in the
+    physics, for `directions` push angles: how far it moved, and whether the push counted."""
+    world = SimWorld(config)
+    camera = SimCamera(world, noise=True, seed=0)
+    env = CellEnv(SimArm(world), camera, config, Kinematics(config.robot.tcp_offset), world)
+    cube = {"shape": "cube", "size": [0.025] * 3, "pose": [0.0, 0.42, 0.0], "color": [0.8, 0.2, 0.2]}
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "cube.json"
+        path.write_text(json.dumps({"format": "twin-arrangement/1", "objects": [cube]}))
+        scene = Scenario("cube", "one cube", 1, arrangement=str(path))
+        for k in range(directions):
+            phi = k * 2 * np.pi / directions
+            for edge in ("inner", "outer"):
+                hm = env.reset(scene, seed=0).heightmaps
+                start = world.object_poses()["obj_00"][:3, 3].copy()
+                ring = push_mask(hm.depth, "centre", resolution=hm.resolution)
+                behind = [
+                    (start[0] - t * np.cos(phi), start[1] - t * np.sin(phi)) for t in np.arange(0, 0.08, 5e-4)
+                ]
+                on_ring = [p for p in behind if ring[base_to_pixel(*p, hm.workspace)]]
+                x, y = on_ring[0] if edge == "inner" else on_ring[-1]
+                z = pixel_to_base(*base_to_pixel(x, y, hm.workspace), hm)[2]
+                outcome = env.step(Primitive("push", (x, y, z), phi)).outcome
+                moved = world.object_poses()["obj_00"][:3, 3] - start
+                rows.append(
+                    {
+                        "phi_deg": float(np.degrees(phi)),
+                        "edge": edge,
+                        "start_from_centre_mm": float(np.hypot(x - start[0], y - start[1]) * 1e3),
+                        "moved_along_mm": float((moved[0] * np.cos(phi) + moved[1] * np.sin(phi)) * 1e3),
+                        "moved_z_mm": float(moved[2] * 1e3),
+                        "success": bool(outcome.success),
+                        "changed_pixels": outcome.changed_pixels,
+                    }
+                )
+                print(f"push from ring {edge:5s} phi {np.degrees(phi):5.1f}: {rows[-1]}", flush=True)
+    camera.close()
+    return rows
 
 
 def main() -> int:
@@ -172,6 +222,15 @@ def main() -> int:
         summary[method]["one_centre_rate"] = summary[method]["one_centre"] / total
     print(f"objects {total}: centroid {summary['centroid']}; on-object {summary['on-object']}")
 
+    pushes = pushes_from_the_ring(config)
+    for edge in ("inner", "outer"):
+        moved = [r["moved_along_mm"] for r in pushes if r["edge"] == edge]
+        ok = sum(r["success"] for r in pushes if r["edge"] == edge)
+        print(
+            f"pushes from the ring's {edge} edge: moved {min(moved):.1f}..{max(moved):.1f} mm, "
+            f"{ok}/{len(moved)} counted as successful"
+        )
+
     result = {
         "benchmark": "perception",
         "machine": {
@@ -187,6 +246,7 @@ def main() -> int:
         "seeds": list(range(args.seeds)),
         "timings_ms_median": timings,  # {"wall": ..., "cpu": ...} per step
         "segmentation": {"objects": total, "scenes": len(scenes), "summary": summary, "per_scene": scenes},
+        "pushes_from_ring": pushes,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.NamedTemporaryFile("w", dir=args.out.parent, suffix=".tmp", delete=False) as tmp:
