@@ -20,6 +20,7 @@ from twin.perception.masks import (
     object_mask,
     push_mask,
     segment_objects,
+    table_level,
     workspace_is_empty,
 )
 
@@ -342,3 +343,17 @@ def test_centres_from_given_labels_match_and_bad_labels_raise() -> None:
     ]
     with pytest.raises(TwinError, match="labels shape"):
         object_centres(s.depth, labels=labels[:10])
+
+
+def test_a_table_above_its_configured_height_is_not_an_object() -> None:
+    """A real table 8 mm higher than the config says (a mat, a calibration offset): objects are still
+    exactly the objects, and a bare table is still an empty workspace."""
+    rng = np.random.default_rng(9)
+    s = separated_scene()
+    offset = (0.008 + rng.normal(0, 0.00085, s.depth.shape)).astype(np.float32)
+    raised = s.depth + offset
+    assert np.array_equal(object_mask(raised), np.any(s.regions, axis=0))
+    match(object_centres(raised, s.color), s.regions, tol=1.0)
+    assert workspace_is_empty(offset)
+    assert table_level(offset) == pytest.approx(0.008, abs=0.0005)
+    assert table_level(s.depth) == 0.0

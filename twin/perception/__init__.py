@@ -11,6 +11,7 @@ from twin.perception.masks import (
     object_mask,
     push_mask,
     segment_objects,
+    table_level,
     workspace_is_empty,
 )
 
@@ -31,5 +32,6 @@ __all__ = [
     "push_mask",
     "scene_changed",
     "segment_objects",
+    "table_level",
     "workspace_is_empty",
 ]

@@ -33,6 +33,8 @@ CentreMethod = Literal["centroid", "on-object"]
 
 # A pixel is an object pixel above this height: 6x the D415's depth noise RMS at 0.6 m (0.85 mm).
 MIN_OBJECT_HEIGHT = 0.005
+# The bare table may sit up to this much above its configured height (see table_level).
+MAX_TABLE_OFFSET = 0.015
 # Fewer connected object pixels than this are noise, not an object (45 px = 0.8 cm^2 at 1.34 mm/px;
 # the smallest object's top face is about 1.5 x 1.5 cm = 125 px).
 MIN_OBJECT_PX = 45
@@ -90,15 +92,24 @@ def _check_kind(kind: str) -> None:
         raise TwinError(f"mask kind {kind!r}: expected one of {', '.join(MASK_KINDS)}")
 
 
+def table_level(depth_hm: np.ndarray) -> float:
+    """Height of the bare table in the heightmap (metres, 0 when it is where the config says):
+    the median cell, since objects cover far less than half of the workspace. Capped at
+    MAX_TABLE_OFFSET: beyond that the map is not of a mostly bare table."""
+    return float(min(max(np.median(_check_depth(depth_hm)), 0.0), MAX_TABLE_OFFSET))
+
+
 def object_mask(
     depth_hm: np.ndarray, min_height: float = MIN_OBJECT_HEIGHT, min_area_px: int = MIN_OBJECT_PX
 ) -> np.ndarray:
-    """bool (H, W): pixels of objects standing above the table.
+    """bool (H, W): pixels of objects standing more than `min_height` above the table.
 
-    Single-cell holes (no depth) inside an object are closed and specks smaller than `min_area_px`
-    (depth noise, a stray point) are dropped.
+    The table is where `table_level` finds it, so a real table a few mm above its configured height
+    (a mat, a calibration offset) does not turn into one big object. Single-cell holes (no depth)
+    inside an object are closed and specks smaller than `min_area_px` (noise, a stray point) dropped.
     """
-    above = (_check_depth(depth_hm) > min_height).astype(np.uint8)
+    depth = _check_depth(depth_hm)
+    above = (depth > table_level(depth) + min_height).astype(np.uint8)
     kernel = np.ones((3, 3), np.uint8)
     above = cv2.morphologyEx(above, cv2.MORPH_CLOSE, kernel)
     count, labels, stats, _ = cv2.connectedComponentsWithStats(above, connectivity=8)
