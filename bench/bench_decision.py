@@ -3,10 +3,12 @@ primitives at 16 rotations -> primitive) per backbone, and one training step of 
 backbone with the simulation included (decide + execute in MuJoCo + observe + label + backprop +
 one replay sample; the per-step checkpoint is timed separately).
 
-    .venv/bin/python bench/bench_decision.py [--repeats 30] [--train-steps 30] [--threads 2]
+    .venv/bin/python bench/bench_decision.py [--repeats 30] [--train-steps 30] [--threads 1,2]
 
-Medians over the repeats on real rendered heightmaps of the cell (random-10, camera noise on).
-Not a test: prints and saves bench/results/decision.json.
+Medians over the repeats on real rendered heightmaps of the cell (random-10, camera noise on), for
+each torch thread count (on a loaded 2-core machine one thread is faster than two: the second
+thread waits for a core). The load average is recorded. Not a test: prints and saves
+bench/results/decision.json.
 """
 
 from __future__ import annotations
@@ -40,7 +42,8 @@ def _median_ms(samples: list[float]) -> dict:
             "min_ms": round(float(array.min()), 1), "runs": len(samples)}
 
 
-def time_decisions(backbone: str, heightmaps, repeats: int, precision: str) -> dict:
+def time_decisions(backbone: str, heightmaps, repeats: int, precision: str, threads: int) -> dict:
+    torch.set_num_threads(threads)
     torch.manual_seed(0)
     config = LearningConfig(backbone=backbone, precision=precision)
     policy = LearnedPolicy(PushGraspNet(backbone), config, np.random.default_rng(0), epsilon=0.0)
@@ -56,12 +59,14 @@ def time_decisions(backbone: str, heightmaps, repeats: int, precision: str) -> d
         started = time.perf_counter()
         policy.decide(heightmaps)
         totals.append(time.perf_counter() - started)
-    return {"backbone": backbone, "precision": "bf16" if use_bf16(precision, policy.device) else "fp32",
+    precision_used = "bf16" if use_bf16(precision, policy.device) else "fp32"
+    return {"backbone": backbone, "threads": threads, "precision": precision_used,
             "parameters": sum(p.numel() for p in policy.net.parameters()),
             "decision": _median_ms(totals), "q_forward": _median_ms(forwards), "masks": _median_ms(masks)}
 
 
-def time_training_steps(steps: int) -> dict:
+def time_training_steps(steps: int, threads: int) -> dict:
+    torch.set_num_threads(threads)
     with tempfile.TemporaryDirectory() as run_dir:
         settings = TrainSettings(scenario="random-10", steps=steps, seed=0, curve_every=10**9)
         config = LearningConfig(optimiser="adam", lr=1e-3)
@@ -76,7 +81,7 @@ def time_training_steps(steps: int) -> dict:
             trainer.save()
             save_times.append(time.perf_counter() - started)
             sim_times.append(row["wall_s"])
-        return {"backbone": "fast", "steps": steps, "train_step": _median_ms(step_times),
+        return {"backbone": "fast", "threads": threads, "steps": steps, "train_step": _median_ms(step_times),
                 "checkpoint_save": _median_ms(save_times)}
 
 
@@ -85,20 +90,22 @@ def main() -> int:
     parser.add_argument("--repeats", type=int, default=30)
     parser.add_argument("--densenet-repeats", type=int, default=5)
     parser.add_argument("--train-steps", type=int, default=30)
-    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--threads", default="1,2", help="comma-separated torch thread counts")
     parser.add_argument("--precision", default="auto")
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args()
-    torch.set_num_threads(args.threads)
+    threads = [int(t) for t in args.threads.split(",")]
     env = SimTrainingEnv(seed=0)
     heightmaps = env.reset("random-10", seed=0).heightmaps
     results = {
-        "bench": "decision", "seed": 0, "scenario": "random-10", "threads": args.threads,
+        "bench": "decision", "seed": 0, "scenario": "random-10",
         "machine": {**machine_info(), "native_bf16": cpu_has_native_bf16(),
                     "load_average_at_start": os.getloadavg()},
-        "decisions": [time_decisions("fast", heightmaps, args.repeats, args.precision),
-                      time_decisions("densenet121", heightmaps, args.densenet_repeats, args.precision)],
-        "training": time_training_steps(args.train_steps),
+        "decisions": [time_decisions(backbone, heightmaps, repeats, args.precision, n)
+                      for backbone, repeats in (("fast", args.repeats),
+                                                ("densenet121", args.densenet_repeats))
+                      for n in threads],
+        "training": time_training_steps(args.train_steps, threads[0]),
         "targets": {"decision_median_ms": 100, "train_step_median_ms": 400},
         "command": " ".join(sys.argv),
     }
@@ -107,8 +114,8 @@ def main() -> int:
     write_json_atomic(args.out, results)
     for entry in results["decisions"]:
         decision, forward, masks = (entry[k]["median_ms"] for k in ("decision", "q_forward", "masks"))
-        print(f"decision {entry['backbone']:12s} {entry['precision']}: {decision} ms median "
-              f"(Q forward {forward} ms, masks {masks} ms)")
+        print(f"decision {entry['backbone']:12s} {entry['precision']} {entry['threads']} thread(s): "
+              f"{decision} ms median (Q forward {forward} ms, masks {masks} ms)")
     training = results["training"]
     print(f"training step (fast, sim included): {training['train_step']['median_ms']} ms median, "
           f"checkpoint {training['checkpoint_save']['median_ms']} ms; saved {args.out}")
