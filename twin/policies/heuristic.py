@@ -1,10 +1,11 @@
 """A scripted policy so the whole loop runs without learning: grasp the highest graspable object at its
 centre, across its narrow side; push when nothing looks graspable.
 
-"Graspable": the object's narrow side fits the open jaws with room to spare, and both open jaws
-would land on nothing taller than their tips at the grasp height (so a block pressed against another
-is not graspable from that side). A push starts in perception's push ring beside the blocked object
-and moves it away from its nearest neighbour, towards the inside of the workspace.
+"Graspable" at a rotation: the object's width along it fits the open jaws with room to spare, and
+both open jaws would land on nothing taller than their tips at the grasp height (so a block pressed
+against another is not graspable from that side). Of the rotations that qualify, the narrowest wins.
+A push starts in perception's push ring beside the blocked object and moves it away from its
+nearest neighbour, towards the inside of the workspace.
 Angles are snapped to the 16 rotation bins the learned policy uses, so the two are comparable.
 """
 
@@ -23,9 +24,10 @@ from twin.types import Heightmaps, Outcome, Primitive
 
 ROTATIONS = 16
 OPEN_GAP = 0.033  # XEG-32 jaw gap fully open
-GRASP_CLEARANCE = 0.002  # per side between an object's narrow side and the open jaws
+GRASP_CLEARANCE = 0.001  # per side between the object and the open jaws (heightmap noise is ~1 px)
 LANDING_MARGIN = 0.003  # jaw tips must clear whatever is below them by this much
 EDGE_MARGIN = 0.03  # a push should leave its object this far inside the workspace
+FAILED_PUSH_RADIUS_PX = 8  # a push starting this close to one that changed nothing counts as the same
 
 
 def _bin(phi: float) -> int:
@@ -51,11 +53,24 @@ def _jaw_footprint(shape: tuple[int, int], centre: tuple[int, int], phi: float, 
     return mask.astype(bool)
 
 
+def _only_target_between(
+    labels: np.ndarray, start: tuple[int, int], end: tuple[int, int], label: int
+) -> bool:
+    """No other object lies on the line from the push's start to the target: the push moves the
+    target first, not a neighbour into it."""
+    count = int(np.ceil(np.hypot(end[0] - start[0], end[1] - start[1]))) + 1
+    rows = np.round(np.linspace(start[0], end[0], count)).astype(int)
+    cols = np.round(np.linspace(start[1], end[1], count)).astype(int)
+    seen = labels[rows, cols]
+    return bool(np.all((seen == 0) | (seen == label)))
+
+
 class HeuristicPolicy:
     """Highest graspable object first; otherwise push a blocked object away from its neighbour."""
 
     def __init__(self, params: MotionParams = DEFAULT_PARAMS) -> None:
         self.params = params
+        self._failed_pushes: list[tuple[tuple[int, int], int]] = []
 
     def decide(self, heightmaps: Heightmaps) -> Decision:
         depth, color = heightmaps.depth, heightmaps.color
@@ -68,16 +83,18 @@ class HeuristicPolicy:
         objects = []
         for label, centre in enumerate(centres, start=1):
             region = labels == label
-            phi, narrow, long_phi = self._narrow_side(region, res)
-            k = _bin(phi) % (ROTATIONS // 2)
+            widths = self._extents(region, centre, res)
             height = float(depth[centre])
-            graspable = narrow <= OPEN_GAP - 2 * GRASP_CLEARANCE and self._jaws_clear(
-                depth, region, centre, _bin_angle(k), height, res)
             grasp_allowed[centre] = True
-            if graspable:
-                grasp_scores[k][centre] = height
-            objects.append({"centre": centre, "k": k, "height": height, "graspable": graspable,
-                            "long_phi": long_phi})
+            # every rotation whose jaws fit across the object and land beside it; narrowest first
+            fitting = [k for k in np.argsort(widths) if widths[k] <= OPEN_GAP - 2 * GRASP_CLEARANCE]
+            clear = [int(k) for k in fitting
+                     if self._jaws_clear(depth, region, centre, _bin_angle(int(k)), height, res)]
+            for k in clear:
+                grasp_scores[k][centre] = grasp_scores[k + ROTATIONS // 2][centre] = height
+            objects.append({"label": label, "centre": centre, "k": clear[0] if clear else None,
+                            "height": height, "graspable": bool(clear),
+                            "long_phi": _bin_angle(int(np.argmax(widths)))})
         push_allowed = push_mask(depth, resolution=res)
         masks = {"grasp": grasp_allowed, "push": push_allowed}
         graspable = [o for o in objects if o["graspable"]]
@@ -86,7 +103,7 @@ class HeuristicPolicy:
             primitive = Primitive("grasp", pixel_to_base(*best["centre"], heightmaps), _bin_angle(best["k"]),
                                   pixel=best["centre"], rotation=best["k"])
             return Decision(primitive, best["height"], {"grasp": grasp_scores}, masks)
-        push = self._choose_push(objects, push_allowed, heightmaps)
+        push = self._choose_push(objects, labels, push_allowed, heightmaps)
         push_scores = np.zeros((ROTATIONS, *shape), np.float32)
         if push is None:  # nothing seen at all: a harmless push across the workspace centre
             centre = (shape[0] // 2, shape[1] // 2)
@@ -99,23 +116,29 @@ class HeuristicPolicy:
         return Decision(primitive, score, {"grasp": grasp_scores, "push": push_scores}, masks)
 
     def observe_outcome(self, decision: Decision, outcome: Outcome, next_heightmaps: Heightmaps) -> None:
-        """Scripted: nothing to learn."""
+        """Scripted, nothing to learn; but remember pushes that changed nothing until something works."""
+        primitive = decision.primitive
+        if outcome.success:
+            self._failed_pushes.clear()
+        elif primitive.kind == "push" and primitive.pixel is not None and primitive.rotation is not None:
+            self._failed_pushes.append((primitive.pixel, primitive.rotation))
 
     # -- helpers ------------------------------------------------------------------------------------
 
     @staticmethod
-    def _narrow_side(region: np.ndarray, res: float) -> tuple[float, float, float]:
-        """(angle of the narrow side, its width in metres, angle of the long side) of the region's
-        minimum-area rectangle; angles in the Base xy-plane (col ~ x, row ~ y)."""
+    def _extents(region: np.ndarray, centre: tuple[int, int], res: float) -> np.ndarray:
+        """The opening (metres) the jaws need to close around the object at `centre`, for each of
+        the first ROTATIONS / 2 bin directions (the other half are the same lines): twice the
+        farthest object pixel from the centre along the closing direction, counting only the band
+        the 19 mm wide jaws sweep (an elongated block's far corners do not matter)."""
         rows, cols = np.nonzero(region)
-        points = np.column_stack([cols, rows]).astype(np.float32)
-        corners = cv2.boxPoints(cv2.minAreaRect(points))
-        edge_a, edge_b = corners[1] - corners[0], corners[2] - corners[1]
-        if np.linalg.norm(edge_a) > np.linalg.norm(edge_b):
-            edge_a, edge_b = edge_b, edge_a
-        narrow, wide = edge_a, edge_b
-        width = (float(np.linalg.norm(narrow)) + 1.0) * res  # +1: pixel centres to pixel edges
-        return float(np.arctan2(narrow[1], narrow[0])), width, float(np.arctan2(wide[1], wide[0]))
+        d_col, d_row = cols - centre[1], rows - centre[0]
+        angles = np.arange(ROTATIONS // 2) * 2 * np.pi / ROTATIONS
+        along = np.outer(d_col, np.cos(angles)) + np.outer(d_row, np.sin(angles))
+        across = np.outer(d_row, np.cos(angles)) - np.outer(d_col, np.sin(angles))
+        in_band = np.abs(across) <= JAW_PLATE_ACROSS / 2 / res
+        reach = np.where(in_band, np.abs(along), 0.0).max(axis=0)
+        return (2 * reach + 1.0) * res  # +1: pixel centres to pixel edges
 
     def _jaws_clear(self, depth: np.ndarray, region: np.ndarray, centre: tuple[int, int], phi: float,
                     height: float, res: float) -> bool:
@@ -126,15 +149,21 @@ class HeuristicPolicy:
         footprint = _jaw_footprint(depth.shape, centre, phi, res) & ~region
         return not footprint.any() or float(depth[footprint].max()) < tips - LANDING_MARGIN
 
-    @staticmethod
-    def _choose_push(objects: list[dict], ring: np.ndarray, heightmaps: Heightmaps) -> tuple | None:
-        """(start pixel, rotation bin, score) pushing the highest object away from its neighbour."""
+    def _choose_push(
+        self, objects: list[dict], labels: np.ndarray, ring: np.ndarray, heightmaps: Heightmaps
+    ) -> tuple | None:
+        """(start pixel, rotation bin, score): the best push over all objects and 16 directions.
+
+        Preferred: away from the object's nearest neighbour (or along its long side when alone),
+        leaving it EDGE_MARGIN inside the workspace, higher objects first; never a push that just
+        failed to change anything (it would fail again)."""
         if not objects or not ring.any():
             return None
-        ws = heightmaps.workspace
-        res = heightmaps.resolution
+        ws, res = heightmaps.workspace, heightmaps.resolution
         ring_rows, ring_cols = np.nonzero(ring)
-        for target in sorted(objects, key=lambda o: -o["height"]):
+        best: tuple | None = None
+        tallest = max(o["height"] for o in objects) or 1.0
+        for target in objects:
             r0, c0 = target["centre"]
             others = [o["centre"] for o in objects if o is not target]
             if others:
@@ -143,26 +172,33 @@ class HeuristicPolicy:
             else:
                 preferred = target["long_phi"]
             x0, y0, _ = pixel_to_base(r0, c0, heightmaps)
-            order = sorted(range(ROTATIONS), key=lambda k: -np.cos(_bin_angle(k) - preferred))
-            for k in order:
+            for k in range(ROTATIONS):
                 phi = _bin_angle(k)
-                if np.cos(phi - preferred) < 0:
-                    break
                 end_x, end_y = x0 + 0.05 * np.cos(phi), y0 + 0.05 * np.sin(phi)
-                if not (ws.x_min + EDGE_MARGIN <= end_x <= ws.x_max - EDGE_MARGIN
-                        and ws.y_min + EDGE_MARGIN <= end_y <= ws.y_max - EDGE_MARGIN):
-                    continue
+                inside = (ws.x_min + EDGE_MARGIN <= end_x <= ws.x_max - EDGE_MARGIN
+                          and ws.y_min + EDGE_MARGIN <= end_y <= ws.y_max - EDGE_MARGIN)
                 # ring pixels behind the object on the push line (within half a jaw width of it)
                 back = np.array([-np.cos(phi), -np.sin(phi)])
                 rel = np.column_stack([ring_cols - c0, ring_rows - r0]).astype(float)
                 along = rel @ back
                 off = np.abs(rel @ np.array([-back[1], back[0]]))
                 candidates = np.nonzero((along > 0) & (off <= JAW_PLATE_ACROSS / 2 / res))[0]
-                if candidates.size:
-                    pick = candidates[np.argmin(along[candidates])]
-                    score = 0.5 * float(np.cos(phi - preferred))
-                    return (int(ring_rows[pick]), int(ring_cols[pick])), k, score
-        return None
+                if not candidates.size:
+                    continue
+                pick = candidates[np.argmin(along[candidates])]
+                pixel = (int(ring_rows[pick]), int(ring_cols[pick]))
+                if self._failed_recently(pixel, k) or not _only_target_between(labels, pixel, (r0, c0),
+                                                                                target["label"]):
+                    continue
+                score = (float(np.cos(phi - preferred)) + (1.0 if inside else -2.0)
+                         + target["height"] / tallest)
+                if best is None or score > best[2]:
+                    best = (pixel, k, score)
+        return best
+
+    def _failed_recently(self, pixel: tuple[int, int], k: int) -> bool:
+        return any(k == fk and np.hypot(pixel[0] - fr, pixel[1] - fc) <= FAILED_PUSH_RADIUS_PX
+                   for (fr, fc), fk in self._failed_pushes)
 
 
 @register_policy("heuristic")
