@@ -82,6 +82,16 @@ class BoardSpec:
             raise ConfigError(f"{where}: {error}") from None
 
 
+@dataclass(frozen=True)
+class TableMarker:
+    """The touch test's target: one ArUco marker printed `size` m wide (black square), lying on the
+    table. Its id is outside the board's marker ids, so board detection never confuses the two."""
+
+    marker_id: int = 40
+    size: float = 0.03
+    dictionary: str = "DICT_4X4_50"
+
+
 def board_image(spec: BoardSpec, pixels_per_square: int = 100, margin_squares: float = 0.5) -> np.ndarray:
     """The board as a grey image with a white margin, `pixels_per_square` pixels per square side."""
     margin = int(round(margin_squares * pixels_per_square))

@@ -18,7 +18,7 @@ from calibration.routine import RoutineResult, run_routine
 from calibration.sim_rig import SimErrors, build_sim_rig
 from calibration.stillness import Clock
 from calibration.transforms import pose_error
-from calibration.verify import heightmap_shift, run_touch_test
+from calibration.verify import heightmap_shift, run_touch_test, touch_marker
 from twin.config import CellConfig
 from twin.interfaces import Camera, Robot
 from twin.types import CameraIntrinsics
@@ -138,9 +138,21 @@ def calibrate_in_sim(
 def verify_in_sim(
     config: CellConfig, calibration: Calibration, seed: int, count: int, progress: Progress | None = None
 ) -> dict:
-    """The touch test in the twin whose hidden camera pose belongs to `seed`, plus the truth errors."""
+    """Both touch tests in the twin whose hidden camera pose belongs to `seed`, scored against the
+    truth: the marker test's gap is the true tool tip (MuJoCo's tcp site) against the marker."""
     rig, cell = sim_cell(config, calibration.board, seed)
+    true_tip: list[np.ndarray] = []
     try:
+        marker = touch_marker(
+            cell.robot,
+            cell.camera,
+            cell.kinematics,
+            config,
+            calibration,
+            cell.clock,
+            rig.marker,
+            on_hover=lambda: true_tip.append(rig.world.data.site("tcp").xpos.copy()),
+        )
         figures = run_touch_test(
             cell.robot,
             cell.camera,
@@ -154,6 +166,7 @@ def verify_in_sim(
         )
     finally:
         rig.close()
+    gap = true_tip[0] - rig.true_marker_centre
     error_mm, error_deg = pose_error(calibration.camera_pose, rig.true_camera_pose)
     shift_px, _ = heightmap_shift(
         calibration.camera_pose,
@@ -165,6 +178,11 @@ def verify_in_sim(
         "mode": "sim",
         "seed": seed,
         **figures,
+        "marker_xy_error_mm": float(np.linalg.norm(gap[:2]) * 1000.0),
+        "marker_height_error_mm": float((gap[2] - marker["hover_m"]) * 1000.0),
+        "marker_located_error_mm": float(
+            np.linalg.norm(np.subtract(marker["marker_target"], rig.true_marker_centre)) * 1000.0
+        ),
         "error_mm": error_mm,
         "error_deg": error_deg,
         "heightmap_shift_px": shift_px,

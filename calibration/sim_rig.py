@@ -12,10 +12,11 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+import cv2
 import mujoco
 import numpy as np
 
-from calibration.board import BoardSpec, board_image
+from calibration.board import BoardSpec, TableMarker, board_image
 from calibration.pose_plan import nominal_board_mount
 from calibration.transforms import make_pose, perturb
 from twin.config import CellConfig
@@ -23,6 +24,8 @@ from twin.kinematics import Kinematics
 from twin.types import RGBDFrame
 
 BOARD_BODY = "calibration_board"
+TABLE_MARKER = "touch_marker"
+MARKER_SHEET = 0.001  # thickness of the printed marker sheet lying on the table
 TEXTURE_PIXELS_PER_SQUARE = 100
 BOARD_MARGIN_SQUARES = 0.5  # white border around the chequered area, as on a printed board
 PLATE_HALF_THICKNESS = 0.0015
@@ -46,16 +49,11 @@ class SimErrors:
     depth_noise: bool = True  # the D415 model from twin.perception.depth_noise
 
 
-def add_board_body(spec: mujoco.MjSpec, board: BoardSpec, flange_from_board: np.ndarray) -> None:
-    """A thin plate on link_6 (the flange frame) whose +z face shows the printed board. It collides
-    like the arm's own geometry, so the twin check sees a plate that would hit the table or a link.
-
-    MuJoCo maps a 2D texture onto a box face with the image's first row at the face's +y edge, so the
-    OpenCV board frame sits at (-w/2, +h/2, top) of the geom with axes (x, -y, -z)."""
-    sheet = board_image(board, TEXTURE_PIXELS_PER_SQUARE, BOARD_MARGIN_SQUARES)
-    rgb = np.ascontiguousarray(np.repeat(sheet[:, :, None], 3, axis=2))
+def _add_texture(spec: mujoco.MjSpec, name: str, grey: np.ndarray) -> str:
+    """A 2D texture and a matte material showing the grey image; returns the material's name."""
+    rgb = np.ascontiguousarray(np.repeat(grey[:, :, None], 3, axis=2))
     texture = spec.add_texture(
-        name=f"{BOARD_BODY}/texture",
+        name=f"{name}/texture",
         type=mujoco.mjtTexture.mjTEXTURE_2D,
         width=rgb.shape[1],
         height=rgb.shape[0],
@@ -63,9 +61,48 @@ def add_board_body(spec: mujoco.MjSpec, board: BoardSpec, flange_from_board: np.
     )
     texture.data = rgb.tobytes()
     material = spec.add_material(
-        name=f"{BOARD_BODY}/material", texuniform=False, texrepeat=[1, 1], specular=0.0, shininess=0.0
+        name=f"{name}/material", texuniform=False, texrepeat=[1, 1], specular=0.0, shininess=0.0
     )
-    material.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = f"{BOARD_BODY}/texture"
+    material.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = f"{name}/texture"
+    return f"{name}/material"
+
+
+def add_table_marker(spec: mujoco.MjSpec, centre: np.ndarray, marker: TableMarker) -> None:
+    """A printed ArUco marker lying on the table (a 1 mm sheet with a white quiet zone), centred at
+    `centre` (Base frame, on the table top): the target of the touch test."""
+    cells = 4 + 2  # DICT_4X4 bits plus the black border
+    pixels = 20 * cells
+    image = cv2.aruco.generateImageMarker(
+        cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, marker.dictionary)),
+        marker.marker_id,
+        pixels,
+        borderBits=1,
+    )
+    quiet = pixels // cells
+    sheet = cv2.copyMakeBorder(image, quiet, quiet, quiet, quiet, cv2.BORDER_CONSTANT, value=255)
+    material = _add_texture(spec, TABLE_MARKER, sheet)
+    half = marker.size / 2 * sheet.shape[0] / pixels
+    spec.worldbody.add_geom(
+        name=TABLE_MARKER,
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[half, half, 0.0005],
+        pos=[centre[0], centre[1], centre[2] + 0.0005],
+        material=material,
+        contype=0,
+        conaffinity=0,
+        group=2,
+    )
+
+
+def add_board_body(spec: mujoco.MjSpec, board: BoardSpec, flange_from_board: np.ndarray) -> None:
+    """A thin plate on link_6 (the flange frame) whose +z face shows the printed board. It collides
+    like the arm's own geometry, so the twin check sees a plate that would hit the table or a link.
+
+    MuJoCo maps a 2D texture onto a box face with the image's first row at the face's +y edge, so the
+    OpenCV board frame sits at (-w/2, +h/2, top) of the geom with axes (x, -y, -z)."""
+    material = _add_texture(
+        spec, BOARD_BODY, board_image(board, TEXTURE_PIXELS_PER_SQUARE, BOARD_MARGIN_SQUARES)
+    )
     width, height = board.size
     margin = BOARD_MARGIN_SQUARES * board.square_length
     geom_from_board = make_pose(np.diag([1.0, -1.0, -1.0]), [-width / 2, height / 2, PLATE_HALF_THICKNESS])
@@ -79,7 +116,7 @@ def add_board_body(spec: mujoco.MjSpec, board: BoardSpec, flange_from_board: np.
         name=f"{BOARD_BODY}/plate",
         type=mujoco.mjtGeom.mjGEOM_BOX,
         size=[width / 2 + margin, height / 2 + margin, PLATE_HALF_THICKNESS],
-        material=f"{BOARD_BODY}/material",
+        material=material,
         contype=0,
         conaffinity=0,
         group=2,
@@ -164,6 +201,8 @@ class SimRig:
     config: CellConfig  # what the routine is told (the nominal camera pose)
     true_camera_pose: np.ndarray
     true_board_mount: np.ndarray
+    marker: TableMarker
+    true_marker_centre: np.ndarray  # centre of the marker's printed face, Base frame
 
     def close(self) -> None:
         self.camera.camera.close()
@@ -192,7 +231,22 @@ def build_sim_rig(config: CellConfig, board: BoardSpec, seed: int, errors: SimEr
         rng.normal(0.0, errors.mount_position_m, 3),
         np.radians(rng.normal(0.0, errors.mount_rotation_deg, 3)),
     )
-    world = SimWorld(true_config, seed=seed, extra_spec=lambda spec: add_board_body(spec, board, mount))
+    marker = TableMarker()
+    ws = config.workspace
+    placement = np.random.default_rng([seed, 7])  # its own stream: the truth above stays as it was
+    marker_on_table = np.array(
+        [
+            placement.uniform(ws.x_min + 0.05, ws.x_max - 0.05),
+            placement.uniform(ws.y_min + 0.05, ws.y_max - 0.05),
+            ws.table_z,
+        ]
+    )
+
+    def extra_spec(spec: mujoco.MjSpec) -> None:
+        add_board_body(spec, board, mount)
+        add_table_marker(spec, marker_on_table, marker)
+
+    world = SimWorld(true_config, seed=seed, extra_spec=extra_spec)
     robot = EncoderNoiseRobot(
         SimArm(world),
         errors.encoder_noise_deg,
@@ -204,5 +258,14 @@ def build_sim_rig(config: CellConfig, board: BoardSpec, seed: int, errors: SimEr
     camera = ImageNoiseCamera(sim_camera, errors.image_noise, seed + 3)
     kinematics = Kinematics(config.robot.tcp_offset + errors.tool_offset_m)
     return SimRig(
-        world, robot, camera, kinematics, WorldClock(world), config, world.camera_pose.copy(), mount
+        world,
+        robot,
+        camera,
+        kinematics,
+        WorldClock(world),
+        config,
+        world.camera_pose.copy(),
+        mount,
+        marker,
+        marker_on_table + [0.0, 0.0, MARKER_SHEET],
     )

@@ -1,9 +1,14 @@
-"""Checking a calibration: a touch test with the board's corners, and what an error costs heightmaps.
+"""Checking a calibration: touch tests, and what an error costs heightmaps.
 
-The touch test puts the board at fresh poses (not used in the solve) and compares, for every corner
-the camera sees, where the camera says it is (its pixel and measured depth, back-projected with the
-calibrated pose and depth scale - the path every heightmap takes) with where the arm says it is
-(kinematics and the solved board mount). It needs no ground truth, so it runs on the real cell.
+The board touch test puts the board at fresh poses (not used in the solve) and compares, for every
+corner the camera sees, where the camera says it is (its pixel and measured depth, back-projected
+with the calibrated pose and depth scale - the path every heightmap takes) with where the arm says
+it is (kinematics and the solved board mount). It needs no ground truth, so it runs on the real cell.
+
+The marker touch test finds an ArUco marker lying on the table in the camera image, turns its
+centre into a Base point the same way, and drives the tool tip (pointing down) to hover just above
+it: on the real cell the operator sees the gap; in the twin it is measured against the truth. It
+checks the whole chain the policy uses, tool offset included.
 """
 
 from __future__ import annotations
@@ -11,22 +16,102 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 
+import cv2
 import numpy as np
 
 from calibration.analysis import Sample
+from calibration.board import TableMarker
 from calibration.calib_file import Calibration
 from calibration.pose_plan import PosePlanParams, plan_poses
-from calibration.routine import move_through, visit_and_sample
-from calibration.stillness import Clock
+from calibration.routine import corner_depths, move_through, visit_and_sample
+from calibration.stillness import Clock, wait_until_still
 from calibration.twin_check import TwinCheck
 from twin.config import CellConfig
 from twin.errors import TwinError
 from twin.interfaces import Camera, Robot
-from twin.motion import MotionPlanner
+from twin.motion import MotionPlanner, tool_down_pose
 from twin.safety import SafetyLimits
 from twin.types import CameraIntrinsics, Workspace
 
 VERIFY_POSES = 6
+HOVER = 0.010  # the tool tip stops this far above the marker
+APPROACH = 0.08  # and comes down to it from this far above
+
+
+class MarkerNotFoundError(TwinError):
+    """The touch test's marker is not in the camera image."""
+
+
+def marker_centre_pixel(image: np.ndarray, marker: TableMarker) -> np.ndarray:
+    """The marker centre in the image (2,): the crossing of its diagonals (perspective-correct)."""
+    parameters = cv2.aruco.DetectorParameters()
+    parameters.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+    dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, marker.dictionary))
+    grey = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) if image.ndim == 3 else image
+    corners, ids, _ = cv2.aruco.ArucoDetector(dictionary, parameters).detectMarkers(grey)
+    found = [] if ids is None else [int(i) for i in np.asarray(ids).ravel()]
+    if marker.marker_id not in found:
+        raise MarkerNotFoundError(
+            f"touch-test marker {marker.dictionary} id {marker.marker_id} not in the image "
+            f"(markers seen: {found})"
+        )
+    a, b, c, d = np.asarray(corners[found.index(marker.marker_id)], dtype=float).reshape(4, 2)
+    # a + t (c - a) = b + s (d - b): the diagonals a-c and b-d cross at the centre's image
+    t, _ = np.linalg.solve(np.c_[c - a, b - d], b - a)
+    return a + t * (c - a)
+
+
+def locate_marker(
+    image: np.ndarray, depth: np.ndarray, calibration: Calibration, marker: TableMarker
+) -> np.ndarray:
+    """The marker centre in the Base frame, from its pixel and the measured depth there."""
+    pixel = marker_centre_pixel(image, marker)
+    depth_at = corner_depths(depth, pixel[None, :], half=3)[0]
+    if not np.isfinite(depth_at):
+        raise MarkerNotFoundError("touch-test marker: the camera measured no depth at its centre")
+    point = back_project(
+        pixel[None, :], np.array([depth_at * calibration.depth_scale]), calibration.intrinsics
+    )[0]
+    return calibration.camera_pose[:3, :3] @ point + calibration.camera_pose[:3, 3]
+
+
+def touch_marker(
+    robot: Robot,
+    camera: Camera,
+    kinematics,
+    config: CellConfig,
+    calibration: Calibration,
+    clock: Clock,
+    marker: TableMarker,
+    on_hover: Callable[[], None] | None = None,
+) -> dict:
+    """Find the marker (the arm must be out of view), hover the tool tip HOVER above it, come back.
+    Returns the target and where the arm's kinematics puts the tool tip while hovering; `on_hover`
+    runs while it hovers (the twin measures the true gap there; the real cell could pause)."""
+    frame = camera.read()
+    target = locate_marker(frame.rgb, frame.depth, calibration, marker)
+    limits = SafetyLimits.from_config(config, kinematics)
+    planner = MotionPlanner(kinematics, limits, config)
+    start = robot.joint_positions()
+    above = kinematics.ik(
+        tool_down_pose(target[0], target[1], target[2] + APPROACH, 0.0),
+        frame="tcp",
+        q_current=np.radians(np.asarray(config.robot.home_deg, dtype=float)),
+    )
+    hover = kinematics.ik(
+        tool_down_pose(target[0], target[1], target[2] + HOVER, 0.0), frame="tcp", q_current=above
+    )
+    try:
+        move_through(robot, planner, [above, hover], "touch test")
+        joints = wait_until_still(robot, clock)
+        tool_tip = kinematics.fk(joints, frame="tcp")[:3, 3]
+        if on_hover is not None:
+            on_hover()
+        move_through(robot, planner, [above, start], "back from the touch test")
+    except BaseException:
+        robot.stop()
+        raise
+    return {"marker_target": target.tolist(), "tool_tip": tool_tip.tolist(), "hover_m": HOVER}
 
 
 def back_project(pixels: np.ndarray, depths: np.ndarray, intrinsics: CameraIntrinsics) -> np.ndarray:

@@ -57,3 +57,8 @@ def test_a_calibration_over_the_threshold_is_refused_then_forced(tmp_path, capsy
     touch = _last_json(capsys.readouterr().out)
     assert touch["touch_views"] >= 4 and touch["touch_depth_median_mm"] < 1.0
     assert touch["touch_pnp_median_mm"] < 1.0 and touch["heightmap_shift_px"] < 1.0
+    # The tool tip hovers over the table marker where the camera saw it, to within a millimetre
+    # sideways; in height it is off by the 3 mm tool-offset error the twin gives the routine's
+    # kinematics, which no camera calibration can (or should) absorb: the test makes it visible.
+    assert touch["marker_xy_error_mm"] < 1.0 and touch["marker_located_error_mm"] < 1.5
+    assert touch["marker_height_error_mm"] == pytest.approx(3.0, abs=1.0)

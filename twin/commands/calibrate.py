@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 
 ACTIONS = ("run", "board", "intrinsics", "verify")
 
@@ -247,10 +248,24 @@ def _real(args: argparse.Namespace, config, calibration=None) -> int:
                 str(serial or "unknown"),
             )
             if calibration is not None:
-                figures = run_touch_test(
-                    guarded, camera, cell.kinematics, config, calibration, cell.clock, args.seed, 6, _progress
+                figures = {
+                    "mode": "real",
+                    **_real_marker_touch(args, guarded, camera, cell, config, calibration),
+                }
+                figures.update(
+                    run_touch_test(
+                        guarded,
+                        camera,
+                        cell.kinematics,
+                        config,
+                        calibration,
+                        cell.clock,
+                        args.seed,
+                        6,
+                        _progress,
+                    )
                 )
-                _emit(args, {"mode": "real", **figures})
+                _emit(args, figures)
                 return 0
             if args.action == "intrinsics":
                 figures = intrinsics_from_tour(cell, config, _board(args), args.seed, args.poses, _progress)
@@ -261,6 +276,26 @@ def _real(args: argparse.Namespace, config, calibration=None) -> int:
         close = getattr(camera, "close", None)
         if close:
             close()
+
+
+def _real_marker_touch(args: argparse.Namespace, robot, camera, cell, config, calibration) -> dict:
+    """Hover the tool tip over the table marker for the operator to judge; skipped without a marker."""
+    from calibration.board import TableMarker
+    from calibration.verify import MarkerNotFoundError, touch_marker
+
+    def pause() -> None:
+        if sys.stdin.isatty() and not args.yes:
+            input("tool tip hovering 10 mm above the marker centre as the camera sees it: look, then Enter ")
+        else:
+            time.sleep(2.0)
+
+    try:
+        return touch_marker(
+            robot, camera, cell.kinematics, config, calibration, cell.clock, TableMarker(), pause
+        )
+    except MarkerNotFoundError as error:
+        _progress(f"marker touch test skipped: {error}")
+        return {"marker_touch": "skipped"}
 
 
 def _real_calibration(args: argparse.Namespace, config, cell, calibrate) -> int:
