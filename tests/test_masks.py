@@ -23,6 +23,7 @@ from twin.perception.masks import (
     table_level,
     workspace_is_empty,
 )
+from twin.sim.arrangements import list_arrangements
 
 SIZE = 224
 RES = 0.30 / SIZE
@@ -251,14 +252,12 @@ def sim_env():
     camera.close()
 
 
-@pytest.mark.parametrize(
-    "scene", ["packed-cubes-3x3", "packed-cylinders-hex", "packed-prisms-row", "packed-two-clusters"]
-)
-def test_rendered_packed_scenes_get_one_centre_per_touching_object(sim_env, scene: str) -> None:
-    """Objects that touch in the shipped packed arrangements: exactly one centre on each, within
+@pytest.mark.parametrize("arrangement", list_arrangements())
+def test_rendered_packed_scenes_get_one_centre_per_touching_object(sim_env, arrangement: str) -> None:
+    """Objects that touch in every shipped packed arrangement: exactly one centre on each, within
     3 mm of the object's true position."""
     env, world = sim_env
-    hm = env.reset(scene, seed=0).heightmaps
+    hm = env.reset(f"packed-{arrangement}", seed=0).heightmaps
     truth = np.array([pose[:2, 3] for pose in world.object_poses().values()])
     centres = object_centres(hm.depth, hm.color)
     found = np.array([pixel_to_base(r, c, hm)[:2] for r, c in centres])
