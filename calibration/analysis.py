@@ -111,7 +111,7 @@ def _depth_check(solution: HandEyeSolution, samples: list[Sample]) -> tuple[floa
 
 
 def analyse(samples: list[Sample], intrinsics: CameraIntrinsics) -> Analysis:
-    """Solve with every method, choose by held-out residual, and compute the per-pose figures."""
+    """Solve with every method, choose by held-out reprojection, and compute the per-pose figures."""
     held = split_held_out(len(samples))
     solve_set = [s for s, h in zip(samples, held, strict=True) if not h]
     check_set = [s for s, h in zip(samples, held, strict=True) if h] or solve_set
