@@ -15,6 +15,7 @@ import logging
 import socket
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -89,6 +90,31 @@ def _recv_exact(sock: socket.socket, size: int, deadline: float) -> bytes:
     return bytes(chunks)
 
 
+class FairLock:
+    """A FIFO lock: threads get the command port in the order they asked for it, so the joint
+    poller keeps its rate while another thread sends a burst of requests (threading.Lock lets a
+    releasing thread take it straight back)."""
+
+    def __init__(self) -> None:
+        self._condition = threading.Condition(threading.Lock())
+        self._waiting: deque[object] = deque()
+        self._held = False
+
+    def __enter__(self) -> None:
+        ticket = object()
+        with self._condition:
+            self._waiting.append(ticket)
+            while self._held or self._waiting[0] is not ticket:
+                self._condition.wait()
+            self._waiting.popleft()
+            self._held = True
+
+    def __exit__(self, *exc: object) -> None:
+        with self._condition:
+            self._held = False
+            self._condition.notify_all()
+
+
 class HRSSClient:
     """Request/reply on the command port; typed helpers for each command the project uses."""
 
@@ -104,7 +130,7 @@ class HRSSClient:
         self.ports = tuple(int(p) for p in ports)
         self.settings = settings or ClientSettings()
         self.assumptions = self.settings.assumptions
-        self._lock = threading.Lock()
+        self._lock = FairLock()
         self._sockets: list[socket.socket] = []
         self._command: socket.socket | None = None
         self._dead: str | None = "not connected"

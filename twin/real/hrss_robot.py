@@ -388,11 +388,13 @@ class HRSSRobot:
                     return
                 idle_away_since = idle_away_since or time.monotonic()
                 if time.monotonic() - idle_away_since > 0.3:
+                    self._raise_on_alarms()
                     raise MotionError(
                         f"controller reports idle {np.degrees(error):.2f} deg from the target "
                         "(motion aborted on the controller?)"
                     )
             elif state == hp.MotionState.SERVER_OFF:
+                self._raise_on_alarms()  # an alarm switches the servo off: report the alarm
                 raise MotionError("servo went off during motion")
             else:
                 idle_away_since = None

@@ -38,14 +38,18 @@ def encode_frame(frame: RGBDFrame) -> bytes:
     return header + rgb.tobytes() + depth.tobytes()
 
 
-def recv_exact(sock: socket.socket, size: int, deadline: float) -> bytes:
-    """Exactly `size` bytes before the monotonic deadline; TimeoutError or ConnectionError otherwise."""
+def recv_exact(sock: socket.socket, size: int, deadline: float | None) -> bytes:
+    """Exactly `size` bytes before the monotonic deadline (None: wait as long as it takes);
+    TimeoutError or ConnectionError otherwise."""
     data = bytearray()
     while len(data) < size:
-        remaining = deadline - time.monotonic()
-        if remaining <= 0:
-            raise TimeoutError(f"{len(data)} of {size} bytes arrived in time")
-        sock.settimeout(remaining)
+        if deadline is None:
+            sock.settimeout(None)
+        else:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise TimeoutError(f"{len(data)} of {size} bytes arrived in time")
+            sock.settimeout(remaining)
         chunk = sock.recv(min(size - len(data), 1 << 20))
         if not chunk:
             raise ConnectionError(f"stream closed after {len(data)} of {size} bytes")

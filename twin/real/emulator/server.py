@@ -108,6 +108,7 @@ class Emulator:
         self._log_lock = threading.Lock()
         self._log_file = None
         self._commands = 0
+        self._count_lock = threading.Lock()
         self._motion_since: float | None = None
         self._camera_last: bytes | None = None
 
@@ -253,19 +254,20 @@ class Emulator:
         sender = threading.Thread(target=self._send_replies, args=(client, outbox), daemon=True)
         sender.start()
         try:
-            client.settimeout(None)
             while not self._stop.is_set():
                 try:
-                    frame = camera_stream.recv_exact(client, hp.FRAME_SIZE, time.monotonic() + 3600)
-                except (OSError, ConnectionError, TimeoutError):
+                    frame = camera_stream.recv_exact(client, hp.FRAME_SIZE, None)
+                except (OSError, ConnectionError):
                     break
                 cmd_id, params = hp.decode_request(frame)
-                self._commands += 1
-                self._fire(self.faults.update(self._commands, self._motion_elapsed()))
+                with self._count_lock:
+                    self._commands += 1
+                    seq = self._commands
+                self._fire(self.faults.update(seq, self._motion_elapsed()))
                 result, payload = self.controller.handle(cmd_id, params)
                 reply = hp.encode_reply(cmd_id, result, payload)
-                reply, fate, delay = self._apply_reply_faults(reply, cmd_id)
-                self._log(cmd_id, params, result, fate)
+                reply, fate, delay = self._apply_reply_faults(reply, cmd_id, seq)
+                self._log(seq, cmd_id, params, result, fate)
                 if reply is not None:
                     outbox.put((time.monotonic() + delay, reply))
         finally:
@@ -273,13 +275,13 @@ class Emulator:
             self.controller.abort()  # a vanished client stops the arm
             client.close()
 
-    def _apply_reply_faults(self, reply: bytes, cmd_id: int) -> tuple[bytes | None, str, float]:
+    def _apply_reply_faults(self, reply: bytes, cmd_id: int, seq: int) -> tuple[bytes | None, str, float]:
         if self.faults.active("stop"):
             return None, "withheld", 0.0
         fate, delay = "sent", 0.0
         if self.faults.active("garbage"):
-            noise = bytearray(np.random.default_rng(self._commands).integers(0, 256, hp.FRAME_SIZE, np.uint8))
-            noise[0:2] = ((cmd_id + 1 + self._commands) & 0xFFFF).to_bytes(2, "little")
+            noise = bytearray(np.random.default_rng(seq).integers(0, 256, hp.FRAME_SIZE, np.uint8))
+            noise[0:2] = ((cmd_id + 1 + seq) & 0xFFFF).to_bytes(2, "little")
             if int.from_bytes(noise[0:2], "little") == cmd_id:
                 noise[0] ^= 0xFF
             reply, fate = bytes(noise), "garbage"
@@ -306,7 +308,7 @@ class Emulator:
             except OSError:
                 return
 
-    def _log(self, cmd_id: int, params: tuple[int, ...], result: int, fate: str) -> None:
+    def _log(self, seq: int, cmd_id: int, params: tuple[int, ...], result: int, fate: str) -> None:
         try:
             name = CommandId(cmd_id).name
         except ValueError:
@@ -316,7 +318,7 @@ class Emulator:
             }.get(cmd_id, "UNKNOWN")
         record = {
             "t": time.time(),
-            "seq": self._commands,
+            "seq": seq,
             "cmd_id": cmd_id,
             "name": name,
             "args": _describe_args(cmd_id, params, self.settings.assumptions),
@@ -367,8 +369,7 @@ class Emulator:
     def _serve_camera(self, client: socket.socket) -> None:
         with contextlib.suppress(OSError, ConnectionError, TimeoutError), client:
             while not self._stop.is_set():
-                deadline = time.monotonic() + 3600
-                request = camera_stream.recv_exact(client, len(camera_stream.REQUEST), deadline)
+                request = camera_stream.recv_exact(client, len(camera_stream.REQUEST), None)
                 if request != camera_stream.REQUEST:
                     return
                 if self.faults.active("freeze-camera") and self._camera_last is not None:
