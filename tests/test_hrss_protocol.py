@@ -20,11 +20,32 @@ def test_get_actual_position_request_is_cmd_then_space_type_joint():
     assert hp.encode_request(CommandId.GET_ACTUAL_POSITION, [1]) == frame(0x66, 0x08, 0x01, 0x00)
 
 
-def test_parameterless_requests_are_just_the_id():
-    assert hp.encode_request(CommandId.MOTION_ABORT) == frame(0xFA, 0x07)
-    assert hp.encode_request(CommandId.GET_HRSS_MODE) == frame(0x36, 0x10)
-    assert hp.encode_request(CommandId.GET_ERROR_CODE) == frame(0x6C, 0x08)
-    assert hp.encode_request(CommandId.GET_MOTION_STATE) == frame(0x6D, 0x08)
+@pytest.mark.parametrize(
+    "command, first_bytes",
+    [
+        (CommandId.MOTION_ABORT, (0xFA, 0x07)),
+        (CommandId.GET_HRSS_MODE, (0x36, 0x10)),
+        (CommandId.GET_ERROR_CODE, (0x6C, 0x08)),
+        (CommandId.GET_MOTION_STATE, (0x6D, 0x08)),
+        (CommandId.GET_ROBOT_VERSION, (0x7A, 0x05)),
+        (CommandId.GET_ROBOT_MODE, (0x8D, 0x05)),
+        (CommandId.GET_SERVO_AMP, (0x79, 0x05)),
+        (CommandId.GET_OVERRIDE_RATIO, (0x2D, 0x01)),
+        (CommandId.GET_PTP_SPEED, (0x98, 0x00)),
+        (CommandId.CONTROLLER_RESET, (0xAA, 0x05)),
+        (CommandId.GET_PERMISSIONS, (0x0A, 0x00)),  # p0 = 0, the library's level
+    ],
+    ids=lambda v: v.name if isinstance(v, CommandId) else "",
+)
+def test_parameterless_requests_are_just_the_id(command, first_bytes):
+    assert hp.encode_request(command) == frame(*first_bytes)
+
+
+def test_single_word_replies_carry_their_value_in_d1_at_byte_6():
+    reply = hp.decode_reply(frame(0x36, 0x10, 0x00, 0x00, 0x01, 0x00, 0x03, 0x00))
+    assert (reply.cmd_id, reply.result, reply.data[0], reply.data[1]) == (CommandId.GET_HRSS_MODE, 0, 1, 3)
+    refused = hp.decode_reply(frame(0xD6, 0x07, 0xA1, 0x0F))  # 0x0FA1 = 4001
+    assert refused.result == hp.Result.SERVO_OFF
 
 
 def test_setters_put_their_value_in_p0():
