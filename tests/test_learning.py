@@ -203,3 +203,22 @@ def test_greedy_policy_with_avoid_repeats_never_repeats_a_failed_action(object_p
     plain.observe_outcome(plain.decide(observation.heightmaps), Outcome(first, False, 0.0),
                           observation.heightmaps)
     assert plain.decide(observation.heightmaps).primitive == first
+
+
+def test_max_pushes_forces_a_grasp_after_that_many_pushes(object_pixel_masks, monkeypatch):
+    from twin.learning.agent import LearnedPolicy
+    from twin.learning.network import PushGraspNet
+
+    env = BarEnv()
+    observation = env.reset("bar", 2)
+    policy = LearnedPolicy(PushGraspNet(), LearningConfig(precision="fp32"), np.random.default_rng(0),
+                           epsilon=0.0, max_pushes=2)
+    pushes_first = {"push": np.ones((16, SIZE, SIZE)), "grasp": np.zeros((16, SIZE, SIZE))}
+    monkeypatch.setattr(policy, "q_maps", lambda heightmaps: pushes_first)
+    kinds = []
+    for _ in range(6):
+        decision = policy.decide(observation.heightmaps)
+        kinds.append(decision.primitive.kind)
+        moved = Outcome(primitive=decision.primitive, success=True, reward=0.5)
+        policy.observe_outcome(decision, moved, observation.heightmaps)
+    assert kinds == ["push", "push", "grasp", "push", "push", "grasp"]

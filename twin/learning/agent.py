@@ -9,7 +9,10 @@ loop and `twin run --train`).
 `avoid_repeats` (an improvement, off in training so the paper's loop is unchanged): a greedy policy
 that does not learn would repeat a failed action forever on an unchanged scene; with this option an
 action that failed is excluded (its rotation and, for grasps, the symmetric one, within
-REPEAT_RADIUS_PX of its pixel) until an action succeeds.
+REPEAT_RADIUS_PX of its pixel) until an action succeeds. `max_pushes` (also an improvement for
+greedy use): a push that moves something earns 0.5 + gamma * V(s') ~ the value of the grasp it
+makes possible, so a greedy policy can shuffle an object back and forth for ever; after this many
+pushes in a row the next action is a grasp.
 """
 
 from __future__ import annotations
@@ -69,7 +72,7 @@ class LearnedPolicy:
 
     def __init__(self, net: PushGraspNet, config: LearningConfig, rng: np.random.Generator,
                  device: torch.device | None = None, epsilon: float | None = None,
-                 avoid_repeats: bool = False) -> None:
+                 avoid_repeats: bool = False, max_pushes: int | None = None) -> None:
         self.config = config
         self.device = device or pick_device()
         self.net = prepare_model(net, self.device, config.precision)
@@ -78,6 +81,8 @@ class LearnedPolicy:
         self.learner = None  # a twin.learning.learner.Learner when training
         self.last_heightmaps: Heightmaps | None = None
         self.avoid_repeats = avoid_repeats
+        self.max_pushes = max_pushes
+        self.pushes_in_a_row = 0
         self.failed: list[tuple[str, int, int, int]] = []  # (kind, rotation, row, col) since a success
 
     def q_maps(self, heightmaps: Heightmaps) -> dict[str, np.ndarray]:
@@ -96,6 +101,8 @@ class LearnedPolicy:
             self.learner.finish_pending(q_maps, masks)
         explored = bool(self.rng.random() < self.epsilon)
         explore_kind = PRIMITIVES[int(self.rng.integers(len(PRIMITIVES)))] if explored else None
+        if self.max_pushes is not None and self.pushes_in_a_row >= self.max_pushes:
+            explore_kind = "grasp"
         kind, q_value, rotation, row, col = choose(self._without_failed(q_maps), masks, explore_kind)
         if not np.isfinite(q_value):  # every allowed action already failed: start afresh
             self.failed.clear()
@@ -122,8 +129,11 @@ class LearnedPolicy:
 
     def observe_outcome(self, decision: Decision, outcome: Outcome, next_heightmaps: Heightmaps,
                         terminal: bool = False) -> None:
+        primitive = decision.primitive
+        self.pushes_in_a_row = self.pushes_in_a_row + 1 if primitive.kind == "push" else 0
+        if terminal:
+            self.pushes_in_a_row = 0
         if self.avoid_repeats:
-            primitive = decision.primitive
             if outcome.success or terminal:
                 self.failed.clear()
             else:
@@ -140,7 +150,8 @@ def heightmaps_to_tensors(heightmaps: Heightmaps, device: torch.device) -> tuple
 
 
 def load_policy(checkpoint: str | Path | None = None, mask: str | None = None, epsilon: float = 0.0,
-                seed: int = 0, device: str | None = None, avoid_repeats: bool = True) -> LearnedPolicy:
+                seed: int = 0, device: str | None = None, avoid_repeats: bool = True,
+                max_pushes: int | None = 3) -> LearnedPolicy:
     """A greedy (epsilon 0 unless asked) policy from a `twin train` checkpoint."""
     from twin.learning.checkpoint import load_checkpoint
 
@@ -151,7 +162,7 @@ def load_policy(checkpoint: str | Path | None = None, mask: str | None = None, e
     net = PushGraspNet(config.backbone, config.num_rotations)
     net.load_state_dict(payload["model"])
     return LearnedPolicy(net, config, np.random.default_rng(seed), pick_device(device), epsilon=epsilon,
-                         avoid_repeats=avoid_repeats)
+                         avoid_repeats=avoid_repeats, max_pushes=max_pushes)
 
 
 @register_policy("learned")

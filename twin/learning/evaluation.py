@@ -47,7 +47,7 @@ def run_trial(env: Any, policy: Any, scenario: str, seed: int, max_actions: int 
         decision = policy.decide(observation.heightmaps)
         result = env.step(decision.primitive)
         record.add(result.outcome)
-        policy.observe_outcome(decision, result.outcome, result.observation.heightmaps)
+        policy.observe_outcome(decision, result.outcome, result.observation.heightmaps, terminal=result.done)
         if on_action is not None:
             on_action(record.actions, result)
         observation = result.observation
