@@ -13,7 +13,7 @@ from twin.errors import SafetyError
 from twin.poses import xyzabc_to_matrix
 from twin.real import hrss_protocol as hp
 from twin.real.emulator import Emulator, EmulatorSettings
-from twin.real.hrss_client import NotReadyError
+from twin.real.hrss_client import HRSSClient, NotReadyError
 from twin.real.hrss_robot import HRSSRobot
 
 HOME = np.radians([0.0, 0.0, 0.0, 0.0, -90.0, 0.0])
@@ -114,6 +114,23 @@ def test_override_is_capped_by_the_cell_config(emulator):
         r["args"]["p"][0] for r in emulator.log_records()[seen:] if r["name"] == "SET_OVERRIDE_RATIO"
     ]
     assert overrides == [20]
+
+
+def test_override_changed_behind_the_drivers_back_blocks_motion(emulator):
+    config = load_cell_config()  # cap 20 %
+    with HRSSRobot.from_config("127.0.0.1", config, emulator.ports) as robot:
+        robot.enable()
+        other = HRSSClient("127.0.0.1", emulator.ports)
+        other.connect()
+        other.set_override(90)  # someone at the pendant or another program
+        other.close()
+        seen = len(emulator.log_records())
+        q = robot.joint_positions()
+        with pytest.raises(SafetyError, match="override is 90 %, not the 20 %"):
+            robot.follow_trajectory(np.array([1.0]), (q + np.radians([2.0, 0, 0, 0, 0, 0]))[None, :])
+        assert motion_records(emulator, seen) == []
+        robot.enable()
+        assert robot.client.override() == 20
 
 
 def test_override_slows_the_same_trajectory(emulator, robot):

@@ -260,6 +260,12 @@ class HRSSRobot:
             raise NotReadyError("servo is off: call enable() (twin robot ... turns it on) before motion")
         if self.client.operation_mode() != hp.OperationMode.AUTO:
             raise NotReadyError("controller is in Manual operation mode: call enable() before motion")
+        override = self.client.override()
+        if override != self._override:  # changed on the pendant (or by another client)
+            raise SafetyError(
+                f"controller override is {override} %, not the {self._override} % this driver set "
+                f"(cap {self.settings.max_override_pct:g} %): call enable() to set it again"
+            )
 
     # --- the Robot interface -----------------------------------------------------------------------
 
