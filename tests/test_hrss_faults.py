@@ -1,7 +1,9 @@
 """Every injected fault ends the driver's call within a second with a clear error, the arm stops, and
 a dead link never reads as joints (let alone all-zero joints)."""
 
+import _thread
 import dataclasses
+import threading
 import time
 
 import numpy as np
@@ -103,8 +105,6 @@ def test_alarm_mid_motion_raises_alarm_error_with_its_code(emulator, robot):
 
 
 def test_stop_from_another_thread_aborts_within_half_a_second(emulator, robot):
-    import threading
-
     times, positions = long_swing(robot)
     timer = threading.Timer(0.4, robot.stop)
     timer.start()
@@ -115,6 +115,17 @@ def test_stop_from_another_thread_aborts_within_half_a_second(emulator, robot):
     assert_arm_stopped_short(emulator, positions[-1])
     names = [r["name"] for r in emulator.log_records()]
     assert "MOTION_ABORT" in names
+
+
+def test_ctrl_c_during_motion_aborts_it(emulator, robot):
+    times, positions = long_swing(robot)
+    seen = len(emulator.log_records())
+    timer = threading.Timer(0.4, _thread.interrupt_main)  # what Ctrl-C does to the main thread
+    timer.start()
+    with pytest.raises(KeyboardInterrupt):
+        robot.follow_trajectory(times, positions)
+    assert_arm_stopped_short(emulator, positions[-1])
+    assert "MOTION_ABORT" in [r["name"] for r in emulator.log_records()[seen:]]
 
 
 def test_dropped_idle_link_raises_instead_of_reading_zeros_and_tells_once(emulator, robot):
