@@ -4,7 +4,8 @@ against the same run with neither. Target (issue 5): under 5 % of step time.
 Not a test. Runs the heuristic policy on the simulated cell (`twin.runtime.run_command`, exactly
 what `twin run` does) for --repeats interleaved pairs (off, on) of one episode each with the same
 seed, and compares the median wall time per action; the process CPU time per action is reported
-too (the sinks work on their own threads, so CPU can rise while wall time does not). No browser is
+too, for the whole process and for the loop's own thread (the sinks work on their own threads, so
+process CPU rises while the loop's does not). No browser is
 connected (a browser would run on the user's machine; here it would compete for the same cores).
 Writes bench/results/viewer_overhead.json with machine, load, versions and seeds.
 
@@ -46,14 +47,15 @@ def run_once(scenario: str, seed: int, watch: bool, record_dir: Path) -> dict:
         viewer_optional=False, record=str(record_dir / f"run_{time.monotonic_ns()}.rrd") if watch else None,
     )
     output = io.StringIO()
-    cpu_start = time.process_time()
+    cpu_start, loop_cpu_start = time.process_time(), time.thread_time()
     with contextlib.redirect_stdout(output):
-        run_command(args)
-    cpu = time.process_time() - cpu_start
+        run_command(args)  # the loop runs on this thread; the sinks on their own
+    cpu, loop_cpu = time.process_time() - cpu_start, time.thread_time() - loop_cpu_start
     summary = json.loads(output.getvalue().strip().splitlines()[-1])
     actions = max(1, summary["actions"])
     return {"wall_per_action_s": summary["wall_s"] / actions, "cpu_per_action_s": cpu / actions,
-            "actions": summary["actions"], "wall_s": summary["wall_s"]}
+            "loop_cpu_per_action_s": loop_cpu / actions, "actions": summary["actions"],
+            "wall_s": summary["wall_s"]}
 
 
 def main() -> int:
@@ -70,20 +72,26 @@ def main() -> int:
                 runs[mode].append(run_once(args.scenario, args.seed, mode == "on", Path(folder)))
                 bar.update()
     medians = {mode: {key: statistics.median(r[key] for r in results)
-                      for key in ("wall_per_action_s", "cpu_per_action_s")} for mode, results in runs.items()}
+                      for key in ("wall_per_action_s", "cpu_per_action_s", "loop_cpu_per_action_s")}
+               for mode, results in runs.items()}
     wall_overhead = medians["on"]["wall_per_action_s"] / medians["off"]["wall_per_action_s"] - 1.0
     cpu_overhead = medians["on"]["cpu_per_action_s"] / medians["off"]["cpu_per_action_s"] - 1.0
+    loop_overhead = medians["on"]["loop_cpu_per_action_s"] / medians["off"]["loop_cpu_per_action_s"] - 1.0
     result = {
         "benchmark": "viewer_overhead",
         "target": "viewer + recorder overhead < 5 % of step time (wall per action)",
         "scenario": args.scenario, "seed": args.seed, "repeats": args.repeats, "policy": "heuristic",
-        "median_wall_per_action_s": medians, "wall_overhead": wall_overhead, "cpu_overhead": cpu_overhead,
+        "medians": medians, "wall_overhead": wall_overhead, "loop_thread_cpu_overhead": loop_overhead,
+        "process_cpu_overhead": cpu_overhead,
         "meets_target": wall_overhead < 0.05, "runs": runs,
         "machine": {"platform": platform.platform(), "processor": platform.processor(),
                     "cpus": os.cpu_count(), "load_average": os.getloadavg()},
         "versions": {"python": sys.version.split()[0], "mujoco": mujoco.__version__,
                      "viser": viser.__version__, "rerun": rerun.__version__},
-        "notes": "no browser connected; the machine is shared, so see load_average",
+        "notes": "no browser connected. The machine is shared (see load_average): wall time per action"
+                 " varies by +-20 % between identical runs, so loop_thread_cpu_overhead (work added to"
+                 " the loop's own thread) is the steadier figure; process_cpu_overhead includes the"
+                 " sinks' threads, which run beside the loop.",
     }
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     temporary = RESULTS.with_suffix(".json.tmp")
@@ -92,7 +100,8 @@ def main() -> int:
     off, on = medians["off"]["wall_per_action_s"], medians["on"]["wall_per_action_s"]
     verdict = "met" if result["meets_target"] else "NOT met"
     print(f"wall per action: off {off * 1000:.0f} ms, on {on * 1000:.0f} ms -> overhead "
-          f"{100 * wall_overhead:+.1f} % (CPU {100 * cpu_overhead:+.1f} %); target < 5 %: {verdict}")
+          f"{100 * wall_overhead:+.1f} %; loop-thread CPU {100 * loop_overhead:+.1f} %, "
+          f"process CPU {100 * cpu_overhead:+.1f} %; target < 5 %: {verdict}")
     print(f"wrote {RESULTS}")
     return 0
 

@@ -20,8 +20,11 @@ HEIGHTMAP_DEPTH = "heightmaps/depth"
 MASKS = "heightmaps/masks"
 QMAPS = "qmaps"
 METRICS = "metrics"
+JOINTS = "joints/measured_deg"
 OUTCOMES = "log/outcomes"
 CHOSEN = "chosen"  # child of each 2D map: the chosen pixel and rotation drawn on it
+EYE_POSITION = (0.55, 1.05, 0.2)  # the 3D view looks at the workspace from the side facing the arm
+EYE_TARGET = (0.0, 0.35, -0.33)
 
 
 def qmap_max_path(kind: str) -> str:
@@ -50,12 +53,14 @@ def make_blueprint(kinds: tuple[str, ...] = ("grasp", "push")) -> rrb.Blueprint:
     return rrb.Blueprint(
         rrb.Vertical(
             rrb.Horizontal(
-                rrb.Spatial3DView(origin=WORLD, name="twin"),
+                rrb.Spatial3DView(origin=WORLD, name="twin", eye_controls=rrb.EyeControls3D(
+                    position=EYE_POSITION, look_target=EYE_TARGET, eye_up=(0.0, 0.0, 1.0))),
                 rrb.Tabs(rrb.Grid(*maps, grid_columns=3, name="images"), *tensors),
                 column_shares=[1.0, 1.3],
             ),
             rrb.Horizontal(
-                rrb.TimeSeriesView(origin=METRICS, name="metrics"),
+                rrb.Tabs(rrb.TimeSeriesView(origin=METRICS, name="metrics"),
+                         rrb.TimeSeriesView(origin=JOINTS, name="joints (deg)")),
                 rrb.TextLogView(origin=OUTCOMES, name="outcomes"),
                 column_shares=[2.0, 1.0],
             ),

@@ -48,6 +48,8 @@ MOTION_BUFFER = 256  # joint-state samples buffered before they are sent as colu
 MOVE_TOLERANCE = 1e-4  # metres / quaternion units: bodies that moved less are not re-logged
 JPEG_QUALITY = 85
 DEPTH_UNITS_PER_METRE = 1000.0  # depth logged as uint16 millimetres
+CAMERA_DEPTH_SHOWN = 0.8  # metres: the colour scale of the camera depth ends here (table ~0.6 m away)
+HEIGHT_SHOWN = 0.08  # metres above the table: the colour scale of the depth heightmap
 COLORS = {"pending": (70, 200, 255), "success": (60, 220, 90), "failure": (240, 70, 60)}
 
 
@@ -232,7 +234,7 @@ class RerunRecorder:
                                                quaternion=np.roll(series[moved, 3:], -1, axis=1)),
             )
         self.stream.send_columns(
-            f"{bp.METRICS}/joints_deg",
+            bp.JOINTS,
             indexes=[rr.TimeColumn("step", sequence=steps), rr.TimeColumn("sim_time", duration=times)],
             columns=rr.Scalars.columns(scalars=joints.ravel()).partition([joints.shape[1]] * joints.shape[0]),
         )
@@ -245,12 +247,14 @@ class RerunRecorder:
             image_from_camera=intr.matrix, resolution=[intr.width, intr.height],
             camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=0.08))
         self.stream.log(bp.CAMERA_RGB, rr.Image(np.ascontiguousarray(frame.rgb)).compress(JPEG_QUALITY))
-        self.stream.log(bp.CAMERA_DEPTH, rr.DepthImage(_millimetres(frame.depth), meter=DEPTH_UNITS_PER_METRE,
-                                                       colormap="turbo"))
+        shown = np.array([self.config.camera.depth_min, CAMERA_DEPTH_SHOWN]) * DEPTH_UNITS_PER_METRE
+        self.stream.log(bp.CAMERA_DEPTH, rr.DepthImage(
+            _millimetres(frame.depth), meter=DEPTH_UNITS_PER_METRE, colormap="turbo", depth_range=shown))
         hm = event.heightmaps
         self.stream.log(bp.HEIGHTMAP_COLOR, rr.Image(np.ascontiguousarray(hm.color)))
-        self.stream.log(bp.HEIGHTMAP_DEPTH, rr.DepthImage(_millimetres(hm.depth), meter=DEPTH_UNITS_PER_METRE,
-                                                          colormap="turbo"))
+        self.stream.log(bp.HEIGHTMAP_DEPTH, rr.DepthImage(
+            _millimetres(hm.depth), meter=DEPTH_UNITS_PER_METRE, colormap="turbo",
+            depth_range=[0.0, HEIGHT_SHOWN * DEPTH_UNITS_PER_METRE]))
 
     def _log_decision(self, event: DecisionEvent) -> None:
         self._decision = event
