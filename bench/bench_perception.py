@@ -43,6 +43,7 @@ from twin.perception import (  # noqa: E402
 )
 from twin.scenarios import Scenario  # noqa: E402
 from twin.sim.arm import SimArm  # noqa: E402
+from twin.sim.arrangements import list_arrangements  # noqa: E402
 from twin.sim.camera import SimCamera  # noqa: E402
 from twin.sim.render import RGBDRenderer  # noqa: E402
 from twin.sim.world import SimWorld  # noqa: E402
@@ -55,13 +56,7 @@ SCENES = [
     "dynamic-hard",
     "random-12",
     "random-16",
-    "packed-arches-nested",
-    "packed-cubes-3x3",
-    "packed-cylinders-hex",
-    "packed-prisms-row",
-    "packed-mixed-rows",
-    "packed-two-clusters",
-    "packed-wall-and-cubes",
+    *(f"packed-{name}" for name in list_arrangements()),
     "dynamic-hard+nudged",  # dynamic-hard after 3 strong nudges: objects pressed together, rolled
 ]
 NUDGES = 3
