@@ -13,7 +13,8 @@ from twin.errors import SafetyError
 from twin.poses import xyzabc_to_matrix
 from twin.real import hrss_protocol as hp
 from twin.real.emulator import Emulator, EmulatorSettings
-from twin.real.hrss_client import HRSSClient, NotReadyError
+from twin.real.gripper import GripperSettings, XEG32Gripper
+from twin.real.hrss_client import ControllerError, HRSSClient, NotReadyError
 from twin.real.hrss_robot import HRSSRobot
 
 HOME = np.radians([0.0, 0.0, 0.0, 0.0, -90.0, 0.0])
@@ -193,3 +194,18 @@ def test_operator_rights_fall_back_to_the_second_permission_level(tmp_path):
             ("GET_PERMISSIONS", [1], 0),
             ("SET_ROBOT_MODE", [1], 0),
         ]
+
+
+def test_gripper_speed_sets_how_long_a_stroke_takes(robot):
+    robot.gripper_open()
+    durations = {}
+    for speed in (40, 10):
+        gripper = XEG32Gripper(robot.client, GripperSettings(speed_mm_s=speed))
+        start = time.monotonic()
+        gripper.close(1.0)
+        durations[speed] = time.monotonic() - start
+        robot.gripper_open()  # at the default 40 mm/s
+    # 16 mm of travel per jaw: 0.4 s at 40 mm/s, 1.6 s at 10 mm/s (plus settling either way).
+    assert 1.0 < durations[10] < 2.3 and durations[40] < 0.8, durations
+    with pytest.raises(ControllerError, match="bad parameter"):
+        robot.client.gripper_command(hp.GripperAction.CLOSE, 100, 200)

@@ -93,8 +93,10 @@ class EmulatedCell:
         self._measured = self.world.data.qpos[self._arm_qpos].copy()
         self._setpoint = self._measured.copy()
         self._time = float(self.world.data.time)
-        self._gripper_request: tuple[float, float] | None = None  # (ctrl, force fraction)
+        self._gripper_request: tuple[float, float, float] | None = None  # (ctrl, force, m/s)
         self._gripper_since = 0.0
+        self._jaw_target = float(self.world.data.ctrl[self._gripper])
+        self._jaw_rate = 0.0
         self._gripper_snapshot = (self._jaw_gap(), hp.GripperMotion.STOPPED)
         self._renders: queue.Queue[tuple[threading.Event, list]] = queue.Queue()
         self._stop = threading.Event()
@@ -129,10 +131,11 @@ class EmulatedCell:
     def sim_time(self) -> float:
         return self._time
 
-    def gripper_command(self, action: hp.GripperAction, force_pct: int) -> None:
+    def gripper_command(self, action: hp.GripperAction, force_pct: int, speed_mm_s: int) -> None:
+        """Drive the jaws toward open/closed at `speed_mm_s` per jaw with the force level's limit."""
         ctrl = self._jaw_open if action == hp.GripperAction.OPEN else self._jaw_closed
         force = 1.0 if action == hp.GripperAction.OPEN else force_pct / 100.0
-        self._gripper_request = (float(ctrl), force)
+        self._gripper_request = (float(ctrl), force, speed_mm_s / 1000.0)
         self._gripper_snapshot = (self._gripper_snapshot[0], hp.GripperMotion.MOVING)
 
     def gripper_state(self) -> tuple[float, hp.GripperMotion]:
@@ -200,9 +203,14 @@ class EmulatedCell:
         request = self._gripper_request
         if request is not None:
             self._gripper_request = None
-            data.ctrl[self._gripper] = request[0]
-            model.actuator_forcerange[self._gripper] = self._grip_forcerange * request[1]
+            self._jaw_target, force, self._jaw_rate = request
+            model.actuator_forcerange[self._gripper] = self._grip_forcerange * force
             self._gripper_since = data.time
+        ctrl = float(data.ctrl[self._gripper])
+        ramping = ctrl != self._jaw_target
+        if ramping:  # the jaw setpoint travels at the commanded speed
+            step = self._jaw_rate * model.opt.timestep
+            data.ctrl[self._gripper] = ctrl + float(np.clip(self._jaw_target - ctrl, -step, step))
         self._setpoint = controller.tick(data.time, self._measured)
         data.ctrl[self._arm_actuators] = self._setpoint
         mujoco.mj_step(model, data)
@@ -210,7 +218,8 @@ class EmulatedCell:
         self._snapshot_tool_pose()
         self._time = float(data.time)
         moving = (
-            data.time - self._gripper_since < 0.05
+            ramping
+            or data.time - self._gripper_since < 0.05
             or float(np.max(np.abs(data.qvel[self._jaw_dof]))) > JAW_MOVING_SPEED
         )
         if self._gripper_request is None:

@@ -34,7 +34,7 @@ class Plant(Protocol):
 
     def sim_time(self) -> float: ...
 
-    def gripper_command(self, action: hp.GripperAction, force_pct: int) -> None: ...
+    def gripper_command(self, action: hp.GripperAction, force_pct: int, speed_mm_s: int) -> None: ...
 
     def gripper_state(self) -> tuple[float, hp.GripperMotion]: ...
 
@@ -197,11 +197,14 @@ class EmulatedController:
         return Result.OK, []
 
     def _gripper_command(self, params: Sequence[int]) -> tuple[int, list[int]]:
-        if params[0] not in (hp.GripperAction.OPEN, hp.GripperAction.CLOSE) or not 1 <= params[1] <= 100:
+        action, force_pct, speed_mm_s = params[0], params[1], params[2]
+        if action not in (hp.GripperAction.OPEN, hp.GripperAction.CLOSE) or not 1 <= force_pct <= 100:
+            return Result.BAD_PARAMETER, []
+        if not 1 <= speed_mm_s <= 80:  # the XEG-32's speed range
             return Result.BAD_PARAMETER, []
         if self.alarms or not self.servo:
             return Result.NOT_ACCEPTED_IN_STATE, []
-        self.plant.gripper_command(hp.GripperAction(params[0]), int(params[1]))
+        self.plant.gripper_command(hp.GripperAction(action), int(force_pct), int(speed_mm_s))
         return Result.OK, []
 
     def _gripper_state(self, params: Sequence[int]) -> tuple[int, list[int]]:
