@@ -5,7 +5,7 @@ eg_* calls and digital outputs whose command ids are not public, so the project 
 extension commands on the command port, with ids from `ProtocolAssumptions.gripper_command_id` /
 `gripper_state_id` (the emulator implements them; on a real controller map them to what drives the
 gripper there, e.g. a small HRSS program watching digital outputs, and report the jaw gap back):
-  command: p0 action (0 open, 1 close), p1 force percent, p2 speed mm/s
+  command: p0 action (0 open, 1 close), p1 force percent, p2 speed mm/s (per jaw, 1..80)
   state:   d1-d2 int32 jaw gap in micrometres, d3 motion (0 stopped, 1 moving)
 The XEG-32's force levels are L/M/H = 40/70/100 %; a requested force fraction picks the lowest
 level at or above it. The jaw gap once the jaws stop is the grasp sensor (1 mm = closed on nothing).

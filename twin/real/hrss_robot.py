@@ -344,7 +344,8 @@ class HRSSRobot:
             raise
 
     def stop(self) -> None:
-        """Abort motion now, from any thread; a dead link has already stopped the arm."""
+        """Abort motion now, from any other thread (in the moving thread, Ctrl-C's
+        KeyboardInterrupt does the same); a dead link has already stopped the arm."""
         self._stop_requested.set()
         with self._send_lock:
             self._abort_quietly()
