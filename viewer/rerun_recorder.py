@@ -48,7 +48,7 @@ MOTION_BUFFER = 256  # joint-state samples buffered before they are sent as colu
 MOVE_TOLERANCE = 1e-4  # metres / quaternion units: bodies that moved less are not re-logged
 JPEG_QUALITY = 85
 DEPTH_UNITS_PER_METRE = 1000.0  # depth logged as uint16 millimetres
-CAMERA_DEPTH_SHOWN = 0.8  # metres: the colour scale of the camera depth ends here (table ~0.6 m away)
+CAMERA_DEPTH_SPAN = (0.12, 0.03)  # metres before / beyond the table top that the depth colours span
 HEIGHT_SHOWN = 0.08  # metres above the table: the colour scale of the depth heightmap
 COLORS = {"pending": (70, 200, 255), "success": (60, 220, 90), "failure": (240, 70, 60)}
 
@@ -247,7 +247,8 @@ class RerunRecorder:
             image_from_camera=intr.matrix, resolution=[intr.width, intr.height],
             camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=0.08))
         self.stream.log(bp.CAMERA_RGB, rr.Image(np.ascontiguousarray(frame.rgb)).compress(JPEG_QUALITY))
-        shown = np.array([self.config.camera.depth_min, CAMERA_DEPTH_SHOWN]) * DEPTH_UNITS_PER_METRE
+        table = self.config.camera.position[2] - self.config.workspace.table_z  # the camera looks down
+        shown = np.array([table - CAMERA_DEPTH_SPAN[0], table + CAMERA_DEPTH_SPAN[1]]) * DEPTH_UNITS_PER_METRE
         self.stream.log(bp.CAMERA_DEPTH, rr.DepthImage(
             _millimetres(frame.depth), meter=DEPTH_UNITS_PER_METRE, colormap="turbo", depth_range=shown))
         hm = event.heightmaps
