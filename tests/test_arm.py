@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import os
 import threading
-import time
 
 import numpy as np
 import pytest
@@ -61,13 +60,14 @@ def test_trajectory_starting_later_ramps_from_the_current_command(world):
 
 
 def test_stop_from_another_thread_holds_the_arm_where_it_is(world):
-    arm = SimArm(world)
+    moving = threading.Event()
+    t0 = world.data.time
+    arm = SimArm(world, on_state=lambda state: moving.set() if state.time > t0 + 1.0 else None)
     start = arm.joint_positions()
     times, q = _swing(start, np.radians([-120.0, 0, 0, 0, 0, 0]), 30.0, count=200)
     mover = threading.Thread(target=arm.follow_trajectory, args=(times, q))
-    t0 = world.data.time
     mover.start()
-    time.sleep(0.3)
+    assert moving.wait(timeout=30)  # one simulated second into the 30 s move
     arm.stop()
     mover.join(timeout=10)
     assert not mover.is_alive()

@@ -17,46 +17,30 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from twin.description import ARM_ACTUATORS, GRIPPER_ACTUATOR, jaw_gap
+from twin.description import JAW_JOINTS, jaw_gap
 from twin.errors import TwinError
 from twin.events import JointStateEvent
 
-JAW_JOINTS = ("jaw_left", "jaw_right")
-
-
-def _named_id(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:
-    """Id of `name`, also when the robot was attached into the world under a prefix."""
-    exact = mujoco.mj_name2id(model, kind, name)
-    if exact >= 0:
-        return exact
-    count = {mujoco.mjtObj.mjOBJ_ACTUATOR: model.nu, mujoco.mjtObj.mjOBJ_JOINT: model.njnt}[kind]
-    matches = [i for i in range(count) if (mujoco.mj_id2name(model, kind, i) or "").endswith(name)]
-    if len(matches) != 1:
-        raise TwinError(f"the MuJoCo model has {len(matches)} objects named like {name!r}; expected one")
-    return matches[0]
-
 
 class _ModelIndex:
-    """Actuator and joint addresses of the arm in one compiled model."""
+    """The arm's addresses in the world's current model (SimWorld indexes them on every compile)
+    plus what the gripper control needs: the jaws' velocity addresses, the force and stroke limits."""
 
-    def __init__(self, model: mujoco.MjModel) -> None:
-        actuator = mujoco.mjtObj.mjOBJ_ACTUATOR
-        joint = mujoco.mjtObj.mjOBJ_JOINT
-        self.arm_actuators = np.array([_named_id(model, actuator, n) for n in ARM_ACTUATORS])
-        self.gripper_actuator = _named_id(model, actuator, GRIPPER_ACTUATOR)
-        arm_joints = [int(model.actuator_trnid[a, 0]) for a in self.arm_actuators]
-        self.arm_qpos = np.array([model.jnt_qposadr[j] for j in arm_joints])
-        self.arm_dof = np.array([model.jnt_dofadr[j] for j in arm_joints])
-        jaws = [_named_id(model, joint, n) for n in JAW_JOINTS]
-        self.jaw_qpos = np.array([model.jnt_qposadr[j] for j in jaws])
-        self.jaw_dof = np.array([model.jnt_dofadr[j] for j in jaws])
+    def __init__(self, world: Any) -> None:
+        model = world.model
+        self.arm_actuators = np.asarray(world.arm_actuator_ids)
+        self.arm_qpos = np.asarray(world.arm_qpos_adr)
+        self.arm_dof = np.asarray(world.arm_dof_adr)
+        self.gripper_actuator = int(world.gripper_actuator_id)
+        self.jaw_qpos = np.asarray(world.jaw_qpos_adr)
+        self.jaw_dof = np.array([model.jnt_dofadr[model.joint(name).id] for name in JAW_JOINTS])
         self.gripper_forcerange = model.actuator_forcerange[self.gripper_actuator].copy()
         self.gripper_open_ctrl = float(model.actuator_ctrlrange[self.gripper_actuator, 1])
         self.gripper_closed_ctrl = float(model.actuator_ctrlrange[self.gripper_actuator, 0])
 
 
 class SimArm:
-    """The Robot interface on a SimWorld (anything with .model, .data and .object_poses())."""
+    """The Robot interface on a twin.sim.world.SimWorld."""
 
     def __init__(
         self,
@@ -110,6 +94,7 @@ class SimArm:
         self._settle(positions[-1])
 
     def stop(self) -> None:
+        """Abort the motion in progress (the arm holds where it is); the next command moves again."""
         self._stop.set()
 
     def gripper_open(self) -> None:
@@ -138,7 +123,7 @@ class SimArm:
     def _ids(self) -> _ModelIndex:
         """Addresses for the world's current model (a world reset may recompile it)."""
         if self._indexed_model is not self.world.model:
-            self._index = _ModelIndex(self.world.model)
+            self._index = _ModelIndex(self.world)
             self._indexed_model = self.world.model
             self._next_state_time = -np.inf
         assert self._index is not None
