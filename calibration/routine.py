@@ -16,7 +16,7 @@ from calibration.analysis import Analysis, Sample, analyse
 from calibration.board import BoardSpec
 from calibration.detect import MAX_REPROJECTION_PX, BoardNotFoundError, detect_board
 from calibration.pose_plan import PlannedPose, PosePlanParams, nominal_board_mount, plan_poses
-from calibration.solve import MIN_POSES, refine_by_reprojection, solve_hand_eye
+from calibration.solve import MIN_POSES, HandEyeSolution, refine_by_reprojection, solve_hand_eye
 from calibration.stillness import Clock, StillnessDetector, wait_until_still
 from calibration.twin_check import TwinCheck
 from twin.config import CellConfig
@@ -98,8 +98,9 @@ def visit_and_sample(
     return samples, skipped
 
 
-def rough_camera_pose(samples: list[Sample], intrinsics: CameraIntrinsics) -> np.ndarray:
-    """A quick camera pose from the views so far (Shah, refined), to aim the remaining poses."""
+def rough_solution(samples: list[Sample], intrinsics: CameraIntrinsics) -> HandEyeSolution:
+    """A quick camera pose and board mount from the views so far (Shah, refined), to aim the
+    remaining poses."""
     arm = [s.base_from_flange for s in samples]
     rough = solve_hand_eye(arm, [s.view.cam_from_board for s in samples], "shah")
     refined = refine_by_reprojection(
@@ -109,7 +110,7 @@ def rough_camera_pose(samples: list[Sample], intrinsics: CameraIntrinsics) -> np
         [s.view.image_points for s in samples],
         intrinsics.matrix,
     )
-    return refined.fixed
+    return refined
 
 
 def run_routine(
@@ -125,15 +126,17 @@ def run_routine(
     progress: Callable[[str], None] | None = None,
 ) -> RoutineResult:
     """The whole routine, in two rounds. The first aims the board with the configured camera pose,
-    which may be centimetres off; the second re-aims with the pose solved from the first round's
-    views, so boards stay in view and unhidden however rough the config was. On any error the arm
-    is stopped where it is; after the last view it returns to where it started."""
+    which may be centimetres off, and the nominal board mount; the second re-aims with the camera
+    pose and mount solved from the first round's views, so boards stay in view and unhidden however
+    rough the config was. On any error the arm is stopped where it is; after the last view it
+    returns to where it started."""
     limits = SafetyLimits.from_config(config, kinematics)
     planner = MotionPlanner(kinematics, limits, config)
     intrinsics = intrinsics or config.camera.intrinsics
     params = plan_params or PosePlanParams()
     start = robot.joint_positions()
-    twin = TwinCheck(config, board, nominal_board_mount(board))
+    mount = nominal_board_mount(board)
+    twin = TwinCheck(config, board, mount)
     first_count = min(FIRST_ROUND, params.count)
     rounds = [(first_count, config.camera.pose), (params.count - first_count, None)]
     samples: list[Sample] = []
@@ -143,8 +146,10 @@ def run_routine(
         for number, (count, camera_guess) in enumerate(rounds):
             if count == 0:
                 continue
-            if camera_guess is None:
-                camera_guess = rough_camera_pose(samples, intrinsics)
+            if camera_guess is None:  # re-aim with what the first round measured
+                rough = rough_solution(samples, intrinsics)
+                camera_guess, mount = rough.fixed, rough.mounted
+                twin = TwinCheck(config, board, mount)
             twin.camera_pose = camera_guess
             last_round = number == len(rounds) - 1 or rounds[-1][0] == 0
             plan = plan_poses(
@@ -158,6 +163,7 @@ def run_routine(
                 limits.max_speed,
                 seed + number,
                 dataclasses.replace(params, count=count),
+                board_mount=mount,
                 twin=twin,
                 q_end=start if last_round else None,
                 via_candidates=(np.radians(np.asarray(config.robot.home_deg, dtype=float)),),
