@@ -166,7 +166,7 @@ class MotionPlanner:
         carry = self._line("carry", lift.q[-1], targets["lift"], targets["bin"], yaw, p.linear_speed)
         segments: list[Segment] = [
             GripperSegment("open", "open"),
-            *approach,
+            approach,
             descend,
             GripperSegment("close", "close", p.grasp_force),
             lift,
@@ -202,7 +202,7 @@ class MotionPlanner:
         retreat = self._line("retreat", push.q[-1], targets["end"], targets["retreat"], yaw, p.contact_speed)
         segments: list[Segment] = [
             GripperSegment("close", "close", p.grasp_force),
-            *approach,
+            approach,
             descend,
             push,
             retreat,
@@ -213,7 +213,7 @@ class MotionPlanner:
     def plan_joint_move(self, q_current: np.ndarray, q_target: np.ndarray, name: str = "move") -> MotionPlan:
         """A single safe joint-space move (parking, homing)."""
         self.limits.check_joint_limits(np.asarray(q_target, dtype=float))
-        return MotionPlan("move", self._transit(name, q_current, q_target))
+        return MotionPlan("move", [self._transit(name, q_current, q_target)])
 
     # -- building blocks ----------------------------------------------------------------------------
 
@@ -246,15 +246,15 @@ class MotionPlanner:
         _, yaw, q = min(solutions, key=lambda item: item[0])
         return yaw, q
 
-    def _transit(self, name: str, q_start: np.ndarray, q_end: np.ndarray) -> list[MoveSegment]:
+    def _transit(self, name: str, q_start: np.ndarray, q_end: np.ndarray) -> MoveSegment:
         """A free move: straight in joint space when that is safe. Otherwise (a long swing of J1
         with the arm stretched out sweeps the tool in a wide circle, out of the box) an arc around
         the base with the tool pointing down: azimuth, radius, height and yaw interpolated."""
         try:
-            return [self._joint_move(name, q_start, q_end)]
+            return self._joint_move(name, q_start, q_end)
         except SafetyError as direct_error:
             try:
-                return [self._arc(name, q_start, q_end)]
+                return self._arc(name, q_start, q_end)
             except (SafetyError, UnreachableError) as arc_error:
                 raise SafetyError(f"{direct_error}; around the base: {arc_error}") from None
 
