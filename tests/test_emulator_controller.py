@@ -196,3 +196,19 @@ def test_event_port_carries_status_frames(emulator):
     assert (reply.cmd_id, reply.result) == (0, 4702)
     text = hp.words_ascii(reply.data[1 : 1 + reply.data[0]])
     assert "hrss_mode=3" in text and "joint=90.000" in text
+
+
+def test_busy_port_is_a_clear_error_and_leaves_nothing_running():
+    import socket
+    import threading
+
+    from twin.errors import TwinError
+
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        emu = Emulator(load_cell_config(), EmulatorSettings(ports=(0, port, 0), camera=False))
+        with pytest.raises(TwinError, match=f"cannot listen on 127.0.0.1:{port}"):
+            emu.start()
+    assert not [t for t in threading.enumerate() if t.name.startswith("emulator")]

@@ -115,6 +115,14 @@ class Emulator:
     # --- lifecycle ---------------------------------------------------------------------------------
 
     def start(self) -> Emulator:
+        """Build the cell, listen on every port, start the threads; on failure nothing stays open."""
+        try:
+            return self._start()
+        except BaseException:
+            self.stop()
+            raise
+
+    def _start(self) -> Emulator:
         s = self.settings
         self.cell = EmulatedCell(self.config, s.scenario, s.seed, s.differences, s.camera, s.camera_noise)
         limits = ArmLimits.from_speeds_deg(self.config.safety.max_joint_speed_deg_s, s.accel_time_s)
