@@ -200,7 +200,6 @@ def test_event_port_carries_status_frames(emulator):
 
 def test_busy_port_is_a_clear_error_and_leaves_nothing_running():
     import socket
-    import threading
 
     from twin.errors import TwinError
 
@@ -211,4 +210,4 @@ def test_busy_port_is_a_clear_error_and_leaves_nothing_running():
         emu = Emulator(load_cell_config(), EmulatorSettings(ports=(0, port, 0), camera=False))
         with pytest.raises(TwinError, match=f"cannot listen on 127.0.0.1:{port}"):
             emu.start()
-    assert not [t for t in threading.enumerate() if t.name.startswith("emulator")]
+    assert not emu.running

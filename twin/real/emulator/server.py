@@ -170,6 +170,12 @@ class Emulator:
             self._log_file.close()
             self._log_file = None
 
+    @property
+    def running(self) -> bool:
+        """Whether any of this emulator's threads is still alive."""
+        cell_running = self.cell is not None and self.cell.running
+        return cell_running or any(t.is_alive() for t in self._threads)
+
     def __enter__(self) -> Emulator:
         return self.start()
 
