@@ -164,3 +164,27 @@ def test_silent_controller_fails_connect_within_the_reply_timeout(emulator):
 def test_no_controller_is_a_clear_connect_error():
     with pytest.raises(LinkError, match=r"cannot connect to the controller at 127\.0\.0\.1:1: "):
         HRSSClient("127.0.0.1", (1, 2, 3)).connect()
+
+
+def test_failure_callback_may_stop_the_robot_from_the_sending_thread(emulator, robot):
+    """twin run registers robot.stop as the link-failure callback: it must not deadlock when the
+    failure is found while a spline point is being sent."""
+    robot.client.on_failure(lambda reason: robot.stop())
+    q0 = robot.joint_positions()
+    times = np.arange(1, 401) * 0.01  # 400 points: the fault lands while they are being sent
+    swing = np.radians(20.0) * (1 if q0[0] < 0.5 else -1)
+    positions = q0 + np.outer(times / times[-1], [swing, 0, 0, 0, 0, 0])
+    emulator.inject(Fault("garbage", in_motion_s=0.0))
+    outcome = []
+
+    def move() -> None:
+        try:
+            robot.follow_trajectory(times, positions)
+        except LinkError as error:
+            outcome.append(error)
+
+    worker = threading.Thread(target=move, daemon=True)
+    worker.start()
+    worker.join(timeout=3.0)
+    assert not worker.is_alive(), "deadlocked"
+    assert outcome and ("garbled" in str(outcome[0]) or "link is down" in str(outcome[0]))

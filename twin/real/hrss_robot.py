@@ -130,7 +130,7 @@ class HRSSRobot:
         self.gripper = XEG32Gripper(self.client, self.settings.gripper)
         self._on_joints = on_joints
         self._stop_requested = threading.Event()
-        self._send_lock = threading.Lock()
+        self._send_lock = threading.RLock()  # stop() may run in the sending thread (failure callbacks)
         self._override = self.settings.override_pct
         self.commanded: np.ndarray | None = None  # the last target sent (radians), the twin's ghost
 
