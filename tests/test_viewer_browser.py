@@ -102,6 +102,9 @@ def _open(browser, sink, name: str):
     while _filled_fraction(shot) < 0.10 and time.monotonic() < deadline:
         time.sleep(0.5)
         shot = _scene_shot(page, name)
+    notice = page.locator("button.mantine-Notification-closeButton")  # "software WebGL" notice
+    if notice.count():
+        notice.first.click()
     return page
 
 
@@ -134,8 +137,16 @@ def test_the_page_shows_the_twin_and_follows_the_arm(page, viewer, world):
     assert _changed(parked, moved).mean() > 0.02, "the drawn arm did not move"
 
 
+def _look_down_on_the_workspace(sink) -> None:
+    """Point every connected browser's camera down at the workspace (the heat map fills the view)."""
+    for client in sink.server.get_clients().values():
+        client.camera.position = (0.0, 0.30, 0.15)
+        client.camera.look_at = (0.0, 0.42, -0.375)
+
+
 def test_the_q_map_appears_after_a_decision_and_late_browsers_see_it(browser, page, viewer, world):
     sink, bus, _ = viewer
+    _look_down_on_the_workspace(sink)
     run = SyntheticRun(world, bus)
     sink.viewer._show_primitive.value = False  # only the heat map should change the picture
     sink.viewer._show_qmap.value = True
@@ -152,10 +163,11 @@ def test_the_q_map_appears_after_a_decision_and_late_browsers_see_it(browser, pa
     after = _settled_shot(page, "qmap_after")
     changed = _changed(before, after)
     saturated = cv2.cvtColor(after.astype(np.uint8), cv2.COLOR_BGR2HSV)[..., 1] > 90
-    assert (changed & saturated).mean() > 0.002, "no colour-mapped Q appeared"
+    assert (changed & saturated).mean() > 0.01, "no colour-mapped Q appeared"
 
     late = _open(browser, sink, "qmap_late_client")  # a second browser, connecting now
     assert wait_for_clients(sink.server, 2)
+    _look_down_on_the_workspace(sink)
     late_shot = _settled_shot(late, "qmap_late_client")
     assert _changed(after, late_shot).mean() < 0.01, "a late browser does not see the current state"
     late.close()
