@@ -109,6 +109,18 @@ def test_a_busy_port_with_viewer_optional_warns_and_runs_on(busy_port, capsys):
     bus.publish(JointStateEvent(time=0.0, measured=np.zeros(6)))  # the loop goes on
 
 
+def test_an_optional_live_rerun_viewer_on_a_busy_port_still_records(busy_port, tmp_path, capsys):
+    bus = EventBus()
+    record = tmp_path / "run.rrd"
+    args = _args(viewer="rerun", viewer_port=busy_port, viewer_optional=True, record=str(record))
+    sinks = start_sinks(args, bus, None, None)
+    assert len(sinks) == 1 and sinks[0].recorder.server is None
+    assert "warning: viewer not started" in capsys.readouterr().out
+    for sink in sinks:
+        sink.close()
+    assert record.is_file()
+
+
 def test_port_probe_rejects_out_of_range_ports():
     with pytest.raises(TwinError, match="port 70000: expected 1..65535"):
         ensure_port_free("127.0.0.1", 70000, "viser viewer")

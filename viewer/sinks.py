@@ -133,6 +133,11 @@ def free_port(host: str = "127.0.0.1") -> int:
         return int(probe.getsockname()[1])
 
 
+def _warn_not_started(error: TwinError) -> None:
+    log.warning("viewer not started: %s", error)
+    print(f"warning: viewer not started: {error}", flush=True)
+
+
 def start_sinks(args: argparse.Namespace, bus: EventBus, control: Any, world: Any) -> list[Sink]:
     """Start the sinks that `args` asks for (--viewer viser|rerun, --record FILE) and return them.
 
@@ -158,21 +163,19 @@ def start_sinks(args: argparse.Namespace, bus: EventBus, control: Any, world: An
             except TwinError as error:
                 if not getattr(args, "viewer_optional", False):
                     raise
-                log.warning("viewer not started: %s", error)
-                print(f"warning: viewer not started: {error}", flush=True)
+                _warn_not_started(error)
         if viewer == "rerun" or record:
             from viewer.rerun_recorder import RerunSink
 
-            live = None
-            if viewer == "rerun":
-                live = (host, port)
+            live = (host, port) if viewer == "rerun" else None
             try:
                 sinks.append(RerunSink(bus, config, world, path=record, live=live))
             except TwinError as error:
-                if not (live and getattr(args, "viewer_optional", False)) or record:
+                if live is None or not getattr(args, "viewer_optional", False):
                     raise
-                log.warning("viewer not started: %s", error)
-                print(f"warning: viewer not started: {error}", flush=True)
+                _warn_not_started(error)
+                if record:  # the recording was asked for too: it must start (or fail loudly)
+                    sinks.append(RerunSink(bus, config, world, path=record))
     except BaseException:
         for sink in sinks:
             sink.close()
