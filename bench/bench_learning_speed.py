@@ -26,10 +26,18 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
+from twin.learning.checkpoint import load_checkpoint  # noqa: E402
 from twin.learning.config import LearningConfig  # noqa: E402
 from twin.learning.curves import save_learning_curve, steps_to_threshold  # noqa: E402
 from twin.learning.simenv import SimTrainingEnv  # noqa: E402
-from twin.learning.trainer import CHECKPOINT, Trainer, TrainSettings, machine_info, write_json_atomic  # noqa: E402
+from twin.learning.trainer import (  # noqa: E402
+    CHECKPOINT,
+    Trainer,
+    TrainSettings,
+    TrainState,
+    machine_info,
+    write_json_atomic,
+)
 
 RESULTS_DIR = Path(__file__).resolve().parent / "results"
 PROFILES = {"quick": {"objects": [10], "seeds": [0, 1, 2]},
@@ -61,10 +69,11 @@ def run_one(work: Path, mask: str, objects: int, seed: int, max_steps: int, conf
     return trainer
 
 
-def record(results_dir: Path, trainer: Trainer, mask: str, objects: int, seed: int,
+def record(results_dir: Path, config: LearningConfig, state: TrainState, objects: int, seed: int,
            max_steps: int) -> int | None:
-    config = trainer.policy.config
-    steps = steps_to_threshold(trainer.state.grasp_steps, trainer.state.grasp_successes)
+    """Add this run's seed to its (mask, objects, max_steps, config) entry; redraw the curves."""
+    mask = config.mask
+    steps = steps_to_threshold(state.grasp_steps, state.grasp_successes)
     results_path = results_dir / "learning_speed.json"
     entries = _load(results_path, [])
     key = {"mask": mask, "objects": objects, "max_steps": max_steps, "backbone": config.backbone}
@@ -86,9 +95,9 @@ def record(results_dir: Path, trainer: Trainer, mask: str, objects: int, seed: i
 
     curves_path = results_dir / "learning_speed_curves.json"
     curves = _load(curves_path, {})
-    curves[f"{mask} o{objects} s{seed}"] = {"grasp_steps": trainer.state.grasp_steps,
-                                            "successes": [int(s) for s in trainer.state.grasp_successes],
-                                            "steps": trainer.state.step}
+    curves[f"{mask} o{objects} s{seed}"] = {"grasp_steps": state.grasp_steps,
+                                            "successes": [int(s) for s in state.grasp_successes],
+                                            "steps": state.step}
     write_json_atomic(curves_path, curves)
     save_learning_curve(results_dir / "learning_speed.png",
                         {label: (c["grasp_steps"], c["successes"]) for label, c in sorted(curves.items())},
@@ -110,7 +119,17 @@ def main() -> int:
     parser.add_argument("--work", type=Path, default=Path("/tmp/twin-bench-learning"))
     parser.add_argument("--results", type=Path, default=RESULTS_DIR)
     parser.add_argument("--quiet", action="store_true")
+    parser.add_argument("--import-run", type=Path, metavar="RUN_DIR",
+                        help="record a finished `twin train` run (random-N scenario) instead of training")
     args = parser.parse_args()
+    if args.import_run:
+        payload = load_checkpoint(args.import_run / CHECKPOINT)
+        settings, state = TrainSettings(**payload["settings"]), TrainState(**payload["state"])
+        objects = int(settings.scenario.removeprefix("random-"))
+        steps = record(args.results, LearningConfig.from_dict(payload["config"]), state, objects,
+                       settings.seed, settings.steps)
+        print(f"{args.import_run}: steps to 80 % = {steps} (ran {state.step} of max {settings.steps})")
+        return 0
     torch.set_num_threads(args.threads)
     profile = PROFILES[args.profile]
     objects = [int(v) for v in args.objects.split(",")] if args.objects else profile["objects"]
@@ -129,7 +148,7 @@ def main() -> int:
                     print(f"{mask} mask, {n} objects, seed {seed}: already in the results")
                     continue
                 trainer = run_one(args.work, mask, n, seed, args.max_steps, config, not args.quiet)
-                steps = record(args.results, trainer, mask, n, seed, args.max_steps)
+                steps = record(args.results, trainer.policy.config, trainer.state, n, seed, args.max_steps)
                 print(f"{mask} mask, {n} objects, seed {seed}: steps to 80 % = {steps} "
                       f"(ran {trainer.state.step} of max {args.max_steps})", flush=True)
     return 0
