@@ -60,6 +60,7 @@ def save_learning_curve(path: Path, curves: dict[str, tuple[Sequence[int], Seque
     os.close(fd)
     try:
         figure.savefig(tmp, format="png")
+        os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     finally:
         plt.close(figure)
