@@ -12,7 +12,8 @@ import pytest
 from twin.config import load_cell_config
 from twin.errors import TwinError
 from twin.real.emulator import Emulator, EmulatorSettings, Fault
-from twin.real.hrss_client import AlarmError, HRSSClient, HRSSError, LinkError
+from twin.real.hrss_client import AlarmError, ClientSettings, HRSSClient, HRSSError, LinkError
+from twin.real.hrss_protocol import ProtocolAssumptions
 from twin.real.hrss_robot import HRSSRobot
 
 
@@ -188,3 +189,15 @@ def test_failure_callback_may_stop_the_robot_from_the_sending_thread(emulator, r
     worker.join(timeout=3.0)
     assert not worker.is_alive(), "deadlocked"
     assert outcome and ("garbled" in str(outcome[0]) or "link is down" in str(outcome[0]))
+
+
+def test_shorter_replies_are_read_when_the_assumption_says_so(emulator):
+    emulator.faults.clear()
+    emulator.inject(Fault("short", value=64))
+    settings = ClientSettings(assumptions=ProtocolAssumptions(reply_size=64))
+    client = HRSSClient("127.0.0.1", emulator.ports, settings)
+    client.connect()
+    assert client.hrss_mode() == 3
+    assert np.any(client.joints_deg() != 0)
+    client.close()
+    emulator.faults.clear()

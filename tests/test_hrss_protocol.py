@@ -174,6 +174,14 @@ def test_motion_requests_decode_back_to_what_was_encoded():
     np.testing.assert_allclose(ascii_ptp.joints_deg, joints)
 
 
+def test_a_shorter_assumed_reply_size_decodes_and_is_bounded():
+    short = frame(0x66, 0x08, 0, 0, 0x0C, 0x00, 0x04, 0x29, 0, 0)[:64]
+    reply = hp.decode_reply(short, size=64)
+    assert reply.int32(0) == 10500 and len(reply.data) == hp.REPLY_DATA_WORDS
+    with pytest.raises(ValueError, match="reply_size 20"):
+        ProtocolAssumptions(reply_size=20)
+
+
 def test_wrong_sizes_and_values_are_refused():
     with pytest.raises(ValueError, match="499 bytes"):
         hp.decode_reply(bytes(499))

@@ -255,7 +255,8 @@ class HRSSClient:
                 self._command.settimeout(self.settings.reply_timeout_s)
                 self._command.sendall(frame)
                 deadline = time.monotonic() + self.settings.reply_timeout_s
-                reply = hp.decode_reply(_recv_exact(self._command, self.assumptions.reply_size, deadline))
+                size = self.assumptions.reply_size
+                reply = hp.decode_reply(_recv_exact(self._command, size, deadline), size)
                 if reply.cmd_id == cmd_id:
                     return reply
                 reason = f"reply carries cmd_id 0x{reply.cmd_id:04X} (garbled or stray frame)"

@@ -27,6 +27,7 @@ FRAME_SIZE = 500
 REQUEST_PARAM_WORDS = 249
 REPLY_DATA_WORDS = 248
 DEFAULT_PORTS = (1503, 1504, 1505)  # command, event, file
+MIN_REPLY_SIZE = 6 + 4 * 6  # cmd_id, result, data[0] and six int32 values
 
 
 class CommandId(enum.IntEnum):
@@ -186,8 +187,10 @@ class ProtocolAssumptions:
     # and deg x 1000 by analogy with the joint encoding (HRSDK's +-2147418.112 range fits).
     pose_wire_per_mm: float = 1000.0
     pose_wire_per_deg: float = 1000.0
-    # 7.8: replies are assumed to be whole 500-byte frames; anything shorter within the reply
-    # timeout is an error (never a zero-filled buffer).
+    # 7.8: how many bytes a reply has. Assumed: whole 500-byte frames; anything shorter within the
+    # reply timeout is an error. A controller found to send shorter replies is read with a smaller
+    # value (never below MIN_REPLY_SIZE, which holds the six int32 joints); the unsent tail of the
+    # frame is then treated as zeros by the decoder.
     reply_size: int = FRAME_SIZE
     # HRSDK: wait about 100 ms after servo on before sending motion [M 4.8.2].
     servo_on_settle_s: float = 0.1
@@ -196,6 +199,12 @@ class ProtocolAssumptions:
     # mapped to whatever drives the XEG-32 there (digital outputs or HRSDK's eg_* calls).
     gripper_command_id: int = 0x7E01
     gripper_state_id: int = 0x7E02
+
+    def __post_init__(self) -> None:
+        if not MIN_REPLY_SIZE <= self.reply_size <= FRAME_SIZE or self.reply_size % 2:
+            raise ValueError(
+                f"reply_size {self.reply_size}: expected an even byte count in {MIN_REPLY_SIZE}..{FRAME_SIZE}"
+            )
 
 
 # --- words and frames --------------------------------------------------------------------------
@@ -290,9 +299,12 @@ def encode_reply(cmd_id: int, result: int, payload: Sequence[int] = (), length: 
     return _pack_words([cmd_id, result, data0, *payload], FRAME_SIZE // 2)
 
 
-def decode_reply(frame: bytes) -> Reply:
-    if len(frame) != FRAME_SIZE:
-        raise ValueError(f"reply frame is {len(frame)} bytes, expected {FRAME_SIZE}")
+def decode_reply(frame: bytes, size: int = FRAME_SIZE) -> Reply:
+    """Decode a reply of `size` bytes (ProtocolAssumptions.reply_size); a shorter assumed size
+    leaves the rest of the 500-byte frame at zero."""
+    if len(frame) != size:
+        raise ValueError(f"reply frame is {len(frame)} bytes, expected {size}")
+    frame = frame + bytes(FRAME_SIZE - size)
     words = struct.unpack(f"<{FRAME_SIZE // 2}H", frame)
     return Reply(words[0], words[1], tuple(words[2:]))
 
