@@ -109,7 +109,7 @@ def test_a_dropped_link_mid_motion_stops_the_run_with_a_reason(fast_cell, tmp_pa
     finally:
         emu.stop()
     assert result.returncode != 0
-    assert fired is not None, "the fault never fired: the run did not move"
+    assert fired is not None, f"the fault never fired, the run ended first: {result.stderr[-1500:]}"
     assert ended - fired < 1.5, f"the run took {ended - fired:.2f} s to end after the link dropped"
     last = result.stderr.strip().splitlines()[-1]
     assert last.startswith("twin run: error:") and ("link" in last or "connection" in last), last
