@@ -17,7 +17,8 @@ Format (version 1):
               heldout_px, reprojection_px, depth_median_mm} summary figures
   poses: per-pose figures, a list of {index, held_out, translation_mm, rotation_deg, corners,
          reprojection_px}
-  methods: {name: {error_to_chosen_mm, error_to_chosen_deg, heldout_median_mm} or {failed: reason}}
+  methods: {name: {error_to_chosen_mm, error_to_chosen_deg, heldout_median_mm, heldout_median_deg,
+            heldout_px} or {failed: reason}}
   board: the ChArUco board's parameters (see calibration.board.BoardSpec)
   accepted: whether the residuals were within the thresholds; forced: saved anyway with --force
 """

@@ -70,6 +70,7 @@ def build_calibration(
             "error_to_chosen_deg": deg,
             "heldout_median_mm": result.heldout_median_mm,
             "heldout_median_deg": result.heldout_median_deg,
+            "heldout_px": result.heldout_px,
         }
     return Calibration(
         camera_pose=chosen.fixed,
@@ -99,7 +100,9 @@ def format_report(analysis: Analysis, skipped: list[str] = ()) -> str:
             f"{p['index']:>4} {'held-out' if p['held_out'] else 'solve':>8} {p['corners']:>7} "
             f"{p['translation_mm']:>7.3f} {p['rotation_deg']:>7.3f} {p['reprojection_px']:>6.2f}"
         )
-    lines.append(f"{'method':<24} {'held-out mm':>11} {'deg':>7} {'vs chosen mm':>12} {'deg':>7}")
+    lines.append(
+        f"{'method':<24} {'held-out px':>11} {'mm':>7} {'deg':>7} {'vs chosen mm':>12} {'deg':>7}"
+    )
     chosen = analysis.chosen.solution
     for r in analysis.methods:
         if r.solution is None:
@@ -110,7 +113,7 @@ def format_report(analysis: Analysis, skipped: list[str] = ()) -> str:
             " (chosen)" if r is analysis.chosen else (" DISAGREES" if r.name in analysis.disagreeing else "")
         )
         lines.append(
-            f"{r.name:<24} {r.heldout_median_mm:>11.3f} {r.heldout_median_deg:>7.3f} "
+            f"{r.name:<24} {r.heldout_px:>11.3f} {r.heldout_median_mm:>7.3f} {r.heldout_median_deg:>7.3f} "
             f"{mm:>12.2f} {deg:>7.3f}{mark}"
         )
     s = analysis.summary
