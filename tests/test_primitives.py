@@ -184,3 +184,4 @@ def test_grasp_plan_is_a_straight_tool_path_pointing_down():
     bin_x, bin_y = config.bin.center
     final = kinematics.fk(plan.final_q, frame="tcp")[:3, 3]
     assert final[:2] == pytest.approx([bin_x, bin_y], abs=1e-4)
+

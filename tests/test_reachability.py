@@ -87,3 +87,23 @@ def test_every_drop_spot_over_the_bin_is_reachable(cell):
         for k in range(ROTATIONS // 2):
             q = kinematics.ik(tool_down_pose(x, y, z, k * 2 * np.pi / ROTATIONS), frame="tcp")
             limits.check_configuration(q)
+
+
+def test_primitives_anywhere_in_the_workspace_plan_safely_from_and_back_to_park(cell):
+    """Whole plans, not just poses: straight descents, pushes clipped to the workspace, the carry to
+    each drop spot and the joint-space moves in between all pass the safety checks."""
+    from twin.motion import MotionPlanner
+
+    config, kinematics, limits = cell
+    planner = MotionPlanner(kinematics, limits, config)
+    park = np.radians(config.robot.park_deg)
+    spots = bin_drop_spots(config)
+    ws = config.workspace
+    rng = np.random.default_rng(11)
+    for i in range(15):
+        x, y = rng.uniform(ws.x_min, ws.x_max), rng.uniform(ws.y_min, ws.y_max)
+        phi = int(rng.integers(ROTATIONS)) * 2 * np.pi / ROTATIONS
+        grasp = planner.plan_grasp(x, y, ws.table_z + 0.03, phi, park, spots[i % len(spots)])
+        push = planner.plan_push(x, y, ws.table_z, phi, park)
+        for plan in (grasp, push):
+            planner.plan_joint_move(plan.final_q, park)

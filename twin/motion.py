@@ -14,7 +14,8 @@ angle phi closes the jaws along (cos phi, sin phi). A push moves the closed grip
 with the same tool yaw, so one closed jaw leads (its 19 mm wide end face pushes, 28 mm ahead of the
 tcp); perception's push ring keeps the start at least a closed-jaw length away from every object, so
 the jaw lands beside the object whatever the yaw. The gripper is symmetric, so a yaw and yaw + pi are
-the same tool: the one nearer the current wrist angle (J6) is used.
+the same tool: the one the arm reaches with less joint motion is used (mostly a shorter J6 turn; it
+also avoids flipping the wrist, whose joint-space swings sweep the tool far out).
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from typing import Any, Literal
 import numpy as np
 
 from twin.config import CellConfig
-from twin.errors import SafetyError, UnreachableError
+from twin.errors import UnreachableError
 from twin.safety import SafetyLimits
 
 GripperAction = Literal["open", "close"]
@@ -160,7 +161,7 @@ class MotionPlanner:
             "lift": (x, y, carry_z),
             "bin": (bin_x, bin_y, carry_z),
         }
-        approach = self._transit("approach", q_current, q_above)
+        approach = self._joint_move("approach", q_current, q_above)
         descend = self._line("descend", q_above, targets["above"], targets["grasp"], yaw, p.contact_speed)
         lift = self._line("lift", descend.q[-1], targets["grasp"], targets["lift"], yaw, p.linear_speed)
         carry = self._line("carry", lift.q[-1], targets["lift"], targets["bin"], yaw, p.linear_speed)
@@ -196,7 +197,7 @@ class MotionPlanner:
             "end": (end_x, end_y, push_z),
             "retreat": (end_x, end_y, above_z),
         }
-        approach = self._transit("approach", q_current, q_above)
+        approach = self._joint_move("approach", q_current, q_above)
         descend = self._line("descend", q_above, targets["above"], targets["start"], yaw, p.contact_speed)
         push = self._line("push", descend.q[-1], targets["start"], targets["end"], yaw, p.contact_speed)
         retreat = self._line("retreat", push.q[-1], targets["end"], targets["retreat"], yaw, p.contact_speed)
@@ -213,7 +214,7 @@ class MotionPlanner:
     def plan_joint_move(self, q_current: np.ndarray, q_target: np.ndarray, name: str = "move") -> MotionPlan:
         """A single safe joint-space move (parking, homing)."""
         self.limits.check_joint_limits(np.asarray(q_target, dtype=float))
-        return MotionPlan("move", [self._transit(name, q_current, q_target)])
+        return MotionPlan("move", [self._joint_move(name, q_current, q_target)])
 
     # -- building blocks ----------------------------------------------------------------------------
 
@@ -245,53 +246,6 @@ class MotionPlanner:
             raise UnreachableError(f"no IK solution above ({x:.3f}, {y:.3f}, {z:.3f}): {failure}")
         _, yaw, q = min(solutions, key=lambda item: item[0])
         return yaw, q
-
-    def _transit(self, name: str, q_start: np.ndarray, q_end: np.ndarray) -> MoveSegment:
-        """A free move: straight in joint space when that is safe. Otherwise (a long swing of J1
-        with the arm stretched out sweeps the tool in a wide circle, out of the box) an arc around
-        the base with the tool pointing down: azimuth, radius, height and yaw interpolated."""
-        try:
-            return self._joint_move(name, q_start, q_end)
-        except SafetyError as direct_error:
-            try:
-                return self._arc(name, q_start, q_end)
-            except (SafetyError, UnreachableError) as arc_error:
-                raise SafetyError(f"{direct_error}; around the base: {arc_error}") from None
-
-    def _arc(self, name: str, q_start: np.ndarray, q_end: np.ndarray) -> MoveSegment:
-        """Tool-down arc about the J1 axis from q_start to q_end (both tool-down poses).
-
-        With the tool down, the tcp's azimuth turns with J1 and its yaw with J1 - J6, so following
-        the joints' own changes keeps the IK chain on the branch that ends exactly at q_end."""
-        p = self.params
-        q_start, q_end = np.asarray(q_start, dtype=float), np.asarray(q_end, dtype=float)
-        start, end = self.kinematics.fk(q_start, frame="tcp"), self.kinematics.fk(q_end, frame="tcp")
-        if start[2, 2] > -0.99 or end[2, 2] > -0.99:
-            raise UnreachableError(f"{name}: an arc needs the tool pointing down at both ends")
-        r0, r1 = np.hypot(*start[:2, 3]), np.hypot(*end[:2, 3])
-        theta0 = np.arctan2(start[1, 3], start[0, 3])
-        yaw0 = np.arctan2(start[1, 1], start[0, 1])  # the jaw axis is the tool's y axis
-        turn, twist = q_end[0] - q_start[0], (q_end[0] - q_start[0]) - (q_end[5] - q_start[5])
-        length = float(np.hypot(0.5 * (r0 + r1) * abs(turn), np.hypot(r1 - r0, end[2, 3] - start[2, 3])))
-        count = max(2, int(np.ceil(1.5 * length / (2 * p.waypoint_spacing))) + 1)
-        _, s = _smoothstep(count)
-        q = np.empty((count, 6))
-        q[0] = q_start
-        for k in range(1, count):
-            radius, theta = r0 + s[k] * (r1 - r0), theta0 + s[k] * turn
-            z = start[2, 3] + s[k] * (end[2, 3] - start[2, 3])
-            pose = tool_down_pose(radius * np.cos(theta), radius * np.sin(theta), z, yaw0 + s[k] * twist)
-            q[k] = self.kinematics.ik(pose, frame="tcp", q_current=q[k - 1])
-            if np.max(np.abs(q[k] - q[k - 1])) > p.max_branch_jump:
-                raise UnreachableError(f"{name}: the arc around the base needs an IK branch change")
-        if np.max(np.abs(q[-1] - q_end)) > 1e-3:
-            raise UnreachableError(
-                f"{name}: the arc ends at {np.degrees(q[-1]).round(1).tolist()} deg, on another IK branch "
-                f"than the target {np.degrees(q_end).round(1).tolist()} deg")
-        q[-1] = q_end
-        times = self._retime(np.linspace(0.0, max(0.1, 1.5 * length / p.linear_speed), count), q)
-        self.limits.check_joint_trajectory(times, q)
-        return MoveSegment(name, times, q)
 
     def _joint_move(self, name: str, q_start: np.ndarray, q_end: np.ndarray) -> MoveSegment:
         p = self.params
