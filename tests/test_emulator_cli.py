@@ -83,3 +83,21 @@ def test_bad_fault_spec_is_a_one_line_error(capsys):
 def test_unreachable_controller_is_a_one_line_error(capsys):
     assert main(["robot", "--robot", "127.0.0.1", "--ports", "1,2,3", "status"]) == 2
     assert "cannot connect to the controller at 127.0.0.1:1" in capsys.readouterr().err
+
+
+def test_protocol_file_changes_the_wire_layout_on_both_sides(tmp_path, capsys):
+    from twin.config import load_cell_config
+    from twin.real.emulator import Emulator, EmulatorSettings
+    from twin.real.hrss_protocol import load_assumptions
+
+    protocol = tmp_path / "hrss.toml"
+    protocol.write_text("ptp_velocity_has_smoothing_word = false\nacc_time_wire_per_s = 1000\n")
+    settings = EmulatorSettings(ports=(0, 0, 0), camera=False, assumptions=load_assumptions(protocol),
+                                log_path=tmp_path / "log.jsonl")  # fmt: skip
+    with Emulator(load_cell_config(), settings) as emulator:
+        base = ["robot", "--robot", "127.0.0.1", "--ports", ",".join(map(str, emulator.ports)), "--json"]
+        assert main([*base, "--protocol", str(protocol), "--yes", "jog", "--joint", "6", "--deg", "10"]) == 0
+        status = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+        assert status["joints_deg"][5] == pytest.approx(10.0, abs=0.25)
+        (ptp,) = [r for r in emulator.log_records() if r["name"] == "PTP_JOINT_WITH_VELOCITY"]
+        assert ptp["args"]["acc_time_s"] == pytest.approx(0.3) and not ptp["args"]["smoothing"]

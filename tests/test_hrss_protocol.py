@@ -7,6 +7,7 @@ order, a packed string or a wrong scale fails here.
 import numpy as np
 import pytest
 
+from twin.errors import ConfigError
 from twin.real import hrss_protocol as hp
 from twin.real.hrss_protocol import CommandId, ProtocolAssumptions
 
@@ -207,3 +208,24 @@ def test_decode_cartesian_pose_reply_mm_and_deg_times_1000():
     np.testing.assert_allclose(xyz, [0.0, 368.0, 293.5])
     np.testing.assert_allclose(abc, [180.0, 0.0, 90.0])
     assert hp.encode_request(CommandId.GET_ACTUAL_POSITION, [0]) == frame(0x66, 0x08)
+
+
+def test_assumptions_load_from_a_toml_file(tmp_path):
+    path = tmp_path / "hrss.toml"
+    path.write_text(
+        "permissions_level = 1\nidle_states = [1, 5]\n"
+        "acc_time_wire_per_s = 1000\nspline_time_is_segment = false\n"
+    )
+    loaded = hp.load_assumptions(path)
+    assert loaded == ProtocolAssumptions(
+        permissions_level=1, idle_states=(1, 5), acc_time_wire_per_s=1000.0, spline_time_is_segment=False
+    )
+    path.write_text("reply_sise = 400\n")
+    with pytest.raises(ConfigError, match="unknown key 'reply_sise'"):
+        hp.load_assumptions(path)
+    path.write_text("spline_time_is_segment = 1\n")
+    with pytest.raises(ConfigError, match="spline_time_is_segment = 1: expected true or false"):
+        hp.load_assumptions(path)
+    path.write_text("reply_size = 10\n")
+    with pytest.raises(ConfigError, match="reply_size 10"):
+        hp.load_assumptions(path)

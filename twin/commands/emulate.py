@@ -41,6 +41,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--operator-level", type=int, help="GetPermissions level that grants operator rights (default: any)"
     )
+    parser.add_argument("--protocol", metavar="FILE", help="TOML overriding HRSS protocol assumptions")
     parser.add_argument("--no-camera", action="store_true", help="no camera stream")
     parser.add_argument("--no-camera-noise", action="store_true", help="exact depth (no D415 noise model)")
     parser.add_argument(
@@ -70,6 +71,7 @@ def _settings(args: argparse.Namespace):
     import dataclasses
 
     from twin.real.emulator import CellDifferences, EmulatorSettings, Fault
+    from twin.real.hrss_protocol import ProtocolAssumptions, load_assumptions
 
     for name in ("port", "event_port", "file_port", "camera_port"):
         value = getattr(args, name)
@@ -97,6 +99,7 @@ def _settings(args: argparse.Namespace):
         camera_noise=not args.no_camera_noise,
         differences=differences,
         faults=tuple(Fault.parse(spec) for spec in args.fault),
+        assumptions=load_assumptions(args.protocol) if args.protocol else ProtocolAssumptions(),
     )
 
 

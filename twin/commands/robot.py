@@ -30,6 +30,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="PCT",
         help="override ratio (default and maximum: the cell's cap)",
     )
+    parser.add_argument("--protocol", metavar="FILE", help="TOML overriding HRSS protocol assumptions")
     parser.add_argument("--yes", action="store_true", help="do not ask before moving")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     actions = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
@@ -78,7 +79,13 @@ def run(args: argparse.Namespace) -> int:
 
     config = load_cell_config(args.cell)
     ports = parse_ports(args.ports)
-    robot = HRSSRobot.from_config(args.robot, config, ports, override_pct=args.speed)
+    options = {}
+    if args.protocol:
+        from twin.real.hrss_client import ClientSettings
+        from twin.real.hrss_protocol import load_assumptions
+
+        options["client"] = ClientSettings(assumptions=load_assumptions(args.protocol))
+    robot = HRSSRobot.from_config(args.robot, config, ports, override_pct=args.speed, **options)
     kinematics = robot.safety.kinematics
     with robot:
         if args.action == "reset":

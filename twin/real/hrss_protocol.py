@@ -16,12 +16,17 @@ never disagree on a layout except where a test pins it to a hand-written frame.
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import struct
+import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
+
+from twin.errors import ConfigError
 
 FRAME_SIZE = 500
 REQUEST_PARAM_WORDS = 249
@@ -517,3 +522,43 @@ def gripper_state_payload(width_m: float, motion: GripperMotion) -> list[int]:
 def parse_gripper_state(reply: Reply) -> tuple[float, GripperMotion]:
     """(jaw gap in metres, motion) from a gripper state reply."""
     return reply.int32(0) / 1e6, GripperMotion(reply.data[3])
+
+
+# --- assumptions from a file ----------------------------------------------------------------------
+
+
+def load_assumptions(path: str | Path) -> ProtocolAssumptions:
+    """ProtocolAssumptions from a TOML file of `key = value` lines (any subset of the fields), so a
+    user with a real controller corrects a guess without editing code. ConfigError on a bad file."""
+    path = Path(path)
+    try:
+        table = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"protocol assumptions file {path} does not exist") from None
+    except tomllib.TOMLDecodeError as error:
+        raise ConfigError(f"{path} is not valid TOML: {error}") from None
+    fields = {f.name: f for f in dataclasses.fields(ProtocolAssumptions)}
+    values: dict[str, object] = {}
+    for key, value in table.items():
+        if key not in fields:
+            raise ConfigError(f"{path}: unknown key {key!r}; expected one of {sorted(fields)}")
+        default = getattr(ProtocolAssumptions(), key)
+        if isinstance(default, tuple):
+            if not isinstance(value, list) or not all(isinstance(v, int) for v in value):
+                raise ConfigError(f"{path}: {key} = {value!r}: expected a list of integers")
+            value = tuple(value)
+        elif isinstance(default, bool):
+            if not isinstance(value, bool):
+                raise ConfigError(f"{path}: {key} = {value!r}: expected true or false")
+        elif isinstance(default, int):
+            if not isinstance(value, int) or isinstance(value, bool):
+                raise ConfigError(f"{path}: {key} = {value!r}: expected an integer")
+        elif isinstance(default, float):
+            if not isinstance(value, int | float) or isinstance(value, bool):
+                raise ConfigError(f"{path}: {key} = {value!r}: expected a number")
+            value = float(value)
+        values[key] = value
+    try:
+        return ProtocolAssumptions(**values)
+    except ValueError as error:
+        raise ConfigError(f"{path}: {error}") from None
