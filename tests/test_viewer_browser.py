@@ -1,12 +1,15 @@
 """The Viser viewer in a real headless Chromium: the twin is drawn and moves with the joint state,
 the Q-map appears after a decision (and its toggle works from the page), browsers that connect late
-see the same scene, and the page's Pause / Single step / Resume buttons gate the loop.
+see the same scene, and the page's Pause / Single step / Resume buttons gate `twin run`'s loop.
 
 Screenshots are saved under test-artifacts/ (git-ignored)."""
 
 from __future__ import annotations
 
 import os
+import signal
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -69,7 +72,7 @@ def viewer(world):
 
 @pytest.fixture(scope="module")
 def page(browser, viewer):
-    page = _open(browser, viewer[0], "first_load")
+    page = _open(browser, viewer[0].url, "first_load")
     yield page
     page.close()
 
@@ -93,9 +96,9 @@ def _changed(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.abs(a - b).sum(axis=2) > 40
 
 
-def _open(browser, sink, name: str):
+def _open(browser, url: str, name: str):
     page = browser.new_page(viewport=VIEWPORT)
-    page.goto(sink.url)
+    page.goto(url)
     page.wait_for_selector("canvas", timeout=30_000)
     deadline = time.monotonic() + 40
     shot = _scene_shot(page, name)
@@ -165,7 +168,7 @@ def test_the_q_map_appears_after_a_decision_and_late_browsers_see_it(browser, pa
     saturated = cv2.cvtColor(after.astype(np.uint8), cv2.COLOR_BGR2HSV)[..., 1] > 90
     assert (changed & saturated).mean() > 0.01, "no colour-mapped Q appeared"
 
-    late = _open(browser, sink, "qmap_late_client")  # a second browser, connecting now
+    late = _open(browser, sink.url, "qmap_late_client")  # a second browser, connecting now
     assert wait_for_clients(sink.server, 2)
     _look_down_on_the_workspace(sink)
     late_shot = _settled_shot(late, "qmap_late_client")
@@ -178,34 +181,55 @@ def test_the_q_map_appears_after_a_decision_and_late_browsers_see_it(browser, pa
     assert sink.viewer._show_qmap.value is False
 
 
-def test_pause_in_the_page_stops_the_loop_and_single_step_lets_one_through(page, viewer, world):
-    sink, bus, control = viewer
-    run = SyntheticRun(world, bus, control, motion_time=0.2, joint_rate_hz=30.0)
-    loop = threading.Thread(target=run.run, args=(10_000,), daemon=True)
-    loop.start()
+class ActionLines:
+    """Counts the `episode N action K ...` progress lines a `twin run` subprocess prints."""
+
+    def __init__(self, process: subprocess.Popen) -> None:
+        self.count = 0
+        self.url: str | None = None
+        self._thread = threading.Thread(target=self._read, args=(process,), daemon=True)
+        self._thread.start()
+
+    def _read(self, process: subprocess.Popen) -> None:
+        for line in process.stdout:
+            if line.startswith("viewer: "):
+                self.url = line.split()[1]
+            elif " action " in line and line.startswith("episode "):
+                self.count += 1
+
+
+def test_pause_in_the_page_stops_twin_run_and_single_step_lets_one_action_through(browser):
+    """The whole path: `twin run --viewer viser` in a subprocess, its buttons clicked in the page."""
+    command = [sys.executable, "-m", "twin.cli", "run", "--scenario", "static-hard", "--episodes", "50",
+               "--viewer", "viser", "--viewer-port", str(free_port())]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                               env=dict(os.environ, MUJOCO_GL="egl"))
+    actions = ActionLines(process)
     try:
-        _wait(lambda: control.step_count >= 2, 30, "the loop did not start")
+        _wait(lambda: actions.url is not None, 60, "twin run printed no viewer address")
+        page = _open(browser, actions.url, "twin_run")
+        _wait(lambda: actions.count >= 1, 60, "twin run did not act")
         page.get_by_role("button", name="Pause").click()
-        _wait(lambda: control.is_paused, 10, "the Pause button did not reach the loop")
-        time.sleep(1.0)  # the step under way finishes
-        paused_at = control.step_count
-        time.sleep(2.0)
-        assert control.step_count == paused_at, "the step counter kept going while paused"
         shows_paused = "() => [...document.querySelectorAll('input')].some(i => i.value === 'paused')"
-        page.wait_for_function(shows_paused, timeout=10_000)
-        _scene_shot(page, "paused")
+        page.wait_for_function(shows_paused, timeout=20_000)  # the loop's RunControl says paused
+        time.sleep(2.0)  # the action under way finishes
+        paused_at = actions.count
+        time.sleep(2.0)
+        assert actions.count == paused_at, "twin run kept acting while paused"
+        _scene_shot(page, "twin_run_paused")
 
         page.get_by_role("button", name="Single step").click()
-        _wait(lambda: control.step_count == paused_at + 1, 15, "single step did not run one step")
-        time.sleep(1.5)
-        assert control.step_count == paused_at + 1
+        _wait(lambda: actions.count == paused_at + 1, 30, "single step did not run one action")
+        time.sleep(2.0)
+        assert actions.count == paused_at + 1, "single step ran more than one action"
 
         page.get_by_role("button", name="Resume").click()
-        _wait(lambda: control.step_count >= paused_at + 2, 30, "resume did not restart the loop")
+        _wait(lambda: actions.count >= paused_at + 2, 60, "resume did not restart the loop")
+        page.close()
     finally:
-        control.request_stop()
-        loop.join(timeout=30)
-    assert not loop.is_alive()
+        process.send_signal(signal.SIGINT)  # Ctrl-C: the run stops and closes its viewer
+        process.wait(timeout=30)
+    assert process.returncode == 130
 
 
 def _wait(condition, timeout: float, message: str) -> None:
