@@ -218,6 +218,17 @@ def test_sink_thread_ends_on_close():
     assert not bus._subscriptions
 
 
+def test_sparse_scores_are_widened_for_display_and_dense_ones_left_alone():
+    from viewer.qmaps import spread_sparse
+
+    sparse = np.zeros((40, 40), np.float32)
+    sparse[20, 20] = 0.05  # a heuristic's one-pixel score
+    spread = spread_sparse(sparse, radius=3)
+    assert spread[20, 23] == pytest.approx(0.05) and spread[20, 24] == 0.0
+    dense = np.random.default_rng(1).random((40, 40)).astype(np.float32)
+    np.testing.assert_array_equal(spread_sparse(dense), dense)
+
+
 def test_recorded_q_tensors_keep_the_scores_to_within_half_a_percent():
     from viewer.rerun_recorder import quantise_scores
 

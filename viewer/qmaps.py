@@ -66,6 +66,23 @@ def max_over_rotations(maps: np.ndarray) -> np.ndarray:
     return best
 
 
+def spread_sparse(scores: np.ndarray, radius: int = 3) -> np.ndarray:
+    """Scores with isolated peaks widened to discs of `radius` pixels (a grey dilation), when fewer
+    than SPARSE_PIXELS pixels rise above the minimum: a heuristic policy scores one pixel per object,
+    which would be invisible at 1.3 mm per pixel. Dense maps (a trained net's) come back unchanged."""
+    scores = np.asarray(scores, dtype=np.float32)
+    valid = np.isfinite(scores)
+    if not valid.any():
+        return scores
+    low = float(scores[valid].min())
+    raised = int(np.count_nonzero(scores[valid] > low))
+    if not 0 < raised < SPARSE_PIXELS:
+        return scores
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+    spread = cv2.dilate(np.where(valid, scores, low).astype(np.float32), disc)
+    return np.where(valid | (spread > low), spread, np.nan).astype(np.float32)
+
+
 def heat_rgba(scores: np.ndarray, alpha: float = 0.8, fade: float = 0.0) -> np.ndarray:
     """(H, W) scores -> (H, W, 4) uint8 colour-mapped from their own min..max; invalid pixels clear.
 

@@ -39,7 +39,14 @@ from viewer import blueprint as bp
 from viewer.mjgeometry import merged_body_meshes
 from viewer.model_scene import ModelPose, drawable_model
 from viewer.primitive_pose import PUSH_LENGTH
-from viewer.qmaps import MASK_COLORS, OTHER_MASK_COLOR, heat_rgb, max_over_rotations, segmentation_of_masks
+from viewer.qmaps import (
+    MASK_COLORS,
+    OTHER_MASK_COLOR,
+    heat_rgb,
+    max_over_rotations,
+    segmentation_of_masks,
+    spread_sparse,
+)
 from viewer.rerun_server import RerunWebServer
 from viewer.sinks import Sink
 
@@ -275,7 +282,8 @@ class RerunRecorder:
             quantised, low, high = quantise_scores(maps)
             tensor = rr.Tensor(quantised, dim_names=["rotation", "row", "col"], value_range=[0, 255])
             self.stream.log(bp.qmap_tensor_path(kind), tensor, rr.AnyValues(q_min=low, q_max=high))
-            self.stream.log(bp.qmap_max_path(kind), rr.Image(heat_rgb(max_over_rotations(maps))))
+            best = spread_sparse(max_over_rotations(maps))  # the exact values are in the tensor
+            self.stream.log(bp.qmap_max_path(kind), rr.Image(heat_rgb(best)))
             if kind == primitive.kind:
                 self._log_chosen(f"{bp.qmap_max_path(kind)}/{bp.CHOSEN}", event)
             else:

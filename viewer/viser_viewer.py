@@ -28,7 +28,7 @@ from twin.errors import TwinError
 from twin.events import DecisionEvent, Event, EventBus, JointStateEvent, ObservationEvent, OutcomeEvent
 from viewer.model_scene import BodyNodes, ModelPose, drawable_model, pose_to_position_wxyz
 from viewer.primitive_pose import PUSH_LENGTH, GripperPlacer, primitive_tcp_pose
-from viewer.qmaps import QMapChoice, heat_rgba, masks_rgba, qmap_choices, select_scores
+from viewer.qmaps import QMapChoice, heat_rgba, masks_rgba, qmap_choices, select_scores, spread_sparse
 from viewer.run_state import RunState
 from viewer.sinks import Sink, ensure_port_free
 
@@ -292,7 +292,7 @@ class ViserViewer:
         scores = select_scores(decision.q_maps, self.current_choice(), decision.primitive.kind)
         with self.server.atomic():
             if scores is not None:
-                self._qmap.image = heat_rgba(scores, alpha=0.85, fade=0.8)
+                self._qmap.image = heat_rgba(spread_sparse(scores), alpha=0.85, fade=0.8)
                 self._qmap.position = ((ws.x_min + ws.x_max) / 2, (ws.y_min + ws.y_max) / 2, lift)
             self._qmap.visible = scores is not None and self._show_qmap.value
             overlay = masks_rgba(decision.masks)
