@@ -72,3 +72,17 @@ def test_abort_holds_where_the_arm_is_and_register_is_bounded():
     queue.abort(here)
     assert not queue.busy
     np.testing.assert_allclose(queue.setpoint(5.0, here), here)
+
+
+def test_spline_times_from_the_stream_start_when_so_assumed():
+    queue = MotionQueue(LIMITS, spline_time_is_segment=False)
+    start = np.zeros(6)
+    queue.push(MotionRequest("spline", (10.0, 0, 0, 0, 0, 0), time_s=0.1))
+    queue.push(MotionRequest("spline", (20.0, 0, 0, 0, 0, 0), time_s=0.3))  # 0.2 s after the first
+    queue.setpoint(0.0, start)
+    np.testing.assert_allclose(queue.setpoint(0.2, start), np.radians([15, 0, 0, 0, 0, 0]))
+    queue.setpoint(1.0, start)
+    assert queue.finished_at == pytest.approx(0.3)
+    queue.push(MotionRequest("spline", (30.0, 0, 0, 0, 0, 0), time_s=0.1))  # a new stream
+    queue.setpoint(1.0, start)
+    np.testing.assert_allclose(queue.setpoint(1.05, start), np.radians([25, 0, 0, 0, 0, 0]))

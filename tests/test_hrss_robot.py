@@ -14,7 +14,7 @@ from twin.poses import xyzabc_to_matrix
 from twin.real import hrss_protocol as hp
 from twin.real.emulator import Emulator, EmulatorSettings
 from twin.real.gripper import GripperSettings, XEG32Gripper
-from twin.real.hrss_client import ControllerError, HRSSClient, NotReadyError
+from twin.real.hrss_client import ClientSettings, ControllerError, HRSSClient, NotReadyError
 from twin.real.hrss_robot import HRSSRobot
 
 HOME = np.radians([0.0, 0.0, 0.0, 0.0, -90.0, 0.0])
@@ -209,3 +209,26 @@ def test_gripper_speed_sets_how_long_a_stroke_takes(robot):
     assert 1.0 < durations[10] < 2.3 and durations[40] < 0.8, durations
     with pytest.raises(ControllerError, match="bad parameter"):
         robot.client.gripper_command(hp.GripperAction.CLOSE, 100, 200)
+
+
+def test_spline_times_from_the_stream_start_keep_the_planned_timing(tmp_path):
+    assumptions = hp.ProtocolAssumptions(spline_time_is_segment=False)
+    settings = EmulatorSettings(ports=(0, 0, 0), camera=False, assumptions=assumptions)
+    with (
+        Emulator(fast_config(), settings) as emu,
+        HRSSRobot.from_config(
+            "127.0.0.1",
+            fast_config(),
+            emu.ports,
+            override_pct=100,
+            client=ClientSettings(assumptions=assumptions),
+        ) as robot,
+    ):
+        robot.enable()
+        q0 = robot.joint_positions()
+        times = np.linspace(0.0, 0.8, 9)
+        positions = q0 - np.outer(times / 0.8, np.radians([20.0, 0, 0, 0, 0, 0]))
+        start = time.monotonic()
+        robot.follow_trajectory(times, positions)
+        assert 0.8 <= time.monotonic() - start < 1.3
+        np.testing.assert_allclose(robot.joint_positions(), positions[-1], atol=np.radians(0.25))

@@ -59,7 +59,7 @@ class EmulatedController:
         self.upper = np.asarray(joint_upper, dtype=float)
         self.version = version
         self.lock = threading.RLock()
-        self.queue = MotionQueue(limits)
+        self.queue = MotionQueue(limits, spline_time_is_segment=self.assumptions.spline_time_is_segment)
         self.hrss_mode = int(hrss_mode)
         self.operation_mode = int(hp.OperationMode.MANUAL)
         self.servo = False

@@ -88,9 +88,13 @@ def ptp_timing(
 class MotionQueue:
     """Queued motion requests, turned into segments one at a time as the arm reaches each."""
 
-    def __init__(self, limits: ArmLimits, capacity: int = 1000) -> None:
+    def __init__(self, limits: ArmLimits, capacity: int = 1000, spline_time_is_segment: bool = True) -> None:
         self.limits = limits
         self.capacity = capacity
+        # ProtocolAssumptions.spline_time_is_segment: False = spline times count from the first point
+        # of a stream (a stream ends when the queue runs dry or is aborted).
+        self.spline_time_is_segment = spline_time_is_segment
+        self._stream_clock = 0.0
         self._pending: deque[MotionRequest] = deque()
         self._active: Segment | None = None
         self._hold: np.ndarray | None = None
@@ -131,6 +135,7 @@ class MotionQueue:
         self._pending.clear()
         self._active = None
         self._hold = np.array(hold_at, dtype=float)
+        self._stream_clock = 0.0
 
     def setpoint(self, t: float, measured: np.ndarray) -> np.ndarray:
         """The joint setpoint at time t; starts the next queued request when the current one ends."""
@@ -146,6 +151,7 @@ class MotionQueue:
             else:
                 start_time = t
             if not self._pending:
+                self._stream_clock = 0.0
                 if self._hold is None:
                     self._hold = np.array(measured, dtype=float)
                 return self._hold.copy()
@@ -156,8 +162,10 @@ class MotionQueue:
         end = np.radians(np.asarray(request.joints_deg, dtype=float))
         time_scale = self.override_pct / 100.0
         if request.kind == "spline":
-            duration = float(request.time_s or 0.0) / time_scale
-            return Segment(start, end, t0, duration, 0.0)
+            stamp = float(request.time_s or 0.0)
+            span = stamp if self.spline_time_is_segment else stamp - self._stream_clock
+            self._stream_clock = stamp
+            return Segment(start, end, t0, max(span, 0.0) / time_scale, 0.0)
         ratio = self.ptp_speed_pct / 100.0 * time_scale
         if request.ratio_pct is not None:
             ratio *= request.ratio_pct / 100.0
