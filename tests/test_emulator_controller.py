@@ -211,3 +211,16 @@ def test_busy_port_is_a_clear_error_and_leaves_nothing_running():
         with pytest.raises(TwinError, match=f"cannot listen on 127.0.0.1:{port}"):
             emu.start()
     assert not emu.running
+
+
+def test_alarm_length_unit_follows_the_assumption_on_both_sides(tmp_path):
+    assumptions = hp.ProtocolAssumptions(alarm_length_per_record=8)  # data[0] in bytes, not words
+    emu = start_emulator(tmp_path, assumptions=assumptions, faults=(Fault("alarm", value=0x010203),))
+    try:
+        client = HRSSClient("127.0.0.1", emu.ports, ClientSettings(assumptions=assumptions))
+        client.connect()
+        assert client.request(hp.CommandId.GET_ERROR_CODE).data[0] == 8
+        assert [a.text for a in client.alarms()] == ["Err01-02-03"]
+        client.close()
+    finally:
+        emu.stop()

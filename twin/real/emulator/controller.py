@@ -98,15 +98,20 @@ class EmulatedController:
 
     # --- the command port ------------------------------------------------------------------------
 
-    def handle(self, cmd_id: int, params: Sequence[int]) -> tuple[int, list[int]]:
-        """(result, payload words) for one request; unknown ids get FUNCTION_FAULT."""
+    def handle(self, cmd_id: int, params: Sequence[int]) -> tuple[int, bytes]:
+        """(result, reply frame) for one request; unknown ids get FUNCTION_FAULT."""
         handler = self._handlers.get(cmd_id)
         if handler is None:
-            return Result.FUNCTION_FAULT, []
-        if cmd_id in hp.OPERATOR_COMMANDS and not self.operator:
-            return Result.NOT_ALLOWED_IN_MODE, []
-        with self.lock:
-            return handler(params)
+            result, payload = Result.FUNCTION_FAULT, []
+        elif cmd_id in hp.OPERATOR_COMMANDS and not self.operator:
+            result, payload = Result.NOT_ALLOWED_IN_MODE, []
+        else:
+            with self.lock:
+                result, payload = handler(params)
+        length = None  # data[0] = payload words, except where its unit is an assumption (spec 7.5)
+        if cmd_id == CommandId.GET_ERROR_CODE:
+            length = len(payload) // 4 * self.assumptions.alarm_length_per_record
+        return result, hp.encode_reply(cmd_id, result, payload, length)
 
     def _get_permissions(self, params: Sequence[int]) -> tuple[int, list[int]]:
         if self.operator_level is not None:

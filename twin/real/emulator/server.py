@@ -278,8 +278,7 @@ class Emulator:
                     self._commands += 1
                     seq = self._commands
                 self._fire(self.faults.update(seq, self._motion_elapsed()))
-                result, payload = self.controller.handle(cmd_id, params)
-                reply = hp.encode_reply(cmd_id, result, payload)
+                result, reply = self.controller.handle(cmd_id, params)
                 reply, fate, delay = self._apply_reply_faults(reply, cmd_id, seq)
                 self._log(seq, cmd_id, params, result, fate)
                 if reply is not None:
