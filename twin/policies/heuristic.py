@@ -26,7 +26,7 @@ ROTATIONS = 16
 OPEN_GAP = 0.033  # XEG-32 jaw gap fully open
 GRASP_CLEARANCE = 0.001  # per side between the object and the open jaws (heightmap noise is ~1 px)
 LANDING_MARGIN = 0.003  # jaw tips must clear whatever is below them by this much
-EDGE_MARGIN = 0.03  # a push should leave its object this far inside the workspace
+EDGE_MARGIN = 0.04  # a push should leave its object this far inside the workspace
 FAILED_PUSH_RADIUS_PX = 8  # a push starting this close to one that changed nothing counts as the same
 
 
@@ -39,7 +39,8 @@ def _bin_angle(k: int) -> float:
 
 
 def _jaw_footprint(shape: tuple[int, int], centre: tuple[int, int], phi: float, res: float) -> np.ndarray:
-    """bool mask of the two open jaw plates around `centre` (row, col) closing along phi."""
+    """bool mask of the two open jaw plates around `centre` (row, col) closing along phi (the part
+    inside the heightmap: beyond the workspace is bare table)."""
     mask = np.zeros(shape, np.uint8)
     along = np.array([np.cos(phi), np.sin(phi)])  # (x ~ col, y ~ row)
     across = np.array([-along[1], along[0]])
@@ -63,6 +64,21 @@ def _only_target_between(
     cols = np.round(np.linspace(start[1], end[1], count)).astype(int)
     seen = labels[rows, cols]
     return bool(np.all((seen == 0) | (seen == label)))
+
+
+def _others_ahead(
+    labels: np.ndarray, centre: tuple[int, int], phi: float, label: int, length: float, res: float
+) -> bool:
+    """Another object in the corridor the target sweeps (a jaw wide, the push plus a block long):
+    the push would shove it too, maybe out of the workspace."""
+    rows, cols = np.nonzero((labels > 0) & (labels != label))
+    if rows.size == 0:
+        return False
+    d_col, d_row = cols - centre[1], rows - centre[0]
+    along = d_col * np.cos(phi) + d_row * np.sin(phi)
+    across = np.abs(d_row * np.cos(phi) - d_col * np.sin(phi))
+    reach = (length + 0.03) / res
+    return bool(np.any((along > 0) & (along < reach) & (across < JAW_PLATE_ACROSS / res)))
 
 
 class HeuristicPolicy:
@@ -174,7 +190,8 @@ class HeuristicPolicy:
             x0, y0, _ = pixel_to_base(r0, c0, heightmaps)
             for k in range(ROTATIONS):
                 phi = _bin_angle(k)
-                end_x, end_y = x0 + 0.05 * np.cos(phi), y0 + 0.05 * np.sin(phi)
+                length = self.params.push_length
+                end_x, end_y = x0 + length * np.cos(phi), y0 + length * np.sin(phi)
                 inside = (ws.x_min + EDGE_MARGIN <= end_x <= ws.x_max - EDGE_MARGIN
                           and ws.y_min + EDGE_MARGIN <= end_y <= ws.y_max - EDGE_MARGIN)
                 # ring pixels behind the object on the push line (within half a jaw width of it)
@@ -190,8 +207,9 @@ class HeuristicPolicy:
                 if self._failed_recently(pixel, k) or not _only_target_between(labels, pixel, (r0, c0),
                                                                                 target["label"]):
                     continue
+                ahead = _others_ahead(labels, (r0, c0), phi, target["label"], length, res)
                 score = (float(np.cos(phi - preferred)) + (1.0 if inside else -2.0)
-                         + target["height"] / tallest)
+                         + target["height"] / tallest - (1.0 if ahead else 0.0))
                 if best is None or score > best[2]:
                     best = (pixel, k, score)
         return best
