@@ -379,7 +379,10 @@ class HRSSClient:
                 stamp = time.monotonic()
                 self._latest = (q, stamp)
                 if on_joints is not None:
-                    on_joints(q, stamp)
+                    try:
+                        on_joints(q, stamp)
+                    except Exception:  # a consumer's bug must not stop the joint stream
+                        log.exception("joint callback raised")
                 next_time += period
                 if next_time < time.monotonic() - period:  # far behind: skip ticks, do not burst
                     next_time = time.monotonic()
