@@ -24,7 +24,7 @@ def sampled_profile(segment: Segment, dt: float = 1e-4) -> tuple[np.ndarray, np.
 def test_ptp_profile_is_synchronised_within_limits_and_time_optimal(move_deg):
     distance = np.radians(np.abs(move_deg))
     duration, ramp = ptp_timing(distance, LIMITS.max_speed, LIMITS.max_accel)
-    segment = Segment(np.zeros(6), np.radians(move_deg), 0.0, duration, ramp)
+    segment = Segment(np.zeros(6), np.radians(move_deg), 0.0, duration, ramp, ramp)
     q, v, a = sampled_profile(segment)
     np.testing.assert_allclose(q[0], 0.0, atol=1e-12)
     np.testing.assert_allclose(segment.position(duration), np.radians(move_deg), atol=1e-12)
@@ -86,3 +86,24 @@ def test_spline_times_from_the_stream_start_when_so_assumed():
     queue.push(MotionRequest("spline", (30.0, 0, 0, 0, 0, 0), time_s=0.1))  # a new stream
     queue.setpoint(1.0, start)
     np.testing.assert_allclose(queue.setpoint(1.05, start), np.radians([25, 0, 0, 0, 0, 0]))
+
+
+def test_smoothed_ptps_blend_without_stopping_at_the_via_points():
+    def run(smoothing: bool) -> tuple[float, float]:
+        """(total time, slowest joint-1 speed within 1 deg of the via point at 20 deg)."""
+        queue = MotionQueue(LIMITS)
+        for target in (20.0, 40.0, 60.0):
+            queue.push(MotionRequest("ptp", (target, 0, 0, 0, 0, 0), smoothing=smoothing))
+        t, dt, here = 0.0, 1e-3, np.zeros(6)
+        speeds_near_via = []
+        while queue.busy or t == 0.0:
+            new = queue.setpoint(t, here)
+            if abs(np.degrees(new[0]) - 20.0) < 1.0:
+                speeds_near_via.append(abs(new[0] - here[0]) / dt)
+            here, t = new, t + dt
+        return t, min(speeds_near_via)
+
+    stop_and_go, via_speed_stopping = run(smoothing=False)
+    blended, via_speed_blended = run(smoothing=True)
+    assert blended < 0.7 * stop_and_go
+    assert via_speed_stopping < 0.5 < 2.0 < via_speed_blended  # rad/s

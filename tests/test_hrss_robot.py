@@ -232,3 +232,25 @@ def test_spline_times_from_the_stream_start_keep_the_planned_timing(tmp_path):
         robot.follow_trajectory(times, positions)
         assert 0.8 <= time.monotonic() - start < 1.3
         np.testing.assert_allclose(robot.joint_positions(), positions[-1], atol=np.radians(0.25))
+
+
+def test_ptp_streaming_follows_the_trajectory_in_about_its_planned_time(emulator):
+    with HRSSRobot.from_config(
+        "127.0.0.1", fast_config(), emulator.ports, override_pct=100, trajectory_command="ptp"
+    ) as robot:
+        robot.enable()
+        go_home(robot)
+        seen = len(emulator.log_records())
+        times = np.linspace(0.0, 0.8, 9)
+        positions = HOME + np.outer(times / 0.8, np.radians([30.0, -10.0, 10.0, 0.0, 0.0, 40.0]))
+        start = time.monotonic()
+        robot.follow_trajectory(times, positions)
+        elapsed = time.monotonic() - start
+        sent = motion_records(emulator, seen)
+        assert [r["name"] for r in sent] == ["PTP_JOINT_WITH_VELOCITY"] * 8
+        assert all(r["args"]["smoothing"] and 0 < r["args"]["ratio_pct"] < 100 for r in sent)
+        np.testing.assert_allclose(
+            [r["args"]["joints_deg"] for r in sent], np.degrees(positions[1:]), atol=1e-3
+        )
+        assert 0.8 <= elapsed < 1.6, elapsed
+        np.testing.assert_allclose(robot.joint_positions(), positions[-1], atol=np.radians(0.25))

@@ -8,7 +8,8 @@ an alarm, a stop request, a timeout or a dead link aborts the motion and raises.
 the client's steady poller: a stale or missing reading raises, never returns zeros.
 
 Trajectories go out as LinearSplinePoint commands (one per waypoint, with its segment time), so the
-controller follows the planned path and timing, slowed only by the override; `move_to` is a PTP
+controller follows the planned path and timing, slowed only by the override (or, with
+trajectory_command="ptp", as smoothed PTP points with per-segment speed ratios); `move_to` is a PTP
 motion for technicians (`twin robot move/home`).
 """
 
@@ -58,6 +59,11 @@ class HRSSRobotSettings:
     motion_timeout_factor: float = 1.5  # x the expected duration at the override, plus the margin
     motion_timeout_margin_s: float = 2.0
     max_spline_points: int = 900  # the controller's motion register holds 1000
+    # "spline": one LinearSplinePoint per waypoint (timed; the default). "ptp": one smoothed
+    # PtpJointWithVelocity per waypoint (what HIWIN's ROS 2 driver deploys), for a controller
+    # that turns out not to take spline points (they have no caller in HIWIN's code).
+    trajectory_command: str = "spline"
+    ptp_stream_acc_time_s: float = 0.1
     client: ClientSettings = field(default_factory=ClientSettings)
     gripper: GripperSettings = field(default_factory=GripperSettings)
 
@@ -120,6 +126,10 @@ class HRSSRobot:
         if safety is None:
             raise SafetyError("HRSSRobot needs safety limits: motion without them is never sent")
         self.settings = settings or HRSSRobotSettings()
+        if self.settings.trajectory_command not in ("spline", "ptp"):
+            raise TwinError(
+                f"trajectory_command {self.settings.trajectory_command!r}: expected 'spline' or 'ptp'"
+            )
         if self.settings.override_pct > self.settings.max_override_pct:
             raise SafetyError(
                 f"override {self.settings.override_pct} % exceeds the cell's cap "
@@ -284,7 +294,7 @@ class HRSSRobot:
         if times[0] > 0:
             self.safety.check_joint_trajectory(times, positions, q_start=q_now)
             segment_times = np.diff(np.concatenate([[0.0], times]))
-            points = positions
+            points, previous = positions, np.vstack([q_now, positions[:-1]])
         else:
             offset = np.degrees(np.max(np.abs(positions[0] - q_now)))
             if offset > self.settings.start_tolerance_deg:
@@ -293,7 +303,7 @@ class HRSSRobot:
                     f"(tolerance {self.settings.start_tolerance_deg} deg)"
                 )
             self.safety.check_joint_trajectory(times, positions)
-            segment_times, points = np.diff(times), positions[1:]
+            segment_times, points, previous = np.diff(times), positions[1:], positions[:-1]
         if len(points) > self.settings.max_spline_points:
             raise SafetyError(
                 f"trajectory has {len(points)} points; at most {self.settings.max_spline_points} fit "
@@ -301,20 +311,46 @@ class HRSSRobot:
             )
         if len(points) == 0:
             return
-        if not self.client.assumptions.spline_time_is_segment:
-            segment_times = np.cumsum(segment_times)
+        if self.settings.trajectory_command == "ptp":
+            send = self._ptp_stream_sender(previous, points, segment_times)
+        else:
+            send = self._spline_sender(segment_times)
         self._start_motion()
         try:
-            for q, dt in zip(points, segment_times, strict=True):
+            for k, q in enumerate(points):
                 with self._send_lock:  # stop() cannot slip between this check and the send
                     if self._stop_requested.is_set():
                         raise MotionError("motion stopped on request")
-                    self.client.spline_point(np.degrees(q), float(dt))
+                    send(k, q)
             self.commanded = points[-1].copy()
             self._wait(points[-1], float(times[-1]))
         except BaseException:
             self._abort_quietly()
             raise
+
+    def _spline_sender(self, segment_times: np.ndarray) -> Callable[[int, np.ndarray], None]:
+        """Point k as a LinearSplinePoint with its segment time (or time from the stream start)."""
+        stamps = segment_times
+        if not self.client.assumptions.spline_time_is_segment:
+            stamps = np.cumsum(segment_times)
+        return lambda k, q: self.client.spline_point(np.degrees(q), float(stamps[k]))
+
+    def _ptp_stream_sender(
+        self, previous: np.ndarray, points: np.ndarray, segment_times: np.ndarray
+    ) -> Callable[[int, np.ndarray], None]:
+        """Point k as a smoothed PtpJointWithVelocity whose ratio makes the controller cover the
+        segment in its planned time (the cell's max_joint_speed_deg_s taken as the controller's
+        100 % speeds), as HIWIN's ROS 2 driver streams PTP points. A dwell (no motion) collapses."""
+        fraction = np.max(
+            np.abs(points - previous) / (segment_times[:, None] * self.safety.max_speed), axis=1
+        )
+        ratio = np.clip(100.0 * fraction / (self.settings.ptp_speed_pct / 100.0), 0.1, 100.0)
+        acc_time = self.settings.ptp_stream_acc_time_s
+
+        def send(k: int, q: np.ndarray) -> None:
+            self.client.ptp_joint_with_velocity(np.degrees(q), float(ratio[k]), acc_time, smoothing=True)
+
+        return send
 
     def move_to(self, q_target: np.ndarray, ratio_pct: float = 100.0) -> None:
         """PTP (joint-interpolated) move to q_target (rad) at `ratio_pct` of PTP speed x override."""

@@ -3,7 +3,9 @@
 A real controller plans each queued command when it starts, from where the previous one ended. PTP
 commands become synchronised trapezoidal profiles (every joint starts and stops together) limited
 by each joint's top speed and acceleration scaled by PTP speed, override and the command's own
-ratio; spline points become linear segments of the commanded duration stretched by the override.
+ratio; with smoothing on, a PTP whose successor is already queued blends into it without braking
+(an approximation of HRSS's CONT blending). Spline points become linear segments of the commanded
+duration stretched by the override.
 Override scales time: speeds by override, accelerations by override squared, so a motion at 50 %
 takes twice as long along the same path. A change of override applies from the next segment.
 """
@@ -35,13 +37,16 @@ class ArmLimits:
 
 @dataclass(frozen=True)
 class Segment:
-    """Joint motion from `start` to `end` over `duration` s, starting at time `t0`."""
+    """Joint motion from `start` to `end` over `duration` s, starting at time `t0`: a trapezoid
+    in normalised progress with an acceleration ramp of `ramp_in` s and a braking ramp of
+    `ramp_out` s (0: the segment starts or ends at cruise speed, blending into its neighbour)."""
 
     start: np.ndarray
     end: np.ndarray
     t0: float
     duration: float
-    accel_time: float  # 0: constant speed (spline segment); else the trapezoid's ramp time
+    ramp_in: float = 0.0
+    ramp_out: float = 0.0
 
     def position(self, t: float) -> np.ndarray:
         if self.duration <= 0:
@@ -50,17 +55,14 @@ class Segment:
         return self.start + (self.end - self.start) * self._fraction(tau)
 
     def _fraction(self, tau: float) -> float:
-        """Normalised progress 0..1 along a trapezoid with ramps of accel_time (or linear)."""
-        total, ramp = self.duration, self.accel_time
-        if ramp <= 0:
-            return tau / total
-        peak = 1.0 / (total - ramp)  # normalised cruise speed
-        if tau < ramp:
-            return 0.5 * peak / ramp * tau * tau
-        if tau <= total - ramp:
-            return 0.5 * peak * ramp + peak * (tau - ramp)
+        total, ramp_in, ramp_out = self.duration, self.ramp_in, self.ramp_out
+        peak = 1.0 / (total - 0.5 * (ramp_in + ramp_out))  # normalised cruise speed
+        if tau < ramp_in:
+            return 0.5 * peak / ramp_in * tau * tau
+        if tau <= total - ramp_out:
+            return 0.5 * peak * ramp_in + peak * (tau - ramp_in)
         rest = total - tau
-        return 1.0 - 0.5 * peak / ramp * rest * rest
+        return 1.0 - 0.5 * peak / ramp_out * rest * rest
 
 
 def ptp_timing(
@@ -95,6 +97,7 @@ class MotionQueue:
         # of a stream (a stream ends when the queue runs dry or is aborted).
         self.spline_time_is_segment = spline_time_is_segment
         self._stream_clock = 0.0
+        self._moving = False  # the last planned segment ends at speed (a blend is under way)
         self._pending: deque[MotionRequest] = deque()
         self._active: Segment | None = None
         self._hold: np.ndarray | None = None
@@ -136,6 +139,7 @@ class MotionQueue:
         self._active = None
         self._hold = np.array(hold_at, dtype=float)
         self._stream_clock = 0.0
+        self._moving = False
 
     def setpoint(self, t: float, measured: np.ndarray) -> np.ndarray:
         """The joint setpoint at time t; starts the next queued request when the current one ends."""
@@ -152,6 +156,7 @@ class MotionQueue:
                 start_time = t
             if not self._pending:
                 self._stream_clock = 0.0
+                self._moving = False
                 if self._hold is None:
                     self._hold = np.array(measured, dtype=float)
                 return self._hold.copy()
@@ -165,7 +170,8 @@ class MotionQueue:
             stamp = float(request.time_s or 0.0)
             span = stamp if self.spline_time_is_segment else stamp - self._stream_clock
             self._stream_clock = stamp
-            return Segment(start, end, t0, max(span, 0.0) / time_scale, 0.0)
+            self._moving = True
+            return Segment(start, end, t0, max(span, 0.0) / time_scale)
         ratio = self.ptp_speed_pct / 100.0 * time_scale
         if request.ratio_pct is not None:
             ratio *= request.ratio_pct / 100.0
@@ -176,4 +182,13 @@ class MotionQueue:
             self.limits.max_accel * ratio * time_scale,
             (request.acc_time_s or 0.0) / time_scale,
         )
-        return Segment(start, end, t0, duration, ramp)
+        # Smoothing (HRSS CONT) blends into the next queued motion: no braking before it, and no
+        # acceleration after a blended predecessor. Without smoothing every PTP stops at its target.
+        ramp_in = 0.0 if request.smoothing and self._moving else ramp
+        ramp_out = 0.0 if request.smoothing and self._pending else ramp
+        self._moving = ramp_out == 0.0
+        if ramp_in == ramp_out == 0.0:  # a via point: cruise at the speed limit, nothing to ramp
+            duration = float(np.max(distance / (self.limits.max_speed * ratio)))
+        else:
+            duration += 0.5 * (ramp_in + ramp_out) - ramp
+        return Segment(start, end, t0, duration, ramp_in, ramp_out)
