@@ -17,7 +17,9 @@ from twin.errors import TwinError
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="twin", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="twin", description="A digital twin of a HIWIN RA605 push-and-grasp cell: simulate, train, "
+        "calibrate, watch, and drive the real arm with the same policy.")
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
         module = importlib.import_module(f"twin.commands.{info.name}")
