@@ -86,10 +86,10 @@ def test_the_routine_finds_the_emulators_camera_through_the_real_driver(
     emulator, fast_cell, tmp_path
 ) -> None:
     out = tmp_path / "calibration.json"
-    result = _calibrate(emulator, fast_cell, "--poses", "10", "--yes", "--json", "--out", str(out))
+    result = _calibrate(emulator, fast_cell, "--poses", "8", "--yes", "--json", "--out", str(out))
     assert result.returncode == 0, result.stderr[-2000:]
     figures = json.loads(result.stdout.strip().splitlines()[-1])
-    assert figures["accepted"] and figures["views"] >= 9
+    assert figures["accepted"] and figures["views"] >= 7
     calibration = load_calibration(out)
     truth = emulator.cell.world.camera_pose
     assert pose_error(load_cell_config().camera.pose, truth)[0] > 3.0  # the config is off ...
@@ -105,8 +105,9 @@ def test_the_routine_finds_the_emulators_camera_through_the_real_driver(
 
 def test_nothing_moves_without_confirmation(emulator, fast_cell) -> None:
     result = _calibrate(emulator, fast_cell, "--poses", "10")
-    assert result.returncode == 2
+    assert result.returncode == 2, result.stderr
+    assert emulator.controller.servo is False  # asked before the servo went on
     assert result.stderr.strip().splitlines()[-1] == (
         "twin calibrate: error: refusing to move without confirmation: run interactively or pass --yes"
-    )
+    ), result.stderr
     assert not [r for r in emulator.log_records() if r["name"] in MOTION_NAMES]

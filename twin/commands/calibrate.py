@@ -213,7 +213,7 @@ def _verify(args: argparse.Namespace, config) -> int:
 
 def _real(args: argparse.Namespace, config, calibration=None) -> int:
     """The same routine through the HRSS driver and a real camera, behind real mode's guards
-    (twin.real.cell): confirmation before the first motion, the override cap, and any link failure
+    (twin.real.cell): confirmation before the servo goes on, the override cap, and any link failure
     or error stops the arm."""
     from calibration.session import CellHandles, calibrate, intrinsics_from_tour
     from calibration.stillness import WallClock
@@ -221,6 +221,7 @@ def _real(args: argparse.Namespace, config, calibration=None) -> int:
     from twin.commands.robot import parse_ports
     from twin.errors import TwinError
     from twin.real.cell import GuardedRobot, StopSignal, open_camera
+    from twin.real.confirm import confirm_motion
     from twin.real.hrss_robot import HRSSRobot
 
     if not args.robot:
@@ -237,8 +238,12 @@ def _real(args: argparse.Namespace, config, calibration=None) -> int:
             serial = getattr(camera, "serial", None)
             if calibration is not None:
                 calibration.check_matches(intrinsics=frame.intrinsics, serial=serial)
-            robot.enable()
-            guarded = GuardedRobot(robot, stop, assume_yes=args.yes, dry_run=False)
+            what = "the touch tests" if calibration is not None else f"{args.poses} calibration poses"
+            confirm_motion(
+                f"Move the real arm through {what} at {robot.settings.override_pct} % speed?", args.yes
+            )
+            robot.enable()  # servo on only once the operator agreed; the guard then asks no more
+            guarded = GuardedRobot(robot, stop, assume_yes=True, dry_run=False)
             cell = CellHandles(
                 guarded,
                 camera,
