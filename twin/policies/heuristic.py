@@ -24,7 +24,7 @@ from twin.types import Heightmaps, Outcome, Primitive
 
 ROTATIONS = 16
 OPEN_GAP = 0.033  # XEG-32 jaw gap fully open
-GRASP_CLEARANCE = 0.001  # per side between the object and the open jaws (heightmap noise is ~1 px)
+GRASP_CLEARANCE = 0.0  # per side beyond the measured width (which already adds a pixel, ~0.7 mm a side)
 LANDING_MARGIN = 0.003  # jaw tips must clear whatever is below them by this much
 EDGE_MARGIN = 0.04  # a push should leave its object this far inside the workspace
 FAILED_PUSH_RADIUS_PX = 8  # a push starting this close to one that changed nothing counts as the same
@@ -108,28 +108,31 @@ class HeuristicPolicy:
                      if self._jaws_clear(depth, region, centre, _bin_angle(int(k)), height, res)]
             for k in clear:
                 grasp_scores[k][centre] = grasp_scores[k + ROTATIONS // 2][centre] = height
-            objects.append({"label": label, "centre": centre, "k": clear[0] if clear else None,
+            narrowest = clear[0] if clear else int(np.argmin(widths))
+            objects.append({"label": label, "centre": centre, "k": narrowest,
                             "height": height, "graspable": bool(clear),
                             "long_phi": _bin_angle(int(np.argmax(widths)))})
         push_allowed = push_mask(depth, resolution=res)
         masks = {"grasp": grasp_allowed, "push": push_allowed}
         graspable = [o for o in objects if o["graspable"]]
-        if graspable:
-            best = max(graspable, key=lambda o: o["height"])
+        maps = {"grasp": grasp_scores, "push": np.zeros((ROTATIONS, *shape), np.float32)}
+        push = None if graspable else self._choose_push(objects, labels, push_allowed, heightmaps)
+        if graspable or (push is None and objects):
+            # the highest graspable object; with none, and no safe push either (say, a block against
+            # the workspace edge), a grasp at the highest object's narrowest rotation is the best try
+            best = max(graspable or objects, key=lambda o: o["height"])
             primitive = Primitive("grasp", pixel_to_base(*best["centre"], heightmaps), _bin_angle(best["k"]),
                                   pixel=best["centre"], rotation=best["k"])
-            return Decision(primitive, best["height"], {"grasp": grasp_scores}, masks)
-        push = self._choose_push(objects, labels, push_allowed, heightmaps)
-        push_scores = np.zeros((ROTATIONS, *shape), np.float32)
+            return Decision(primitive, best["height"] if graspable else 0.0, maps, masks)
         if push is None:  # nothing seen at all: a harmless push across the workspace centre
             centre = (shape[0] // 2, shape[1] // 2)
             primitive = Primitive("push", pixel_to_base(*centre, heightmaps), 0.0, pixel=centre, rotation=0)
-            return Decision(primitive, 0.0, {"grasp": grasp_scores, "push": push_scores}, masks)
+            return Decision(primitive, 0.0, maps, masks)
         pixel, k, score = push
-        push_scores[k][pixel] = score
+        maps["push"][k][pixel] = score
         position = pixel_to_base(*pixel, heightmaps)
         primitive = Primitive("push", position, _bin_angle(k), pixel=pixel, rotation=k)
-        return Decision(primitive, score, {"grasp": grasp_scores, "push": push_scores}, masks)
+        return Decision(primitive, score, maps, masks)
 
     def observe_outcome(self, decision: Decision, outcome: Outcome, next_heightmaps: Heightmaps) -> None:
         """Scripted, nothing to learn; but remember pushes that changed nothing until something works."""
@@ -171,8 +174,8 @@ class HeuristicPolicy:
         """(start pixel, rotation bin, score): the best push over all objects and 16 directions.
 
         Preferred: away from the object's nearest neighbour (or along its long side when alone),
-        leaving it EDGE_MARGIN inside the workspace, higher objects first; never a push that just
-        failed to change anything (it would fail again)."""
+        higher objects first, not into another object. Never a push that leaves the target less than
+        EDGE_MARGIN inside the workspace, nor one that just changed nothing (it would again)."""
         if not objects or not ring.any():
             return None
         ws, res = heightmaps.workspace, heightmaps.resolution
@@ -192,8 +195,9 @@ class HeuristicPolicy:
                 phi = _bin_angle(k)
                 length = self.params.push_length
                 end_x, end_y = x0 + length * np.cos(phi), y0 + length * np.sin(phi)
-                inside = (ws.x_min + EDGE_MARGIN <= end_x <= ws.x_max - EDGE_MARGIN
-                          and ws.y_min + EDGE_MARGIN <= end_y <= ws.y_max - EDGE_MARGIN)
+                if not (ws.x_min + EDGE_MARGIN <= end_x <= ws.x_max - EDGE_MARGIN
+                        and ws.y_min + EDGE_MARGIN <= end_y <= ws.y_max - EDGE_MARGIN):
+                    continue  # it would push the object towards the edge: it could leave
                 # ring pixels behind the object on the push line (within half a jaw width of it)
                 back = np.array([-np.cos(phi), -np.sin(phi)])
                 rel = np.column_stack([ring_cols - c0, ring_rows - r0]).astype(float)
@@ -208,8 +212,7 @@ class HeuristicPolicy:
                                                                                 target["label"]):
                     continue
                 ahead = _others_ahead(labels, (r0, c0), phi, target["label"], length, res)
-                score = (float(np.cos(phi - preferred)) + (1.0 if inside else -2.0)
-                         + target["height"] / tallest - (1.0 if ahead else 0.0))
+                score = float(np.cos(phi - preferred)) + target["height"] / tallest - (1.0 if ahead else 0.0)
                 if best is None or score > best[2]:
                     best = (pixel, k, score)
         return best
