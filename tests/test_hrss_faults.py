@@ -201,3 +201,27 @@ def test_shorter_replies_are_read_when_the_assumption_says_so(emulator):
     assert np.any(client.joints_deg() != 0)
     client.close()
     emulator.faults.clear()
+
+
+def test_connect_retries_until_a_late_controller_listens():
+    import socket
+
+    probes = [socket.socket() for _ in range(3)]
+    for probe in probes:  # three ports that are free now
+        probe.bind(("127.0.0.1", 0))
+    ports = tuple(probe.getsockname()[1] for probe in probes)
+    for probe in probes:
+        probe.close()
+    late = Emulator(fast_config(), EmulatorSettings(ports=ports, camera=False))
+    timer = threading.Timer(0.5, late.start)
+    timer.start()
+    client = HRSSClient("127.0.0.1", ports, ClientSettings(connect_attempts=10, connect_retry_s=0.2))
+    try:
+        client.connect()
+        assert client.hrss_mode() == 3
+        client.close()
+    finally:
+        timer.join()
+        late.stop()
+    with pytest.raises(LinkError, match="after 2 tries"):
+        HRSSClient("127.0.0.1", (1, 2, 3), ClientSettings(connect_attempts=2, connect_retry_s=0.01)).connect()

@@ -64,6 +64,8 @@ class StaleStateError(HRSSError):
 @dataclass(frozen=True)
 class ClientSettings:
     connect_timeout_s: float = 2.0
+    connect_attempts: int = 1  # HIWIN's client tries 3 times, 5 s apart
+    connect_retry_s: float = 5.0
     reply_timeout_s: float = 0.4  # a reply later than this means the link is dead
     abort_timeout_s: float = 0.3  # how long a last-gasp MotionAbort may take on a failing link
     event_log: Path | None = None  # JSONL of raw event-port bytes (hex), for diagnosis
@@ -149,16 +151,7 @@ class HRSSClient:
         opened = []
         try:
             for port in self.ports:
-                try:
-                    sock = socket.create_connection(
-                        (self.host, port), timeout=self.settings.connect_timeout_s
-                    )
-                except OSError as error:
-                    raise LinkError(
-                        f"cannot connect to the controller at {self.host}:{port}: {error}"
-                    ) from None
-                sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-                opened.append(sock)
+                opened.append(self._open(port))
         except LinkError:
             for sock in opened:
                 sock.close()
@@ -169,6 +162,22 @@ class HRSSClient:
         self._closing.clear()
         self._event_thread = threading.Thread(target=self._drain_events, name="hrss-events", daemon=True)
         self._event_thread.start()
+
+    def _open(self, port: int) -> socket.socket:
+        """One port, with HIWIN's retry pattern (a pause before each retry), each try bounded."""
+        attempts = self.settings.connect_attempts
+        for attempt in range(1, attempts + 1):
+            try:
+                sock = socket.create_connection((self.host, port), timeout=self.settings.connect_timeout_s)
+                break
+            except OSError as error:
+                if attempt == attempts:
+                    tries = f" after {attempts} tries" if attempts > 1 else ""
+                    where = f"{self.host}:{port}{tries}"
+                    raise LinkError(f"cannot connect to the controller at {where}: {error}") from None
+                time.sleep(self.settings.connect_retry_s)
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        return sock
 
     def close(self) -> None:
         """Close every socket (idempotent). The controller treats it as a disconnect."""
