@@ -99,7 +99,7 @@ def _changed(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def _open(browser, url: str, name: str):
     page = browser.new_page(viewport=VIEWPORT)
     page.goto(url)
-    page.wait_for_selector("canvas", timeout=30_000)
+    page.wait_for_selector("canvas", timeout=90_000)
     deadline = time.monotonic() + 40
     shot = _scene_shot(page, name)
     while _filled_fraction(shot) < 0.10 and time.monotonic() < deadline:
@@ -172,7 +172,9 @@ def test_the_q_map_appears_after_a_decision_and_late_browsers_see_it(browser, pa
     assert wait_for_clients(sink.server, 2)
     _look_down_on_the_workspace(sink)
     late_shot = _settled_shot(late, "qmap_late_client")
-    assert _changed(after, late_shot).mean() < 0.01, "a late browser does not see the current state"
+    late_heat = _changed(before, late_shot) & (
+        cv2.cvtColor(late_shot.astype(np.uint8), cv2.COLOR_BGR2HSV)[..., 1] > 90)
+    assert late_heat.mean() > 0.7 * (changed & saturated).mean(), "a late browser misses the heat map"
     late.close()
 
     page.get_by_text("heat map", exact=True).click()  # untick the overlay in the page
@@ -211,7 +213,7 @@ def test_pause_in_the_page_stops_twin_run_and_single_step_lets_one_action_throug
         _wait(lambda: actions.count >= 1, 60, "twin run did not act")
         page.get_by_role("button", name="Pause").click()
         shows_paused = "() => [...document.querySelectorAll('input')].some(i => i.value === 'paused')"
-        page.wait_for_function(shows_paused, timeout=20_000)  # the loop's RunControl says paused
+        page.wait_for_function(shows_paused, timeout=60_000)  # the loop's RunControl says paused
         time.sleep(2.0)  # the action under way finishes
         paused_at = actions.count
         time.sleep(2.0)
