@@ -209,6 +209,31 @@ def test_gripper_ghost_closes_its_jaws_along_the_primitive_angle(robot_model):
         assert xpos[body][2] > -0.36 + 0.05  # the gripper body is above the tcp: pointing down
 
 
+def test_the_viser_viewer_draws_a_fast_joint_stream_at_30_hz_or_more():
+    from viewer.sinks import free_port
+    from viewer.viser_viewer import ViserSink
+
+    config = load_cell_config()
+    bus = EventBus()
+    sink = ViserSink(bus, None, None, config, port=free_port(), announce=False)
+    sink.start()
+    try:
+        started = time.monotonic()
+        i = 0
+        while time.monotonic() - started < 2.0:  # a 200 Hz stream, as the sim publishes when fast
+            q = np.radians([90.0 - i % 90, 0.0, 0.0, 0.0, -90.0, 0.0])
+            bus.publish(JointStateEvent(time=i / 200, measured=q, gripper_width=0.02))
+            i += 1
+            time.sleep(0.005)
+        elapsed = time.monotonic() - started
+        assert sink.wait_idle()
+    finally:
+        sink.close()
+    rate = sink.viewer.joint_updates / elapsed
+    assert rate >= 30.0, f"the arm was redrawn at {rate:.1f} Hz"
+    assert sink.viewer.joint_updates < i / 2  # coalesced: not every event is sent to the browsers
+
+
 def test_sink_thread_ends_on_close():
     bus = EventBus()
     sink = SlowSink(bus)

@@ -32,7 +32,7 @@ from viewer.qmaps import QMapChoice, heat_rgba, masks_rgba, qmap_choices, select
 from viewer.run_state import RunState
 from viewer.sinks import Sink, ensure_port_free
 
-JOINT_RATE_HZ = 30.0  # scene updates per wall second from joint states (each costs ~1 ms)
+JOINT_RATE_HZ = 40.0  # most scene updates per wall second from joint states (each costs ~1 ms)
 GHOST_RATE_HZ = 10.0  # the commanded ghost is drawn less often
 POINT_STRIDE = 3  # camera pixels per point-cloud point along each image axis (34 k points at 640x480)
 GHOST_COLOR = (255, 150, 40)
@@ -73,7 +73,8 @@ class ViserViewer:
         self._qmap_dirty = False
         self._has_points = False
         self._ghost_drawn = -math.inf
-        self.scene_updates = 0
+        self.scene_updates = 0  # body poses re-sent
+        self.joint_updates = 0  # joint states drawn
         self._choices: list[QMapChoice] = qmap_choices(["grasp", "push"], ROTATIONS)
         self._setup_static_scene()
         self._setup_panel()
@@ -214,6 +215,7 @@ class ViserViewer:
                 self._run_state.value = text
 
     def _apply_joint_state(self, event: JointStateEvent) -> None:
+        self.joint_updates += 1
         with self.server.atomic():
             self.pose.set_state(event.measured, event.gripper_width, event.object_poses)
             self.scene_updates += self.scene_nodes.update(self.pose.data.xpos, self.pose.data.xquat)
