@@ -92,7 +92,6 @@ class EmulatedCell:
         self._snapshot_tool_pose()
         self._measured = self.world.data.qpos[self._arm_qpos].copy()
         self._setpoint = self._measured.copy()
-        self._time = float(self.world.data.time)
         self._gripper_request: tuple[float, float, float] | None = None  # (ctrl, force, m/s)
         self._gripper_since = 0.0
         self._jaw_target = float(self.world.data.ctrl[self._gripper])
@@ -127,9 +126,6 @@ class EmulatedCell:
     def tool_pose(self) -> np.ndarray:
         """4x4 pose of the tool0 site in the Base (= MuJoCo world) frame, as of the last step."""
         return self._tool_pose.copy()
-
-    def sim_time(self) -> float:
-        return self._time
 
     def gripper_command(self, action: hp.GripperAction, force_pct: int, speed_mm_s: int) -> None:
         """Drive the jaws toward open/closed at `speed_mm_s` per jaw with the force level's limit."""
@@ -220,7 +216,6 @@ class EmulatedCell:
         mujoco.mj_step(model, data)
         self._measured = data.qpos[self._arm_qpos].copy()
         self._snapshot_tool_pose()
-        self._time = float(data.time)
         moving = (
             ramping
             or data.time - self._gripper_since < 0.05

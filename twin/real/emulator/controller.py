@@ -10,6 +10,7 @@ for the setpoint the arm's actuators track; `motion_state` reports what HRSDK wo
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Callable, Sequence
 from typing import Protocol
 
@@ -31,8 +32,6 @@ class Plant(Protocol):
     def measured_joints(self) -> np.ndarray: ...
 
     def tool_pose(self) -> np.ndarray: ...
-
-    def sim_time(self) -> float: ...
 
     def gripper_command(self, action: hp.GripperAction, force_pct: int, speed_mm_s: int) -> None: ...
 
@@ -137,7 +136,7 @@ class EmulatedController:
         if on and self.alarms:
             return Result.NOT_ACCEPTED_IN_STATE, []
         if on and not self.servo:
-            self.servo_on_at = self.plant.sim_time()
+            self.servo_on_at = time.monotonic()  # wall clock, as a controller keeps it
         if not on:
             self._stop_motion()
         self.servo = on
@@ -181,7 +180,7 @@ class EmulatedController:
     def _motion(self, cmd_id: int, params: Sequence[int]) -> tuple[int, list[int]]:
         if self.hrss_mode != hp.HrssMode.EXT or self.operation_mode != hp.OperationMode.AUTO:
             return Result.NOT_ALLOWED_IN_MODE, []
-        if not self.servo or self.plant.sim_time() - self.servo_on_at < SERVO_SETTLE_S:
+        if not self.servo or time.monotonic() - self.servo_on_at < SERVO_SETTLE_S:
             return Result.SERVO_OFF, []
         if self.alarms:
             return Result.NOT_ACCEPTED_IN_STATE, []
