@@ -9,7 +9,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("run", help="run a policy on the simulated or the real cell")
     parser.add_argument("--mode", choices=["sim", "real"], default="sim")
     parser.add_argument("--cell", help="cell config TOML (default: the shipped twin/data/cell.toml)")
-    parser.add_argument("--policy", default="heuristic", help="heuristic | learned")
+    parser.add_argument("--policy", default="learned", help="heuristic | learned")
     parser.add_argument("--checkpoint", help="policy checkpoint (default: the shipped model)")
     parser.add_argument("--scenario", default="static-medium", help="scenario name (see `twin scenarios`)")
     parser.add_argument("--episodes", type=int, default=1)
