@@ -168,7 +168,7 @@ def test_grasp_plan_is_a_straight_tool_path_pointing_down():
     kinematics = Kinematics(config.robot.tcp_offset)
     planner = MotionPlanner(kinematics, SafetyLimits.from_config(config, kinematics), config)
     plan = planner.plan_grasp(0.05, 0.45, -0.35, 0.4, np.radians(config.robot.park_deg))
-    names = ["open", "approach", "descend", "close", "lift", "carry", "release"]
+    names = ["open", "approach", "descend", "close", "lift", "carry", "lower", "release", "rise"]
     assert [s.name for s in plan.segments] == names
     for segment in plan.segments:
         if not isinstance(segment, MoveSegment) or segment.name == "approach":

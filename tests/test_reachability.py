@@ -80,7 +80,7 @@ def test_every_drop_spot_over_the_bin_is_reachable(cell):
     config, kinematics, limits = cell
     z = config.workspace.table_z + DEFAULT_PARAMS.carry_height
     spots = bin_drop_spots(config)
-    assert len(spots) >= 6
+    assert len(spots) >= 16  # the largest scene: 16 objects, one spot each
     (cx, cy), (sx, sy) = config.bin.center, config.bin.size
     for x, y in spots:
         assert abs(x - cx) < sx / 2 and abs(y - cy) < sy / 2

@@ -42,6 +42,7 @@ class MotionParams:
     push_clearance: float = 0.012  # tcp above the surface under the push's start point
     push_length: float = 0.05
     carry_height: float = 0.15  # tcp above the table while carrying to the bin
+    release_height: float = 0.10  # tcp above the table when the jaws open inside the bin's walls
     linear_speed: float = 0.50  # peak tool speed on free straight lines (m/s)
     contact_speed: float = 0.25  # peak tool speed on descents and pushes (m/s)
     joint_speed_fraction: float = 0.6  # of the safety speed caps
@@ -142,7 +143,7 @@ class MotionPlanner:
         q_current: np.ndarray,
         drop_xy: tuple[float, float] | None = None,
     ) -> MotionPlan:
-        """Open, move above (x, y), descend, close, lift, carry to above the bin, release.
+        """Open, move above (x, y), descend, close, lift, carry over the bin, lower, release, rise.
 
         z is the surface height (Base frame) at the grasp point, e.g. from the depth heightmap;
         drop_xy where over the bin to release (default its centre; see bin_drop_spots).
@@ -160,11 +161,15 @@ class MotionPlanner:
             "grasp": (x, y, grasp_z),
             "lift": (x, y, carry_z),
             "bin": (bin_x, bin_y, carry_z),
+            "release": (bin_x, bin_y, table + max(p.release_height, self.config.bin.wall_height + 0.02)),
         }
         approach = self._joint_move("approach", q_current, q_above)
         descend = self._line("descend", q_above, targets["above"], targets["grasp"], yaw, p.contact_speed)
         lift = self._line("lift", descend.q[-1], targets["grasp"], targets["lift"], yaw, p.linear_speed)
         carry = self._line("carry", lift.q[-1], targets["lift"], targets["bin"], yaw, p.linear_speed)
+        # lower into the bin before opening (a drop from the carry height scatters and piles objects)
+        lower = self._line("lower", carry.q[-1], targets["bin"], targets["release"], yaw, p.linear_speed)
+        rise = self._line("rise", lower.q[-1], targets["release"], targets["bin"], yaw, p.linear_speed)
         segments: list[Segment] = [
             GripperSegment("open", "open"),
             approach,
@@ -172,7 +177,9 @@ class MotionPlanner:
             GripperSegment("close", "close", p.grasp_force),
             lift,
             carry,
+            lower,
             GripperSegment("release", "open"),
+            rise,
         ]
         return MotionPlan("grasp", segments, {"yaw": yaw, "targets": targets})
 
@@ -301,16 +308,18 @@ class MotionPlanner:
 
 
 def bin_drop_spots(
-    config: CellConfig, margin: float = 0.035, spacing: float = 0.045
+    config: CellConfig, margin: float = 0.03, spacing: float = 0.033
 ) -> list[tuple[float, float]]:
-    """Release points on a grid over the bin, `margin` inside its walls: dropping every object on
-    the bin's centre would stack them above the walls."""
+    """Release points on a grid over the bin, `margin` inside its walls, every second one first so
+    that consecutive drops land apart: dropping every object on one spot would stack them above the
+    walls (the default bin takes 20 spots, more than the 16 objects of the largest scene)."""
     (cx, cy), (sx, sy) = config.bin.center, config.bin.size
     xs = np.arange(cx - sx / 2 + margin, cx + sx / 2 - margin + 1e-9, spacing)
     ys = np.arange(cy - sy / 2 + margin, cy + sy / 2 - margin + 1e-9, spacing)
     xs = xs + (cx - xs.mean()) if len(xs) else np.array([cx])
     ys = ys + (cy - ys.mean()) if len(ys) else np.array([cy])
-    return [(float(x), float(y)) for y in ys for x in xs]
+    grid = [(float(x), float(y)) for y in ys for x in xs]
+    return grid[::2] + grid[1::2]
 
 
 def plan_grasp(
