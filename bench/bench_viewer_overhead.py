@@ -2,8 +2,9 @@
 against the same run with neither. Target (issue 5): under 5 % of step time.
 
 Not a test. Runs the heuristic policy on the simulated cell (`twin.runtime.run_command`, exactly
-what `twin run` does) for --repeats interleaved pairs (off, on) of one episode each with the same
-seed, and compares the median wall time per action; the process CPU time per action is reported
+what `twin run` does) for --repeats interleaved pairs (off, on) of --episodes episodes with the
+same seed, and compares the median wall time per action between each run's first and last action
+(so the viewer's start-up, ~0.3 s once per run, is left out); the process CPU time per action is reported
 too, for the whole process and for the loop's own thread (the sinks work on their own threads, so
 process CPU rises while the loop's does not). No browser is
 connected (a browser would run on the user's machine; here it would compete for the same cores).
@@ -39,37 +40,53 @@ from viewer.sinks import free_port  # noqa: E402
 RESULTS = Path(__file__).resolve().parent / "results" / "viewer_overhead.json"
 
 
-def run_once(scenario: str, seed: int, watch: bool, record_dir: Path) -> dict:
-    """One `twin run` episode; returns wall and CPU seconds per action."""
+class ActionClock(io.StringIO):
+    """Captures `twin run`'s output and notes the clocks whenever an action's progress line is
+    written (on the loop's thread), so start-up and shut-down stay out of the per-action figures."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.marks: list[tuple[float, float, float]] = []  # (wall, loop-thread CPU, process CPU)
+
+    def write(self, text: str) -> int:
+        if text.startswith("episode ") and " action " in text:
+            self.marks.append((time.perf_counter(), time.thread_time(), time.process_time()))
+        return super().write(text)
+
+
+def run_once(scenario: str, seed: int, watch: bool, record_dir: Path, episodes: int) -> dict:
+    """One `twin run`; returns wall and CPU seconds per action between the first and last action."""
     args = argparse.Namespace(
-        mode="sim", cell=None, policy="heuristic", checkpoint=None, scenario=scenario, episodes=1, seed=seed,
-        json=True, viewer="viser" if watch else "none", viewer_host="127.0.0.1", viewer_port=free_port(),
-        viewer_optional=False, record=str(record_dir / f"run_{time.monotonic_ns()}.rrd") if watch else None,
+        mode="sim", cell=None, policy="heuristic", checkpoint=None, scenario=scenario, episodes=episodes,
+        seed=seed, json=True, viewer="viser" if watch else "none", viewer_host="127.0.0.1",
+        viewer_port=free_port(), viewer_optional=False,
+        record=str(record_dir / f"run_{time.monotonic_ns()}.rrd") if watch else None,
     )
-    output = io.StringIO()
-    cpu_start, loop_cpu_start = time.process_time(), time.thread_time()
+    output = ActionClock()
     with contextlib.redirect_stdout(output):
         run_command(args)  # the loop runs on this thread; the sinks on their own
-    cpu, loop_cpu = time.process_time() - cpu_start, time.thread_time() - loop_cpu_start
     summary = json.loads(output.getvalue().strip().splitlines()[-1])
-    actions = max(1, summary["actions"])
-    return {"wall_per_action_s": summary["wall_s"] / actions, "cpu_per_action_s": cpu / actions,
-            "loop_cpu_per_action_s": loop_cpu / actions, "actions": summary["actions"],
+    (wall0, loop0, cpu0), (wall1, loop1, cpu1) = output.marks[0], output.marks[-1]
+    intervals = max(1, len(output.marks) - 1)
+    return {"wall_per_action_s": (wall1 - wall0) / intervals, "cpu_per_action_s": (cpu1 - cpu0) / intervals,
+            "loop_cpu_per_action_s": (loop1 - loop0) / intervals, "actions": summary["actions"],
             "wall_s": summary["wall_s"]}
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--scenario", default="static-easy")
+    parser.add_argument("--scenario", default="static-medium")
+    parser.add_argument("--episodes", type=int, default=2, help="episodes per run")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     runs: dict[str, list[dict]] = {"off": [], "on": []}
     with tempfile.TemporaryDirectory() as folder, tqdm(total=2 * args.repeats, desc="runs") as bar:
-        run_once(args.scenario, args.seed, True, Path(folder))  # warm caches (GL, meshes, imports)
+        run_once(args.scenario, args.seed, True, Path(folder), 1)  # warm caches (GL, meshes, imports)
         for _ in range(args.repeats):
             for mode in ("off", "on"):
-                runs[mode].append(run_once(args.scenario, args.seed, mode == "on", Path(folder)))
+                watch = mode == "on"
+                runs[mode].append(run_once(args.scenario, args.seed, watch, Path(folder), args.episodes))
                 bar.update()
     medians = {mode: {key: statistics.median(r[key] for r in results)
                       for key in ("wall_per_action_s", "cpu_per_action_s", "loop_cpu_per_action_s")}
@@ -80,7 +97,9 @@ def main() -> int:
     result = {
         "benchmark": "viewer_overhead",
         "target": "viewer + recorder overhead < 5 % of step time (wall per action)",
-        "scenario": args.scenario, "seed": args.seed, "repeats": args.repeats, "policy": "heuristic",
+        "scenario": args.scenario, "seed": args.seed, "episodes_per_run": args.episodes,
+        "repeats": args.repeats, "policy": "heuristic",
+        "measured": "from the first to the last action of each run (start-up and shut-down excluded)",
         "medians": medians, "wall_overhead": wall_overhead, "loop_thread_cpu_overhead": loop_overhead,
         "process_cpu_overhead": cpu_overhead,
         "meets_target": wall_overhead < 0.05, "runs": runs,
