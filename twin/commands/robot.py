@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 
 import numpy as np
 
@@ -64,17 +63,9 @@ def _tool_pose(kinematics, q: np.ndarray) -> dict:
     return {"xyz_mm": [round(float(v), 2) for v in xyz], "abc_deg": [round(float(v), 3) for v in abc]}
 
 
-def _confirm(question: str, assume_yes: bool) -> None:
-    if assume_yes:
-        return
-    if not sys.stdin.isatty():
-        raise TwinError("refusing to move without confirmation: run interactively or pass --yes")
-    if input(f"{question} [y/N] ").strip().lower() not in ("y", "yes"):
-        raise TwinError("motion cancelled")
-
-
 def run(args: argparse.Namespace) -> int:
     from twin.config import load_cell_config
+    from twin.real.confirm import confirm_motion
     from twin.real.hrss_robot import HRSSRobot
 
     config = load_cell_config(args.cell)
@@ -103,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
             robot.safety.check_joint_trajectory(np.array([1e3]), target[None, :], q_start=q_now)
             from_deg = np.round(np.degrees(q_now), 2).tolist()
             to_deg = np.round(np.degrees(target), 2).tolist()
-            _confirm(
+            confirm_motion(
                 f"move the arm from {from_deg} to {to_deg} deg at {robot.settings.override_pct} %?", args.yes
             )
             robot.enable()
