@@ -32,6 +32,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                       help="realsense[:SERIAL] | bag:FILE | emulator[:PORT] (on the robot's host)")
     real.add_argument("--calibration", metavar="FILE", help="camera-to-base calibration file")
     real.add_argument("--train", action="store_true", help="keep training online on the real cell")
+    real.add_argument("--out", metavar="RUN_DIR", help="run folder for --train (default runs/real-<time>)")
     real.add_argument("--dry-run", action="store_true", help="do everything except send motion")
     real.add_argument("--max-speed", type=float, default=None, metavar="PCT",
                       help="override ratio cap in percent (default from the cell's safety table)")

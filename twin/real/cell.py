@@ -18,6 +18,7 @@ import dataclasses
 import os
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -246,7 +247,20 @@ def run_real(args: argparse.Namespace) -> int:
             from viewer.sinks import start_sinks
 
             sinks = start_sinks(args, bus, control, twin_world)
-        runner = Runner(env, policy, bus, control, progress=print_progress)
+        online = None
+        if args.train:
+            from twin.real.online_training import OnlineTraining
+
+            run_dir = Path(args.out) if args.out else Path("runs") / time.strftime("real-%Y%m%d-%H%M%S")
+            online = OnlineTraining(policy, run_dir, config.workspace.bounds)
+            print(f"training online: checkpoints and transitions in {run_dir}", flush=True)
+
+        def progress(episode, step, result, trial) -> None:
+            print_progress(episode, step, result, trial)
+            if online is not None:
+                online.after_action(episode, result.outcome)
+
+        runner = Runner(env, policy, bus, control, progress=progress)
         trials = runner.run(None, args.episodes, args.seed)
         stop.raise_if_tripped()
     except KeyboardInterrupt:
