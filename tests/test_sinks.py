@@ -216,6 +216,7 @@ def test_the_viser_viewer_draws_a_fast_joint_stream_at_30_hz_or_more():
     config = load_cell_config()
     bus = EventBus()
     sink = ViserSink(bus, None, None, config, port=free_port(), announce=False)
+    assert sink.viewer._grid.visible  # real mode's robot-only model gets a grid for a table
     sink.start()
     try:
         started = time.monotonic()

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import rerun.blueprint as rrb
 
+from viewer.eye import EYE_POSITION, EYE_TARGET
+
 WORLD = "world"
 CAMERA = "world/camera"
 CAMERA_RGB = "world/camera/rgb"
@@ -23,8 +25,6 @@ METRICS = "metrics"
 JOINTS = "joints/measured_deg"
 OUTCOMES = "log/outcomes"
 CHOSEN = "chosen"  # child of each 2D map: the chosen pixel and rotation drawn on it
-EYE_POSITION = (0.55, 1.05, 0.2)  # the 3D view looks at the workspace from the side facing the arm
-EYE_TARGET = (0.0, 0.35, -0.33)
 
 
 def qmap_max_path(kind: str) -> str:

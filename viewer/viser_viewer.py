@@ -26,6 +26,7 @@ import viser
 from twin.config import CellConfig
 from twin.errors import TwinError
 from twin.events import DecisionEvent, Event, EventBus, JointStateEvent, ObservationEvent, OutcomeEvent
+from viewer.eye import EYE_POSITION, EYE_TARGET
 from viewer.model_scene import BodyNodes, ModelPose, drawable_model, pose_to_position_wxyz
 from viewer.primitive_pose import PUSH_LENGTH, GripperPlacer, primitive_tcp_pose
 from viewer.qmaps import QMapChoice, heat_rgba, masks_rgba, qmap_choices, select_scores, spread_sparse
@@ -89,7 +90,7 @@ class ViserViewer:
                             [ws.x_max, ws.y_max, z], [ws.x_min, ws.y_max, z]])
         segments = np.stack([corners, np.roll(corners, -1, axis=0)], axis=1)
         scene.add_line_segments("/cell/workspace", segments, (250, 220, 40), thickness=0.003)
-        scene.add_grid(
+        self._grid = scene.add_grid(  # stands in for the table when the model has none (real mode)
             "/cell/grid", width=1.2, height=1.2, cell_size=0.1, position=(0.0, 0.3, ws.table_z - 0.001),
             plane="xy", visible=False,
         )
@@ -120,8 +121,8 @@ class ViserViewer:
             head_radius=0.009, head_length=0.015, visible=False,
         )
         self._outcome_label = scene.add_label("/policy/outcome", "", visible=False)
-        self.server.initial_camera.position = (0.55, 1.05, 0.2)
-        self.server.initial_camera.look_at = (0.0, 0.35, -0.33)
+        self.server.initial_camera.position = EYE_POSITION
+        self.server.initial_camera.look_at = EYE_TARGET
 
     def _setup_panel(self) -> None:
         gui = self.server.gui
@@ -180,6 +181,7 @@ class ViserViewer:
         )
         self.tool_nodes.visible = False
         self._model_nodes = [self.scene_nodes, self.ghost_nodes, self.tool_nodes]
+        self._grid.visible = not (set(range(model.nbody)) - self.pose.robot_bodies - {0})
         self.scene_nodes.update(self.pose.data.xpos, self.pose.data.xquat)
         if self._decision is not None:
             self._show_primitive_ghost(self._decision)
