@@ -11,22 +11,20 @@ preemption inflates the wall-clock tail, while CPU time is what the code itself 
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import platform
 import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-import pinocchio as pin
+from benchlib import RESULTS_DIR, write_result
 from tqdm import tqdm
 
 from twin.errors import UnreachableError
 from twin.kinematics import Kinematics
 
-RESULTS = Path(__file__).resolve().parent / "results" / "kinematics.json"
+RESULTS = RESULTS_DIR / "kinematics.json"
 CLOCKS: dict[str, Callable[[], float]] = {"wall": time.perf_counter, "cpu": time.thread_time}
 
 
@@ -100,19 +98,8 @@ def main() -> int:
         },
         "targets": {"fk_us": 10.0, "ik_median_ms": 1.0, "ik_p99_ms": 5.0},
         "load_average_before_after": [load_before, os.getloadavg()],
-        "machine": {
-            "platform": platform.platform(),
-            "processor": platform.processor() or platform.machine(),
-            "cpus": os.cpu_count(),
-            "python": platform.python_version(),
-        },
-        "versions": {"pinocchio": pin.__version__, "numpy": np.__version__},
-        "when_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(result, indent=2) + "\n")
-    os.replace(tmp, args.out)
+    write_result(args.out, result)
     for key, value in medians.items():
         print(f"{key:>26}: {value:8.3f}")
     print(f"IK failures per run (cold, warm): {failures['cold']}, {failures['warm']}; wrote {args.out}")

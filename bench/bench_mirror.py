@@ -8,7 +8,7 @@ Two figures per run, both against the controller emulator in its own process (`t
   request sent -> twin updated, which includes the whole round trip.
 Targets: >= 100 Hz and lag < 20 ms. Medians over --runs runs of --seconds each.
 
-    .venv/bin/python bench/bench_mirror.py [--runs 5] [--seconds 3]
+    .venv/bin/python bench/bench_mirror.py [--runs 5] [--seconds 3] [--out FILE]
 """
 
 from __future__ import annotations
@@ -19,9 +19,10 @@ import socket
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
-from benchlib import write_result
+from benchlib import RESULTS_DIR, write_result
 
 from twin.config import load_cell_config
 from twin.real.hrss_robot import HRSSRobot
@@ -73,6 +74,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=5)
     parser.add_argument("--seconds", type=float, default=3.0)
+    parser.add_argument("--out", type=Path, default=RESULTS_DIR / "mirror.json")
     args = parser.parse_args()
     ports = free_ports(4)
     emulator = subprocess.Popen(
@@ -106,7 +108,7 @@ def main() -> None:
     finally:
         emulator.terminate()
         emulator.wait(timeout=10)
-    path = write_result("mirror", {"runs": args.runs, "seconds_per_run": args.seconds, "seeds": {"scene": 0},
+    path = write_result(args.out, {"runs": args.runs, "seconds_per_run": args.seconds, "seeds": {"scene": 0},
                                    "targets": {"rate_hz": 100, "lag_ms": 20}, "results": results})
     print(f"wrote {path}")
 

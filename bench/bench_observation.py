@@ -9,19 +9,16 @@ several runs). Targets from the issue: observation median < 30 ms, process RSS <
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import platform
 import resource
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
+from benchlib import RESULTS_DIR, write_result  # noqa: E402
 
 from twin.config import load_cell_config  # noqa: E402
 from twin.perception import make_heightmaps  # noqa: E402
@@ -29,7 +26,7 @@ from twin.sim.camera import SimCamera  # noqa: E402
 from twin.sim.render import gl_available  # noqa: E402
 from twin.sim.world import SimWorld  # noqa: E402
 
-RESULTS = Path(__file__).resolve().parent / "results" / "observation.json"
+RESULTS = RESULTS_DIR / "observation.json"
 SCENARIO = "static-hard"
 
 
@@ -96,15 +93,6 @@ def bench_scene(config, seeds: list[int]) -> dict:
             "real_time_factor": steps * world.model.opt.timestep / wall}
 
 
-def write_atomic(path: Path, data: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as handle:
-        json.dump(data, handle, indent=2)
-        handle.write("\n")
-    os.replace(tmp, path)
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=60, help="timed runs per seed and part")
@@ -124,16 +112,13 @@ def main(argv: list[str] | None = None) -> int:
         "scenario": SCENARIO,
         "seeds": args.seeds,
         "runs_per_seed": {"gl": args.runs, "raycast": args.raycast_runs},
-        "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
-                    "cpus": os.cpu_count(), "load_average": os.getloadavg(),
-                    "mujoco_gl": os.environ.get("MUJOCO_GL")},
-        "versions": {"python": sys.version.split()[0], "mujoco": mujoco.__version__, "numpy": np.__version__},
+        "load_average_1_5_15min": os.getloadavg(),
         "backends": backends,
         "scene": scene,
         "rss_mb": {"now": rss_mb(), "peak": peak_rss},
         "targets": {"observation_median_ms": 30.0, "rss_mb": 500.0},
     }
-    write_atomic(args.out, result)
+    write_result(args.out, result)
     print(f"{'backend':<8} {'part':<13} {'median ms':>9} {'p90 ms':>8} {'cpu ms':>8}")
     for backend, parts in backends.items():
         for part, stats in parts.items():

@@ -16,8 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -25,8 +23,8 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import cv2  # noqa: E402
-import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
+from benchlib import RESULTS_DIR, write_result  # noqa: E402
 
 from twin.config import load_cell_config  # noqa: E402
 from twin.env import CellEnv  # noqa: E402
@@ -149,7 +147,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=50)
     parser.add_argument("--seeds", type=int, default=5)
-    parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "perception.json")
+    parser.add_argument("--out", type=Path, default=RESULTS_DIR / "perception.json")
     args = parser.parse_args()
     cv2.setNumThreads(1)
 
@@ -228,14 +226,6 @@ def main() -> int:
 
     result = {
         "benchmark": "perception",
-        "machine": {
-            "platform": platform.platform(),
-            "processor": platform.processor() or platform.machine(),
-            "cpus": os.cpu_count(),
-            "load_average_1min": os.getloadavg()[0],
-            "python": sys.version.split()[0],
-        },
-        "versions": {"numpy": np.__version__, "opencv": cv2.__version__, "mujoco": mujoco.__version__},
         "render_backend": backend,
         "repeats": args.repeats,
         "seeds": list(range(args.seeds)),
@@ -243,10 +233,7 @@ def main() -> int:
         "segmentation": {"objects": total, "scenes": len(scenes), "summary": summary, "per_scene": scenes},
         "pushes_from_ring": pushes,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.NamedTemporaryFile("w", dir=args.out.parent, suffix=".tmp", delete=False) as tmp:
-        json.dump(result, tmp, indent=1)
-    os.replace(tmp.name, args.out)
+    write_result(args.out, result)
     print(f"saved {args.out}")
     return 0
 

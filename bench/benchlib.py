@@ -29,23 +29,31 @@ def machine_info() -> dict[str, Any]:
 
 
 def versions(*names: str) -> dict[str, str]:
-    """Versions of the named libraries that are already imported (default: the project's stack)."""
+    """Python and the version of each named library (default: the project's stack), importing it if
+    needed; libraries that are not installed are left out."""
     found = {"python": sys.version.split()[0]}
     for name in names or LIBRARIES:
-        module = sys.modules.get(name) or (importlib.import_module(name) if name in ("numpy",) else None)
-        if module is not None:
-            found[name] = getattr(module, "__version__", "unknown")
+        try:
+            module = importlib.import_module(name)
+        except ImportError:
+            continue
+        found[name] = str(getattr(module, "__version__", "unknown"))
     return found
 
 
-def write_result(name: str, result: dict[str, Any]) -> Path:
-    """Write bench/results/<name>.json atomically, stamped with machine, versions and time."""
+def write_result(path: Path, result: dict[str, Any]) -> Path:
+    """Write `result` to `path` as JSON atomically, stamped with machine, versions and time."""
     result = {**result, "machine": machine_info(), "versions": versions(),
               "time_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
-    RESULTS_DIR.mkdir(parents=True, exist_ok=True)
-    path = RESULTS_DIR / f"{name}.json"
-    with tempfile.NamedTemporaryFile("w", dir=RESULTS_DIR, suffix=".tmp", delete=False) as handle:
-        json.dump(result, handle, indent=2)
-        handle.write("\n")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.NamedTemporaryFile("w", dir=path.parent, prefix=f".{path.name}.", suffix=".tmp",
+                                     delete=False) as handle:
+        try:
+            json.dump(result, handle, indent=2)
+            handle.write("\n")
+        except BaseException:
+            os.unlink(handle.name)  # a figure that is not JSON must not leave a stray temp file
+            raise
     os.replace(handle.name, path)
     return path
