@@ -122,3 +122,34 @@ def test_missing_calibration_is_a_one_line_error(tmp_path):
     assert result.returncode == 2
     missing = tmp_path / "none.json"
     assert result.stderr.strip() == f"twin run: error: calibration file {missing} does not exist"
+
+
+def test_online_training_on_the_emulated_cell_checkpoints_every_action(fast_cell, tmp_path):
+    import torch
+
+    from twin.learning.checkpoint import load_checkpoint, save_checkpoint
+    from twin.learning.config import LearningConfig
+    from twin.learning.network import PushGraspNet
+
+    torch.manual_seed(0)
+    config = LearningConfig()
+    net = PushGraspNet(config.backbone, config.num_rotations)
+    start = tmp_path / "sim.pt"
+    save_checkpoint(start, {"model": net.state_dict(), "config": config.to_dict()})
+    emu = _start(fast_cell, tmp_path, seed=1)
+    try:
+        calibration = _calibration_from_truth(emu, tmp_path)
+        run_dir = tmp_path / "real-run"
+        result = _run(emu, fast_cell, calibration, "--policy", "learned", "--checkpoint", str(start),
+                      "--train", "--out", str(run_dir), "--episodes", "1", "--json", timeout=400)
+    finally:
+        emu.stop()
+    assert result.returncode == 0, result.stderr[-2000:]
+    summary = json.loads(result.stdout.strip().splitlines()[-1])
+    rows = [json.loads(line) for line in (run_dir / "transitions.jsonl").read_text().splitlines()]
+    assert len(rows) == summary["actions"] > 0
+    trained = load_checkpoint(run_dir / "checkpoint.pt")
+    assert trained["state"]["step"] == len(rows)
+    changed = [name for name, value in trained["model"].items()
+               if value.dtype.is_floating_point and not torch.equal(value, net.state_dict()[name])]
+    assert changed, "no weight changed: nothing was learned on the cell"

@@ -242,6 +242,10 @@ def run_real(args: argparse.Namespace) -> int:
         env = CellEnv(guarded, camera, config, kinematics, world=None, camera_pose=calibration.camera_pose,
                       preview=run_preview)
         options = {"checkpoint": args.checkpoint} if args.checkpoint else {}
+        if args.policy == "learned":
+            import torch
+
+            torch.set_num_threads(1)  # leave a core to the driver's joint poller and the mirror
         policy = make_policy(args.policy, **options)
         if args.viewer != "none" or args.record:
             from viewer.sinks import start_sinks
