@@ -16,25 +16,21 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
-import platform
 import sys
-import time
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import cv2  # noqa: E402
-import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
+from benchlib import RESULTS_DIR, write_result  # noqa: E402
 
 from calibration.board import BoardSpec  # noqa: E402
-from calibration.calib_file import write_json_atomically  # noqa: E402
 from calibration.report import Thresholds  # noqa: E402
 from calibration.session import calibrate_in_sim  # noqa: E402
 from calibration.sim_rig import SimErrors  # noqa: E402
 from twin.config import load_cell_config  # noqa: E402
 
-RESULTS = Path(__file__).resolve().parent / "results" / "calibration.json"
+RESULTS = RESULTS_DIR / "calibration.json"
 SETTINGS = {"brief": SimErrors(), "with_joint_zero_offsets": SimErrors(joint_zero_deg=0.02)}
 
 
@@ -102,21 +98,13 @@ def main() -> int:
         )
     record = {
         "bench": "calibration",
-        "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        "machine": {
-            "platform": platform.platform(),
-            "processor": platform.processor(),
-            "cpus": os.cpu_count(),
-            "python": sys.version.split()[0],
-        },
-        "versions": {"mujoco": mujoco.__version__, "opencv": cv2.__version__, "numpy": np.__version__},
         "seeds": args.seeds,
         "poses": args.poses,
         "board": board.to_dict(),
         "target": "median <= 1 mm and <= 0.1 deg; heightmap shift < 1 px (brief setting)",
         "settings": results,
     }
-    write_json_atomically(record, args.out)
+    write_result(args.out, record)
     return 0
 
 

@@ -1,9 +1,10 @@
 """HRSS driver on loopback against the emulator: request round-trip latency, the fastest joint-read
 rate, the steadiness of the joint poller at 100 and 200 Hz, and spline-point streaming throughput.
 
-    .venv/bin/python bench/bench_hrss.py [--runs 5] [--requests 2000]
+    .venv/bin/python bench/bench_hrss.py [--runs 5] [--requests 2000] [--poll-seconds 2] [--out FILE]
 
-Medians over the runs. Not a test: prints and saves bench/results/hrss.json (machine, versions).
+Medians over the runs. Not a test: prints and saves bench/results/hrss.json (or --out) with the
+machine and versions.
 """
 
 from __future__ import annotations
@@ -11,7 +12,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -20,13 +20,13 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
+from benchlib import RESULTS_DIR, write_result  # noqa: E402
 
 from twin.real import hrss_protocol as hp  # noqa: E402
 from twin.real.hrss_client import HRSSClient  # noqa: E402
 
-RESULTS = Path(__file__).resolve().parent / "results" / "hrss.json"
+RESULTS = RESULTS_DIR / "hrss.json"
 
 
 def round_trips(client: HRSSClient, count: int) -> np.ndarray:
@@ -76,6 +76,7 @@ def main() -> int:
     parser.add_argument("--runs", type=int, default=5)
     parser.add_argument("--requests", type=int, default=2000)
     parser.add_argument("--poll-seconds", type=float, default=2.0)
+    parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args()
     runs = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -119,20 +120,9 @@ def main() -> int:
         "runs": runs,
         "settings": {"runs": args.runs, "requests_per_run": args.requests, "poll_seconds": args.poll_seconds},
         "setup": "emulator in its own process (twin emulate), driver in this one, 127.0.0.1",
-        "machine": {
-            "platform": platform.platform(),
-            "processor": platform.processor() or platform.machine(),
-            "cpus": os.cpu_count(),
-            "load_average_1min_at_end": round(os.getloadavg()[0], 2),  # other work on the machine
-        },
-        "versions": {"python": sys.version.split()[0], "numpy": np.__version__, "mujoco": mujoco.__version__},
         "seeds": {"emulator_scene": 0},
-        "time_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    tmp_path = RESULTS.with_suffix(".json.tmp")
-    tmp_path.write_text(json.dumps(result, indent=2) + "\n")
-    os.replace(tmp_path, RESULTS)
+    write_result(args.out, result)
     print(json.dumps(summary, indent=2))
     return 0
 

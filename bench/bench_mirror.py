@@ -46,7 +46,7 @@ def one_run(mode: str, ports: list[int], seconds: float, world: SimWorld) -> dic
     faults: list[str] = []
     mirror_box: dict = {}
     def forward(q: np.ndarray, measured_at: float) -> None:
-        if mode == "push":
+        if mode == "push" and "m" in mirror_box:  # the poller starts at connect(), before the mirror
             mirror_box["m"].push(q, measured_at)
 
     robot = HRSSRobot.from_config("127.0.0.1", config, ports[:3], override_pct=100, on_joints=forward)
