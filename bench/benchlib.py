@@ -55,5 +55,6 @@ def write_result(path: Path, result: dict[str, Any]) -> Path:
         except BaseException:
             os.unlink(handle.name)  # a figure that is not JSON must not leave a stray temp file
             raise
+    os.chmod(handle.name, 0o644)  # results are for everyone to read
     os.replace(handle.name, path)
     return path
