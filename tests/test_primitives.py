@@ -185,3 +185,17 @@ def test_grasp_plan_is_a_straight_tool_path_pointing_down():
     final = kinematics.fk(plan.final_q, frame="tcp")[:3, 3]
     assert final[:2] == pytest.approx([bin_x, bin_y], abs=1e-4)
 
+
+
+def test_push_towards_the_edge_is_shortened_along_its_direction():
+    config = load_cell_config()
+    kinematics = Kinematics(config.robot.tcp_offset)
+    planner = MotionPlanner(kinematics, SafetyLimits.from_config(config, kinematics), config)
+    ws = config.workspace
+    phi = np.radians(30.0)
+    plan = planner.plan_push(ws.x_max - 0.02, 0.40, ws.table_z, phi, np.radians(config.robot.park_deg))
+    assert plan.info["push_length"] == pytest.approx(0.02 / np.cos(phi))
+    push = plan.segments[plan.index("push")]
+    start, end = (kinematics.fk(q, frame="tcp")[:3, 3] for q in push.q[[0, -1]])
+    assert end[0] == pytest.approx(ws.x_max, abs=1e-4)
+    assert np.arctan2(end[1] - start[1], end[0] - start[0]) == pytest.approx(phi, abs=1e-3)

@@ -28,6 +28,7 @@ import numpy as np
 from twin.config import CellConfig
 from twin.errors import UnreachableError
 from twin.safety import SafetyLimits
+from twin.types import Workspace
 
 GripperAction = Literal["open", "close"]
 
@@ -110,6 +111,17 @@ def tool_down_pose(x: float, y: float, z: float, phi: float) -> np.ndarray:
     return pose
 
 
+def _length_inside(ws: Workspace, x: float, y: float, phi: float, length: float) -> float:
+    """How far from (x, y) along phi, at most `length`, the tool stays inside the workspace."""
+    axes = ((x, np.cos(phi), ws.x_min, ws.x_max), (y, np.sin(phi), ws.y_min, ws.y_max))
+    for coordinate, step, low, high in axes:
+        if step > 1e-12:
+            length = min(length, (high - coordinate) / step)
+        elif step < -1e-12:
+            length = min(length, (low - coordinate) / step)
+    return max(0.0, float(length))
+
+
 def _smoothstep(count: int) -> tuple[np.ndarray, np.ndarray]:
     """Uniform times tau in [0, 1] and s(tau) = 3 tau^2 - 2 tau^3 (zero speed at both ends)."""
     tau = np.linspace(0.0, 1.0, count)
@@ -186,16 +198,16 @@ class MotionPlanner:
     def plan_push(self, x: float, y: float, z: float, phi: float, q_current: np.ndarray) -> MotionPlan:
         """Close, move above (x, y), descend beside the object, push along phi, rise.
 
-        The push ends at most `push_length` along phi and never outside the workspace (as VPG, the
-        end point is clipped to the workspace rectangle).
+        The push goes `push_length` along phi, shortened where the workspace edge comes first (VPG
+        clips the end point to the workspace; shortening along phi keeps the push's direction).
         """
         p = self.params
         self._check_in_workspace(x, y)
         ws = self.workspace
         push_z = max(z, ws.table_z) + p.push_clearance
         push_z = max(push_z, ws.table_z + p.min_tcp_height)
-        end_x = float(np.clip(x + p.push_length * np.cos(phi), ws.x_min, ws.x_max))
-        end_y = float(np.clip(y + p.push_length * np.sin(phi), ws.y_min, ws.y_max))
+        length = _length_inside(ws, x, y, phi, p.push_length)
+        end_x, end_y = x + length * np.cos(phi), y + length * np.sin(phi)
         above_z = push_z + p.approach_height
         yaw, q_above = self._choose_yaw(x, y, above_z, phi, q_current)
         targets = {
@@ -215,7 +227,6 @@ class MotionPlanner:
             push,
             retreat,
         ]
-        length = float(np.hypot(end_x - x, end_y - y))
         return MotionPlan("push", segments, {"yaw": yaw, "targets": targets, "push_length": length})
 
     def plan_joint_move(self, q_current: np.ndarray, q_target: np.ndarray, name: str = "move") -> MotionPlan:
