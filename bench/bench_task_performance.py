@@ -68,7 +68,10 @@ def main() -> int:
                 continue
             started = time.perf_counter()
             result = evaluate(env, policy, name, args.trials, args.seed, None)
+            options = {"epsilon": policy.epsilon, "avoid_repeats": policy.avoid_repeats,
+                       "max_pushes": policy.max_pushes, "keep_in": policy.keep_in}
             row = {"label": label, "checkpoint": str(checkpoint), "mask": policy.config.mask,
+                   "policy_options": options,
                    "seed": args.seed, **result.as_dict(), "wall_s": round(time.perf_counter() - started, 1)}
             results["results"] = [r for r in results["results"]
                                   if not (r["label"] == label and r["scenario"] == name)] + [row]

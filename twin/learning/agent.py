@@ -12,7 +12,9 @@ action that failed is excluded (its rotation and, for grasps, the symmetric one,
 REPEAT_RADIUS_PX of its pixel) until an action succeeds. `max_pushes` (also an improvement for
 greedy use): a push that moves something earns 0.5 + gamma * V(s') ~ the value of the grasp it
 makes possible, so a greedy policy can shuffle an object back and forth for ever; after this many
-pushes in a row the next action is a grasp.
+pushes in a row the next action is a grasp. `keep_in` (same spirit): no push whose reach (the
+5 cm stroke plus PUSH_OBJECT_MARGIN for the object in front of the jaws) ends outside the workspace,
+since the object it drives would leave it and end the trial.
 """
 
 from __future__ import annotations
@@ -34,6 +36,19 @@ from twin.types import Heightmaps, Outcome, Primitive
 
 DEFAULT_MODEL = DATA_DIR / "models" / "default" / "checkpoint.pt"
 REPEAT_RADIUS_PX = 3
+PUSH_OBJECT_MARGIN = 0.04  # m beyond the push stroke that the pushed object's far side reaches
+
+
+def push_stays_inside(shape: tuple[int, int], resolution: float, num_rotations: int) -> np.ndarray:
+    """(R, H, W) bool: a push from this pixel along bin k's angle keeps its reach in the workspace."""
+    from twin.motion import DEFAULT_PARAMS
+
+    reach_px = (DEFAULT_PARAMS.push_length + PUSH_OBJECT_MARGIN) / resolution
+    angles = 2 * np.pi * np.arange(num_rotations) / num_rotations
+    rows, cols = np.indices(shape)
+    end_rows = rows[None] + reach_px * np.sin(angles)[:, None, None]
+    end_cols = cols[None] + reach_px * np.cos(angles)[:, None, None]
+    return (end_rows >= 0) & (end_rows < shape[0]) & (end_cols >= 0) & (end_cols < shape[1])
 
 
 def action_masks(heightmaps: Heightmaps, mask: str) -> dict[str, np.ndarray]:
@@ -72,7 +87,7 @@ class LearnedPolicy:
 
     def __init__(self, net: PushGraspNet, config: LearningConfig, rng: np.random.Generator,
                  device: torch.device | None = None, epsilon: float | None = None,
-                 avoid_repeats: bool = False, max_pushes: int | None = None) -> None:
+                 avoid_repeats: bool = False, max_pushes: int | None = None, keep_in: bool = False) -> None:
         self.config = config
         self.device = device or pick_device()
         self.net = prepare_model(net, self.device, config.precision)
@@ -82,6 +97,7 @@ class LearnedPolicy:
         self.last_heightmaps: Heightmaps | None = None
         self.avoid_repeats = avoid_repeats
         self.max_pushes = max_pushes
+        self.keep_in = keep_in
         self.pushes_in_a_row = 0
         self.failed: list[tuple[str, int, int, int]] = []  # (kind, rotation, row, col) since a success
 
@@ -103,10 +119,17 @@ class LearnedPolicy:
         explore_kind = PRIMITIVES[int(self.rng.integers(len(PRIMITIVES)))] if explored else None
         if self.max_pushes is not None and self.pushes_in_a_row >= self.max_pushes:
             explore_kind = "grasp"
-        kind, q_value, rotation, row, col = choose(self._without_failed(q_maps), masks, explore_kind)
+        candidates = q_maps
+        if self.keep_in:
+            inside = push_stays_inside(heightmaps.depth.shape, heightmaps.resolution,
+                                       self.config.num_rotations)
+            candidates = {**q_maps, "push": np.where(inside, q_maps["push"], -np.inf)}
+        kind, q_value, rotation, row, col = choose(self._without_failed(candidates), masks, explore_kind)
         if not np.isfinite(q_value):  # every allowed action already failed: start afresh
             self.failed.clear()
-            kind, q_value, rotation, row, col = choose(q_maps, masks, explore_kind)
+            kind, q_value, rotation, row, col = choose(candidates, masks, explore_kind)
+        if not np.isfinite(q_value):  # no push keeps inside: the best of the other primitive
+            kind, q_value, rotation, row, col = choose(candidates, masks, None)
         from twin.perception import pixel_to_base
 
         position = pixel_to_base(row, col, heightmaps)
@@ -151,7 +174,7 @@ def heightmaps_to_tensors(heightmaps: Heightmaps, device: torch.device) -> tuple
 
 def load_policy(checkpoint: str | Path | None = None, mask: str | None = None, epsilon: float = 0.0,
                 seed: int = 0, device: str | None = None, avoid_repeats: bool = True,
-                max_pushes: int | None = 3) -> LearnedPolicy:
+                max_pushes: int | None = 3, keep_in: bool = True) -> LearnedPolicy:
     """A greedy (epsilon 0 unless asked) policy from a `twin train` checkpoint."""
     from twin.learning.checkpoint import load_checkpoint
 
@@ -162,7 +185,7 @@ def load_policy(checkpoint: str | Path | None = None, mask: str | None = None, e
     net = PushGraspNet(config.backbone, config.num_rotations)
     net.load_state_dict(payload["model"])
     return LearnedPolicy(net, config, np.random.default_rng(seed), pick_device(device), epsilon=epsilon,
-                         avoid_repeats=avoid_repeats, max_pushes=max_pushes)
+                         avoid_repeats=avoid_repeats, max_pushes=max_pushes, keep_in=keep_in)
 
 
 @register_policy("learned")
