@@ -227,8 +227,8 @@ def test_max_pushes_forces_a_grasp_after_that_many_pushes(object_pixel_masks, mo
 def test_push_reach_must_stay_inside_the_workspace():
     from twin.learning.agent import push_stays_inside
 
-    resolution = 0.30 / 224  # 9 cm reach = 67 px
+    resolution = 0.30 / 224  # 12 cm reach = 90 px
     inside = push_stays_inside((224, 224), resolution, 16)
-    assert inside[0, 100, 100] and not inside[0, 100, 160]  # +x (bin 0) from col 160 leaves
-    assert inside[8, 100, 160] and not inside[8, 100, 60]  # -x (bin 8) from col 60 leaves
+    assert inside[0, 100, 100] and not inside[0, 100, 140]  # +x (bin 0) from col 140 leaves
+    assert inside[8, 100, 140] and not inside[8, 100, 80]  # -x (bin 8) from col 80 leaves
     assert not inside[4, 200, 100] and inside[12, 200, 100]  # +y (bin 4) towards row 224 leaves

@@ -36,7 +36,7 @@ from twin.types import Heightmaps, Outcome, Primitive
 
 DEFAULT_MODEL = DATA_DIR / "models" / "default" / "checkpoint.pt"
 REPEAT_RADIUS_PX = 3
-PUSH_OBJECT_MARGIN = 0.04  # m beyond the push stroke that the pushed object's far side reaches
+PUSH_OBJECT_MARGIN = 0.07  # m beyond the stroke: ring offset (3.2 cm) + object (<= 4 cm) - slack
 
 
 def push_stays_inside(shape: tuple[int, int], resolution: float, num_rotations: int) -> np.ndarray:
