@@ -5,7 +5,7 @@ files are generated here from the same joint table, geometry and inertias, so th
 tests/test_description.py checks that the committed robots/ra605/ files are current. Regenerate them
 with `python -m twin.description`.
 
-Numbers come from /work/shared/reference/cell-hardware.md (HIWIN's hiwin_ros2 joint table and link
+Numbers come from ../shared/reference/cell-hardware.md (HIWIN's hiwin_ros2 joint table and link
 extents, hiwin_ros XEG-32 support package); masses, inertias, gains and the grip force are estimates
 (robots/ra605/README.md lists which).
 

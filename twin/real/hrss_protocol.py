@@ -1,6 +1,6 @@
 """The HRSS command-port wire format: 500-byte little-endian frames of uint16 words.
 
-Facts come from /work/shared/reference/hrss-protocol.md (HIWIN's open client library and the HRSDK
+Facts come from ../shared/reference/hrss-protocol.md (HIWIN's open client library and the HRSDK
 manual); nothing here was verified on a controller. Every parameter the spec marks unclear is a
 field of `ProtocolAssumptions`, so a user with a real controller corrects one place.
 
