@@ -10,7 +10,7 @@ maps exactly, shifted by R/4 bins.
 Backbones:
 - `fast` (default): works at half the heightmap resolution; two stride-2 convolutions then dilated
   3x3 convolutions; output stride 8 pixels of the 224 map (~1 cm), like VPG's DenseNet at 2x zoom.
-  About 60k parameters per primitive; fits a 2-core CPU (see bench/bench_decision.py).
+  About 37k parameters per primitive; fits a 2-core CPU (see bench/bench_decision.py).
 - `densenet121`: the paper's trunk (DenseNet-121 features, 1024 channels at stride 32), one for
   colour and one for depth, concatenated, then BN-ReLU-1x1(64)-BN-ReLU-1x1(1) as in VPG. Written
   here in torch; module names follow torchvision's so a local torchvision state_dict file loads
