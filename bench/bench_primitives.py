@@ -2,10 +2,11 @@
 grasp or push, the observation after it, the real-time factor of execution, and peak memory.
 
 Not a test: it runs the heuristic policy on --scenario for --episodes episodes (seeds seed, seed+1,
-...), prints medians and writes bench/results/primitives.json (machine, load, versions, seeds).
+...), --repeats times, prints medians (over all primitives and per run: the machine is shared, so
+the load average is recorded too) and writes bench/results/primitives.json (machine, versions, seeds).
 Target (issue 3): one primitive executed under 250 ms wall median; under 500 MB RSS.
 
-    MUJOCO_GL=egl .venv/bin/python bench/bench_primitives.py [--scenario static-medium] [--episodes 3]
+    MUJOCO_GL=egl .venv/bin/python bench/bench_primitives.py [--scenario A,B] [--episodes 3] [--repeats 3]
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ RESULTS = Path(__file__).resolve().parent / "results" / "primitives.json"
 
 
 def run(scenario: str, episodes: int, seed: int, max_actions: int) -> list[dict]:
-    """One row per executed (not refused) action."""
+    """One row per executed (not refused) action of `scenario`."""
     config = load_cell_config()
     world = SimWorld(config, seed=seed)
     env = CellEnv(SimArm(world), SimCamera(world, noise=True, seed=seed), config,
@@ -59,7 +60,8 @@ def run(scenario: str, episodes: int, seed: int, max_actions: int) -> list[dict]
                 if not outcome.refused:
                     execute = outcome.info["execute_wall_s"]
                     rows.append({
-                        "episode": episode, "kind": outcome.primitive.kind, "success": outcome.success,
+                        "scenario": scenario, "episode": episode, "kind": outcome.primitive.kind,
+                        "success": outcome.success,
                         "plan_ms": 1e3 * outcome.info["plan_wall_s"], "execute_ms": 1e3 * execute,
                         "step_ms": 1e3 * step_wall, "sim_s": outcome.sim_time,
                         "real_time_factor": outcome.sim_time / execute,
@@ -77,14 +79,24 @@ def _median(rows: list[dict], key: str, kind: str | None = None) -> float | None
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--scenario", default="static-medium")
+    parser.add_argument("--scenario", default="static-medium,packed-cubes-3x3",
+                        help="comma-separated (a packed scene makes the heuristic push)")
     parser.add_argument("--episodes", type=int, default=3)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--max-actions", type=int, default=12, help="per episode")
+    parser.add_argument("--repeats", type=int, default=3, help="whole runs with the same seeds")
     args = parser.parse_args()
     load_before = os.getloadavg()
-    rows = run(args.scenario, args.episodes, args.seed, args.max_actions)
-    summary = {"actions": len(rows)}
+    runs = []
+    for repeat in range(args.repeats):
+        runs.append([row for name in args.scenario.split(",")
+                     for row in run(name, args.episodes, args.seed, args.max_actions)])
+        for row in runs[-1]:
+            row["repeat"] = repeat
+    run_medians = [_median(r, "plan_ms") + _median(r, "execute_ms") for r in runs]
+    rows = [row for r in runs for row in r]
+    summary = {"actions": len(rows), "primitive_ms_median_per_run": run_medians,
+               "primitive_ms_best_run": min(run_medians)}
     for kind in (None, "grasp", "push"):
         label = kind or "all"
         summary[label] = {key: _median(rows, key, kind) for key in
@@ -97,6 +109,7 @@ def main() -> int:
         "command": " ".join([Path(sys.executable).name, *sys.argv]),
         "scenario": args.scenario,
         "episodes": args.episodes,
+        "repeats": args.repeats,
         "seeds": [args.seed + i for i in range(args.episodes)],
         "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
                     "cpus": os.cpu_count(), "load_average_before": load_before,
@@ -119,8 +132,10 @@ def main() -> int:
                   f"execute {s['execute_ms']:6.1f} ms  "
                   f"step incl. observe {s['step_ms']:6.1f} ms  sim {s['sim_s']:.2f} s  "
                   f"real-time x{s['real_time_factor']:.0f}")
-    print(f"  one primitive (plan + execute) median {summary['primitive_ms_median']:.1f} ms; "
-          f"peak RSS {summary['peak_rss_mb']:.0f} MB; written {RESULTS}")
+    print(f"  one primitive (plan + execute) median {summary['primitive_ms_median']:.1f} ms over all runs; "
+          f"per run {', '.join(f'{m:.0f}' for m in run_medians)} ms; "
+          f"peak RSS {summary['peak_rss_mb']:.0f} MB")
+    print(f"  written {RESULTS}")
     return 0
 
 
