@@ -30,10 +30,6 @@ EDGE_MARGIN = 0.04  # a push should leave its object this far inside the workspa
 FAILED_PUSH_RADIUS_PX = 8  # a push starting this close to one that changed nothing counts as the same
 
 
-def _bin(phi: float) -> int:
-    return int(round(phi / (2 * np.pi / ROTATIONS))) % ROTATIONS
-
-
 def _bin_angle(k: int) -> float:
     return k * 2 * np.pi / ROTATIONS
 
