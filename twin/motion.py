@@ -122,10 +122,10 @@ def _length_inside(ws: Workspace, x: float, y: float, phi: float, length: float)
     return max(0.0, float(length))
 
 
-def _smoothstep(count: int) -> tuple[np.ndarray, np.ndarray]:
-    """Uniform times tau in [0, 1] and s(tau) = 3 tau^2 - 2 tau^3 (zero speed at both ends)."""
+def _smoothstep(count: int) -> np.ndarray:
+    """s(tau) = 3 tau^2 - 2 tau^3 at `count` uniform times tau in [0, 1] (zero speed at both ends)."""
     tau = np.linspace(0.0, 1.0, count)
-    return tau, tau * tau * (3.0 - 2.0 * tau)
+    return tau * tau * (3.0 - 2.0 * tau)
 
 
 class MotionPlanner:
@@ -270,7 +270,7 @@ class MotionPlanner:
         q_start = np.asarray(q_start, dtype=float)
         delta = np.asarray(q_end, dtype=float) - q_start
         count = max(2, int(np.ceil(np.max(np.abs(delta)) / p.joint_spacing)) + 1)
-        _, s = _smoothstep(count)
+        s = _smoothstep(count)
         q = q_start + s[:, None] * delta
         # smoothstep peaks at 1.5x the mean speed
         caps = self.limits.max_speed * p.joint_speed_fraction
@@ -293,7 +293,7 @@ class MotionPlanner:
         start_v, end_v = np.asarray(start, dtype=float), np.asarray(end, dtype=float)
         length = float(np.linalg.norm(end_v - start_v))
         count = max(2, int(np.ceil(1.5 * length / p.waypoint_spacing)) + 1)
-        _, s = _smoothstep(count)
+        s = _smoothstep(count)
         q = np.empty((count, 6))
         q[0] = q_start
         for k in range(1, count):
