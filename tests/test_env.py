@@ -141,3 +141,64 @@ def test_heuristic_pushes_when_touching_blocks_leave_no_room_for_the_jaws(cell, 
     assert decision.masks["push"][decision.primitive.pixel]  # starts in the push ring, not on a block
     result = env.step(decision.primitive)
     assert result.outcome.success  # the push moved something
+
+
+class _RecordingRobot:
+    """A Robot that goes wherever it is told at once and remembers what it was told."""
+
+    def __init__(self, q: np.ndarray) -> None:
+        self.q = np.array(q, dtype=float)
+        self.calls: list[str] = []
+
+    def joint_positions(self) -> np.ndarray:
+        return self.q.copy()
+
+    def follow_trajectory(self, times, positions) -> None:
+        self.calls.append("move")
+        self.q = np.array(positions[-1], dtype=float)
+
+    def stop(self) -> None:
+        self.calls.append("stop")
+
+    def gripper_open(self) -> None:
+        self.calls.append("open")
+
+    def gripper_close(self, force: float = 1.0) -> float:
+        self.calls.append("close")
+        return 0.001
+
+    def gripper_width(self) -> float:
+        return 0.001
+
+
+class _FlatTableCamera:
+    """The D415 over an empty table: every pixel sees the table top, 0.60 m below the camera."""
+
+    def __init__(self, config, robot: _RecordingRobot) -> None:
+        self.intrinsics, self.robot = config.camera.intrinsics, robot
+
+    def read(self):
+        from twin.types import RGBDFrame
+
+        self.robot.calls.append("read")
+        shape = (self.intrinsics.height, self.intrinsics.width)
+        return RGBDFrame(np.full((*shape, 3), 90, np.uint8), np.full(shape, 0.60, np.float32),
+                         self.intrinsics, 0.0)
+
+
+def test_real_mode_parks_before_each_frame_and_ends_on_an_empty_table():
+    from twin.config import load_cell_config
+    from twin.env import CellEnv
+    from twin.kinematics import Kinematics
+
+    config = load_cell_config()
+    robot = _RecordingRobot(np.radians([0.0, 0.0, 0.0, 0.0, -90.0, 0.0]))  # home: in the camera's view
+    env = CellEnv(robot, _FlatTableCamera(config, robot), config, Kinematics(config.robot.tcp_offset))
+    env.reset(None, 0)
+    assert robot.calls[:2] == ["move", "read"]  # parked first, then looked
+    np.testing.assert_allclose(robot.q, env.park_q)
+    assert env.n_objects == 0
+    result = env.step(Primitive("grasp", (0.0, 0.42, config.workspace.table_z), 0.0))
+    assert not result.outcome.success and result.outcome.gripper_width == 0.001
+    assert result.done and result.done_reason == DONE_EMPTY
+    assert robot.calls[-1] == "read" and robot.calls[-2] == "move"  # back to park before the frame
