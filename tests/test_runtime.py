@@ -202,3 +202,17 @@ def test_twin_run_bad_input_is_one_line_and_exit_2(capsys, argv, message):
     assert main(["run", "--mode", "sim", *argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("twin run: error:") and message in err[0]
+
+
+def test_any_episode_of_a_run_replays_alone(capsys):
+    """Episode i of `--seed S` is episode 0 of `--seed S+i`: scene, noise and outcome alike."""
+    base = ["run", "--mode", "sim", "--policy", "heuristic", "--scenario", "static-easy", "--json"]
+    assert main([*base, "--episodes", "2", "--seed", "3"]) == 0
+    both = capsys.readouterr().out.strip().splitlines()
+    assert main([*base, "--episodes", "1", "--seed", "4"]) == 0
+    alone = capsys.readouterr().out.strip().splitlines()
+    # the action lines carry each primitive's position, read from the (noisy) heightmap
+    second = [line.split(":", 1)[0][len("episode 1"):] for line in both if line.startswith("episode 1 ")]
+    first = [line.split(":", 1)[0][len("episode 0"):] for line in alone if line.startswith("episode 0 ")]
+    assert second and second == first
+    assert json.loads(both[-1])["per_trial"][1] == json.loads(alone[-1])["per_trial"][0]

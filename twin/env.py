@@ -83,8 +83,12 @@ class CellEnv:
         params: MotionParams = DEFAULT_PARAMS,
         camera_pose: np.ndarray | None = None,
         preview: Callable[[MotionPlan, Heightmaps], None] | None = None,
+        camera_for_seed: Callable[[int], Camera] | None = None,
     ) -> None:
         self.robot = robot
+        # sim: a fresh camera (depth-noise generator) per episode seed, so that an episode depends
+        # only on (scenario, seed, actions) and can be replayed alone
+        self.camera_for_seed = camera_for_seed
         self.preview = preview  # real mode: the twin preview; raises SafetyError to refuse a plan
         self.camera = camera
         self.config = config
@@ -116,6 +120,11 @@ class CellEnv:
         self._rng = np.random.default_rng([seed, 0x7E5])  # perturbations: independent of the scene
         self.consecutive_failures = 0
         self.grasped = 0
+        if self.camera_for_seed is not None:
+            close = getattr(self.camera, "close", None)
+            if close is not None:
+                close()
+            self.camera = self.camera_for_seed(seed)
         if self.world is not None:
             self.world.reset(scenario, seed)
             self.robot.gripper_open()

@@ -208,8 +208,11 @@ def run_command(args: argparse.Namespace) -> int:
     bus, control = EventBus(), RunControl()
     viewing = args.viewer != "none" or bool(args.record)
     arm = SimArm(world, on_state=bus.publish if viewing else None)
-    env = CellEnv(arm, SimCamera(world, noise=True, seed=args.seed), config,
-                  Kinematics(config.robot.tcp_offset), world)
+    def camera_for_seed(seed: int) -> SimCamera:
+        return SimCamera(world, noise=True, seed=seed)
+
+    env = CellEnv(arm, camera_for_seed(args.seed), config, Kinematics(config.robot.tcp_offset), world,
+                  camera_for_seed=camera_for_seed)
     sinks = []
     if viewing:
         from viewer.sinks import start_sinks
