@@ -1,8 +1,8 @@
 """The simulated cell as the trainer's environment.
 
-Each episode gets a fresh camera-noise generator seeded from the episode seed, so an episode is a
-pure function of (scenario, seed, actions): that is what lets `twin train --resume` rebuild the
-scene exactly by resetting and replaying the episode's recorded primitives.
+Each episode gets a fresh camera-noise generator seeded from the episode seed (CellEnv's
+camera_for_seed), so an episode is a pure function of (scenario, seed, actions): that is what lets
+`twin train --resume` rebuild the scene exactly by resetting and replaying the episode's primitives.
 """
 
 from __future__ import annotations
@@ -26,17 +26,16 @@ class SimTrainingEnv:
         from twin.sim.world import SimWorld
 
         self.config = load_cell_config(cell)
-        self.camera_noise = camera_noise
-        self._make_camera = SimCamera
         self.world = SimWorld(self.config, seed=seed)
-        robot = SimArm(self.world)
-        camera = SimCamera(self.world, noise=camera_noise, seed=seed)
+
+        def camera_for_seed(episode_seed: int) -> SimCamera:
+            return SimCamera(self.world, noise=camera_noise, seed=episode_seed)
+
         kinematics = Kinematics(self.config.robot.tcp_offset)
-        self.env = CellEnv(robot, camera, self.config, kinematics, world=self.world)
+        self.env = CellEnv(SimArm(self.world), camera_for_seed(seed), self.config, kinematics,
+                           world=self.world, camera_for_seed=camera_for_seed)
 
     def reset(self, scenario: Any, seed: int) -> Any:
-        self.env.camera.close()
-        self.env.camera = self._make_camera(self.world, noise=self.camera_noise, seed=seed)
         return self.env.reset(scenario, seed)
 
     def step(self, primitive: Primitive) -> Any:
