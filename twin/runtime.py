@@ -207,7 +207,10 @@ def run_command(args: argparse.Namespace) -> int:
     world = SimWorld(config, seed=args.seed)
     bus, control = EventBus(), RunControl()
     viewing = args.viewer != "none" or bool(args.record)
-    arm = SimArm(world, on_state=bus.publish if viewing else None)
+    # A live viewer draws at most 60 Hz; without the cap the sim (~20x real time) would publish
+    # ~1000 joint states a second and the sinks' threads would slow the loop.
+    live = args.viewer != "none"
+    arm = SimArm(world, on_state=bus.publish if viewing else None, max_state_wall_hz=60.0 if live else None)
     def camera_for_seed(seed: int) -> SimCamera:
         return SimCamera(world, noise=True, seed=seed)
 

@@ -5,12 +5,14 @@ in time between its waypoints and updated every physics step, and the arm follow
 actuators' gains and force limits. The jaws close with the gripper actuator's force limit (scaled by
 the force level) and stop on whatever they hold, so the measured gap is the grasp sensor, as on the
 real XEG-32. While anything moves, `on_state` receives a JointStateEvent at `state_rate_hz` of
-simulated time (measured and commanded joints, jaw gap, object poses) so viewers can animate it.
+simulated time and at most `max_state_wall_hz` of wall-clock time (measured and commanded joints,
+jaw gap, object poses) so viewers can animate it.
 """
 
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -47,6 +49,7 @@ class SimArm:
         world: Any,
         on_state: Callable[[JointStateEvent], None] | None = None,
         state_rate_hz: float = 50.0,
+        max_state_wall_hz: float | None = None,
         settle_tolerance: float = 2e-3,
         max_settle_s: float = 1.0,
         gripper_timeout_s: float = 1.5,
@@ -54,6 +57,8 @@ class SimArm:
         self.world = world
         self.on_state = on_state
         self.state_period = 1.0 / state_rate_hz
+        self.state_wall_period = 0.0 if max_state_wall_hz is None else 1.0 / max_state_wall_hz
+        self._next_state_wall = 0.0
         self.settle_tolerance = settle_tolerance
         self.max_settle_s = max_settle_s
         self.gripper_timeout_s = gripper_timeout_s
@@ -136,8 +141,11 @@ class SimArm:
     def _step(self) -> None:
         mujoco.mj_step(self.world.model, self.world.data)
         if self.on_state is not None and self.world.data.time >= self._next_state_time:
-            self._next_state_time = self.world.data.time + self.state_period
-            self.publish_state()
+            now = time.monotonic()
+            if now >= self._next_state_wall:  # a live viewer needs 60 Hz, not the sim's ~1000 Hz
+                self._next_state_time = self.world.data.time + self.state_period
+                self._next_state_wall = now + self.state_wall_period
+                self.publish_state()
 
     def publish_state(self) -> None:
         """Send one JointStateEvent now (also used by the runtime after a reset)."""
