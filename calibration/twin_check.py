@@ -22,7 +22,7 @@ PENETRATION = 1e-4  # contacts deeper than this are collisions
 
 class TwinCheck:
     def __init__(self, config: CellConfig, board: BoardSpec, board_mount: np.ndarray) -> None:
-        from twin.sim.world import SimWorld
+        from twin.sim.world import SimWorld, subtree_bodies
 
         self.board = board
         self.world = SimWorld(config, extra_spec=lambda spec: add_board_body(spec, board, board_mount))
@@ -31,15 +31,7 @@ class TwinCheck:
         self.board_body = self.model.body(BOARD_BODY).id
         self.camera_pose = config.camera.pose
         self.points = np.vstack([board.corner_points(), board_outline(board)])
-        robot_root = self.model.body("base_link").id
-        self.robot_bodies = {b for b in range(self.model.nbody) if self._under(b, robot_root)}
-
-    def _under(self, body: int, root: int) -> bool:
-        while body > 0:
-            if body == root:
-                return True
-            body = int(self.model.body_parentid[body])
-        return False
+        self.robot_bodies = subtree_bodies(self.model, "base_link")
 
     def _pose(self, q: np.ndarray) -> None:
         self.data.qpos[:] = self.model.qpos0

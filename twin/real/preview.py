@@ -16,7 +16,7 @@ import numpy as np
 from twin.config import CellConfig
 from twin.errors import SafetyError
 from twin.motion import GripperSegment, MotionPlan, MoveSegment
-from twin.sim.world import SimWorld
+from twin.sim.world import SimWorld, subtree_bodies
 from twin.types import Heightmaps
 
 SCENE_FIELD = "observed_scene"
@@ -52,9 +52,9 @@ class TwinPreview:
         self._model, self._data = model, mujoco.MjData(model)
         self._field = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_HFIELD, SCENE_FIELD)
         self._field_geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, SCENE_FIELD)
-        root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, ROBOT_ROOT)
         jaws = {mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name) for name in JAW_BODIES}
-        robot_bodies = {b for b in range(model.nbody) if self._descends_from(b, root) and b != root}
+        # the moving robot: its base stands on the table by design
+        robot_bodies = subtree_bodies(model, ROBOT_ROOT) - {model.body(ROBOT_ROOT).id}
         self._robot_geoms = {g for g in range(model.ngeom) if model.geom_bodyid[g] in robot_bodies}
         self._jaw_geoms = {g for g in self._robot_geoms if model.geom_bodyid[g] in jaws}
         self._jaw_qpos = self.world.jaw_qpos_adr
@@ -62,13 +62,6 @@ class TwinPreview:
         for g in range(model.ngeom):  # the margin everywhere the robot could touch the scene
             if g not in self._robot_geoms:
                 model.geom_margin[g] = max(model.geom_margin[g], CONTACT_MARGIN)
-
-    def _descends_from(self, body: int, root: int) -> bool:
-        while body > 0:
-            if body == root:
-                return True
-            body = int(self._model.body_parentid[body])
-        return False
 
     def update_scene(self, heightmaps: Heightmaps) -> None:
         """Load the observed depth heightmap (rows along y, columns along x, as the field's)."""

@@ -125,6 +125,16 @@ def _add_lights(spec: mujoco.MjSpec, config: CellConfig) -> None:
     spec.visual.headlight.specular = [0.0, 0.0, 0.0]
 
 
+def subtree_bodies(model: mujoco.MjModel, root: str) -> set[int]:
+    """Ids of body `root` and every body below it (e.g. the robot: root "base_link")."""
+    root_id = model.body(root).id
+    bodies = {root_id}
+    for body in range(root_id + 1, model.nbody):  # MuJoCo numbers a parent before its children
+        if int(model.body_parentid[body]) in bodies:
+            bodies.add(body)
+    return bodies
+
+
 def build_cell_spec(
     config: CellConfig,
     objects: list[tuple[str, ObjectSpec, Placement]] = (),
