@@ -27,6 +27,7 @@ import numpy as np
 
 from twin.config import CellConfig
 from twin.errors import UnreachableError
+from twin.poses import top_down_pose
 from twin.safety import SafetyLimits
 from twin.types import Workspace
 
@@ -102,13 +103,7 @@ class MotionPlan:
 
 def tool_down_pose(x: float, y: float, z: float, phi: float) -> np.ndarray:
     """4x4 tcp pose pointing straight down with the jaws closing along (cos phi, sin phi)."""
-    c, s = np.cos(phi), np.sin(phi)
-    pose = np.eye(4)
-    pose[:3, 0] = (-s, c, 0.0)
-    pose[:3, 1] = (c, s, 0.0)
-    pose[:3, 2] = (0.0, 0.0, -1.0)
-    pose[:3, 3] = (x, y, z)
-    return pose
+    return top_down_pose((x, y, z), phi)
 
 
 def _length_inside(ws: Workspace, x: float, y: float, phi: float, length: float) -> float:
