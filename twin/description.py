@@ -18,7 +18,6 @@ moved `tcp_offset` along its z, the centre between the jaw tips.
 from __future__ import annotations
 
 import math
-import os
 import sys
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
@@ -27,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from twin import ROBOT_DIR
+from twin.atomic import write_text_atomic
 from twin.config import rotation_from_rpy
 
 DEFAULT_TCP_OFFSET = 0.080
@@ -625,10 +625,7 @@ def write_files() -> list[Path]:
     for path, text in generated_files().items():
         if path.exists() and path.read_text() == text:
             continue
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(path.suffix + ".tmp")
-        tmp.write_text(text)
-        os.replace(tmp, path)
+        write_text_atomic(path, text)
         changed.append(path)
     return changed
 

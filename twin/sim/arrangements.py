@@ -27,8 +27,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -36,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from twin import DATA_DIR
+from twin.atomic import write_text_atomic
 from twin.errors import ConfigError
 from twin.sim.objects import ObjectSpec, distinct_colors, validate_size
 from twin.types import Workspace
@@ -188,14 +187,4 @@ def arrangement_to_json(arrangement: Arrangement) -> str:
 
 def save_arrangement(arrangement: Arrangement, path: str | Path) -> Path:
     """Write an arrangement file atomically (temp file + rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as handle:
-            handle.write(arrangement_to_json(arrangement))
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return write_text_atomic(path, arrangement_to_json(arrangement))
