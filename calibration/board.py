@@ -7,14 +7,13 @@ looking at the printed face sees +z pointing away from it. Lengths are metres.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from twin.atomic import atomic_path
 from twin.errors import ConfigError
 
 MM_PER_INCH = 25.4
@@ -109,28 +108,21 @@ def write_board(spec: BoardSpec, out: str | Path, dpi: int = 600) -> Path:
         raise ConfigError(f"board output {out}: expected a .png or .pdf file name")
     pixels_per_square = int(round(spec.square_length * 1000 / MM_PER_INCH * dpi))
     image = board_image(spec, pixels_per_square)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=suffix)
-    os.close(fd)
-    try:
+    with atomic_path(out, suffix=suffix) as tmp:
         if suffix == ".png":
             _write_png(image, tmp, dpi)
         else:
             _write_pdf(spec, image, tmp, dpi)
-        os.replace(tmp, out)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return out
 
 
-def _write_png(image: np.ndarray, path: str, dpi: int) -> None:
+def _write_png(image: np.ndarray, path: Path, dpi: int) -> None:
     from PIL import Image
 
     Image.fromarray(image).save(path, format="PNG", dpi=(dpi, dpi))
 
 
-def _write_pdf(spec: BoardSpec, image: np.ndarray, path: str, dpi: int) -> None:
+def _write_pdf(spec: BoardSpec, image: np.ndarray, path: Path, dpi: int) -> None:
     """An A4 page with the board at true size and its parameters printed under it."""
     import matplotlib
 

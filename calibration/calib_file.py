@@ -27,8 +27,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -36,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from calibration.board import BoardSpec
+from twin.atomic import write_json_atomic
 from twin.errors import ConfigError
 from twin.types import CameraIntrinsics
 
@@ -117,18 +116,7 @@ def intrinsics_to_dict(intrinsics: CameraIntrinsics) -> dict[str, Any]:
 
 def write_json_atomically(data: Any, path: str | Path) -> Path:
     """Write JSON so that a reader sees the old file or the new one, never half of one."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as handle:
-            json.dump(data, handle, indent=1)
-            handle.write("\n")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+    return write_json_atomic(path, data, indent=1)
 
 
 def save_calibration(calibration: Calibration, path: str | Path) -> Path:
