@@ -36,6 +36,7 @@ class RunControl:
         self._stop = False
         self.step_count = 0
         self._action_times: deque[float] = deque(maxlen=rate_window)
+        self._stop_callbacks: list[Callable[[], None]] = []
 
     def pause(self) -> None:
         with self._condition:
@@ -55,9 +56,18 @@ class RunControl:
             self._condition.notify_all()
 
     def request_stop(self) -> None:
+        """Stop before the next action, and tell `on_stop` listeners at once (once)."""
         with self._condition:
+            if self._stop:
+                return
             self._stop = True
             self._condition.notify_all()
+        for callback in self._stop_callbacks:
+            callback()
+
+    def on_stop(self, callback: Callable[[], None]) -> None:
+        """Call `callback` when a stop is requested: real mode aborts the arm's motion there."""
+        self._stop_callbacks.append(callback)
 
     @property
     def is_paused(self) -> bool:

@@ -134,7 +134,9 @@ class ViserViewer:
             self.pause_button = gui.add_button("Pause", color="orange")
             self.resume_button = gui.add_button("Resume", color="green")
             self.step_button = gui.add_button("Single step")
+            self.stop_button = gui.add_button("Stop", color="red")
         self.pause_button.on_click(lambda _: self._control("pause"))
+        self.stop_button.on_click(lambda _: self._control("request_stop"))
         self.resume_button.on_click(lambda _: self._control("resume"))
         self.step_button.on_click(lambda _: self._control("single_step"))
         with gui.add_folder("Policy"):

@@ -90,6 +90,20 @@ class StopSignal:
             raise RunStopped(self.reason)
 
 
+def guard_stop(control, stop_arm) -> StopSignal:
+    """The run's stop signal: tripping it aborts the arm's motion and ends the loop; the viewer's
+    Stop button (RunControl.request_stop) trips it too, so it aborts a motion in flight."""
+
+    def abort(reason: str) -> None:
+        print(f"twin run: stopping: {reason}", flush=True)
+        stop_arm()
+        control.request_stop()
+
+    stop = StopSignal(abort)
+    control.on_stop(lambda: stop.trip("stopped from the viewer"))
+    return stop
+
+
 class GuardedRobot:
     """The real arm behind the run's guards: nothing moves after a stop, the first motion is
     confirmed, and a dry run checks every command without sending it."""
@@ -208,14 +222,7 @@ def run_real(args: argparse.Namespace) -> int:
     twin_world = preview.world  # the mirror writes the measured joints here; viewers draw it
     robot_box: dict = {}
     guard_box: dict = {}
-
-    def abort(reason: str) -> None:
-        print(f"twin run: stopping: {reason}", flush=True)
-        if "robot" in robot_box:
-            robot_box["robot"].stop()
-        control.request_stop()
-
-    stop = StopSignal(abort)
+    stop = guard_stop(control, lambda: robot_box["robot"].stop() if "robot" in robot_box else None)
     mirror = TwinMirror(twin_world.model, twin_world.data, twin_world.arm_qpos_adr, on_fault=stop.trip,
                         commanded=lambda: guard_box["guard"].commanded if "guard" in guard_box else None,
                         deviation=lambda q: guard_box["guard"].deviation(q) if "guard" in guard_box else 0.0,
