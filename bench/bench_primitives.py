@@ -17,7 +17,6 @@ import os
 import platform
 import resource
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -27,6 +26,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
+from twin.atomic import write_text_atomic  # noqa: E402
 from twin.config import load_cell_config  # noqa: E402
 from twin.env import CellEnv  # noqa: E402
 from twin.kinematics import Kinematics  # noqa: E402
@@ -120,10 +120,7 @@ def main() -> int:
         "summary": summary,
         "rows": rows,
     }
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.NamedTemporaryFile("w", dir=RESULTS.parent, suffix=".tmp", delete=False) as handle:
-        json.dump(report, handle, indent=1)
-    os.replace(handle.name, RESULTS)
+    write_text_atomic(RESULTS, json.dumps(report, indent=1))  # no final newline, as the committed file
     print(f"{len(rows)} primitives on {args.scenario} (load average {load_before[0]:.1f}):")
     for label in ("all", "grasp", "push"):
         s = summary[label]

@@ -34,6 +34,7 @@ import rerun  # noqa: E402
 import viser  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
+from twin.atomic import write_json_atomic  # noqa: E402
 from twin.runtime import run_command  # noqa: E402
 from viewer.sinks import free_port  # noqa: E402
 
@@ -112,10 +113,7 @@ def main() -> int:
                  " the loop's own thread) is the steadier figure; process_cpu_overhead includes the"
                  " sinks' threads, which run beside the loop.",
     }
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    temporary = RESULTS.with_suffix(".json.tmp")
-    temporary.write_text(json.dumps(result, indent=2) + "\n")
-    os.replace(temporary, RESULTS)
+    write_json_atomic(RESULTS, result)
     off, on = medians["off"]["wall_per_action_s"], medians["on"]["wall_per_action_s"]
     verdict = "met" if result["meets_target"] else "NOT met"
     print(f"wall per action: off {off * 1000:.0f} ms, on {on * 1000:.0f} ms -> overhead "

@@ -4,14 +4,14 @@ an atomic JSON write (a killed benchmark never leaves half a results file)."""
 from __future__ import annotations
 
 import importlib
-import json
 import os
 import platform
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
+
+from twin.atomic import write_json_atomic
 
 RESULTS_DIR = Path(__file__).resolve().parent / "results"
 LIBRARIES = ("numpy", "mujoco", "torch", "pinocchio", "cv2", "viser", "rerun")
@@ -45,16 +45,4 @@ def write_result(path: Path, result: dict[str, Any]) -> Path:
     """Write `result` to `path` as JSON atomically, stamped with machine, versions and time."""
     result = {**result, "machine": machine_info(), "versions": versions(),
               "time_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.NamedTemporaryFile("w", dir=path.parent, prefix=f".{path.name}.", suffix=".tmp",
-                                     delete=False) as handle:
-        try:
-            json.dump(result, handle, indent=2)
-            handle.write("\n")
-        except BaseException:
-            os.unlink(handle.name)  # a figure that is not JSON must not leave a stray temp file
-            raise
-    os.chmod(handle.name, 0o644)  # results are for everyone to read
-    os.replace(handle.name, path)
-    return path
+    return write_json_atomic(path, result)
