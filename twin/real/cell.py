@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from twin.errors import ConfigError, SafetyError, TwinError
+from twin.errors import ConfigError, TwinError
 from twin.interfaces import Camera
 from twin.types import RGBDFrame
 
@@ -220,16 +220,15 @@ def run_real(args: argparse.Namespace) -> int:
     bus, control = EventBus(), RunControl()
     preview = TwinPreview(config)
     twin_world = preview.world  # the mirror writes the measured joints here; viewers draw it
-    robot_box: dict = {}
-    guard_box: dict = {}
-    stop = guard_stop(control, lambda: robot_box["robot"].stop() if "robot" in robot_box else None)
-    mirror = TwinMirror(twin_world.model, twin_world.data, twin_world.arm_qpos_adr, on_fault=stop.trip,
-                        commanded=lambda: guard_box["guard"].commanded if "guard" in guard_box else None,
-                        deviation=lambda q: guard_box["guard"].deviation(q) if "guard" in guard_box else 0.0,
-                        bus=bus, stale_after_s=config.safety.watchdog_s)
     ports = parse_ports(args.robot_ports)
-    robot = HRSSRobot.from_config(host, config, ports, override_pct=args.max_speed, on_joints=mirror.push)
-    robot_box["robot"] = robot
+    # the driver feeds the mirror (bound below, before connect() starts the joint poller)
+    robot = HRSSRobot.from_config(host, config, ports, override_pct=args.max_speed,
+                                  on_joints=lambda q, measured_at: mirror.push(q, measured_at))
+    stop = guard_stop(control, robot.stop)
+    guarded = GuardedRobot(robot, stop, assume_yes=args.yes, dry_run=args.dry_run)
+    mirror = TwinMirror(twin_world.model, twin_world.data, twin_world.arm_qpos_adr, on_fault=stop.trip,
+                        commanded=lambda: guarded.commanded, deviation=guarded.deviation, bus=bus,
+                        stale_after_s=config.safety.watchdog_s)
     camera = CalibratedCamera(open_camera(args.camera, host), calibration)
     sinks, started = [], time.perf_counter()
     try:
@@ -238,8 +237,6 @@ def run_real(args: argparse.Namespace) -> int:
         mirror.start()
         if not args.dry_run:
             robot.enable()
-        guarded = GuardedRobot(robot, stop, assume_yes=args.yes, dry_run=args.dry_run)
-        guard_box["guard"] = guarded
 
         def run_preview(plan, heightmaps) -> None:
             preview.update_scene(heightmaps)
@@ -296,6 +293,3 @@ def run_real(args: argparse.Namespace) -> int:
                    tracking_error_deg=stats.tracking_error_deg)
     print_summary(summary, as_json=args.json)
     return 0
-
-
-__all__ = ["CalibratedCamera", "GuardedRobot", "RunStopped", "SafetyError", "open_camera", "run_real"]
