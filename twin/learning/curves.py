@@ -3,12 +3,12 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+
+from twin.atomic import atomic_path
 
 WINDOW = 200
 THRESHOLD = 0.8
@@ -55,13 +55,8 @@ def save_learning_curve(path: Path, curves: dict[str, tuple[Sequence[int], Seque
     if curves:
         axes.legend(loc="lower right", fontsize=8)
     figure.tight_layout()
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".png")
-    os.close(fd)
     try:
-        figure.savefig(tmp, format="png")
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
+        with atomic_path(path, suffix=".png") as tmp:
+            figure.savefig(tmp, format="png")
     finally:
         plt.close(figure)
-        Path(tmp).unlink(missing_ok=True)

@@ -3,12 +3,11 @@ so checkpoints stay small (they refer to observations by id) and a kill never co
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from twin.atomic import atomic_path
 from twin.types import Heightmaps, Workspace
 
 
@@ -31,14 +30,10 @@ class ObservationStore:
         if self.directory is None:
             self._memory[obs_id] = (color, depth)
             return
-        fd, tmp = tempfile.mkstemp(dir=self.directory, suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as handle:
-                np.savez_compressed(handle, color=color, depth=depth)
-            os.replace(tmp, self._path(obs_id))
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        # One small file per step: no fsync (as before), which would slow every training step.
+        # A handle, not the path: given a name, numpy would append ".npz" to it.
+        with atomic_path(self._path(obs_id), fsync=False) as tmp, open(tmp, "wb") as handle:
+            np.savez_compressed(handle, color=color, depth=depth)
 
     def get(self, obs_id: int) -> Heightmaps:
         if self.directory is None:

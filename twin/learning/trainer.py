@@ -19,7 +19,6 @@ from __future__ import annotations
 import json
 import os
 import platform
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -29,6 +28,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from twin.atomic import write_text_atomic
 from twin.config import load_cell_config
 from twin.errors import ConfigError
 from twin.learning.agent import LearnedPolicy
@@ -73,11 +73,8 @@ def episode_seed(run_seed: int, episode: int) -> int:
 
 
 def write_json_atomic(path: Path, data: Any) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(fd, "w") as handle:
-        json.dump(data, handle, indent=2)
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, path)
+    """Indented JSON with no final newline (the format of the committed learning results)."""
+    write_text_atomic(path, json.dumps(data, indent=2))
 
 
 def workspace_of(settings: TrainSettings) -> Workspace:
@@ -242,10 +239,7 @@ class Trainer:
         complete = [line for line in lines if line.endswith("\n")][:rows]
         if len(complete) < rows:
             raise ConfigError(f"{path} has {len(complete)} rows but the checkpoint is at step {rows}")
-        fd, tmp = tempfile.mkstemp(dir=self.run_dir, suffix=".tmp")
-        with os.fdopen(fd, "w") as handle:
-            handle.writelines(complete)
-        os.replace(tmp, path)
+        write_text_atomic(path, "".join(complete))
 
     def rolling_success(self) -> float | None:
         if not self.state.grasp_successes:
