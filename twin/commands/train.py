@@ -31,6 +31,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     parser.add_argument("--no-camera-noise", action="store_true", help="render depth without D415 noise")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--record", metavar="RUN.rrd", help="record every step to a Rerun file")
     parser.set_defaults(func=run)
 
 
@@ -71,6 +72,20 @@ def run(args: argparse.Namespace) -> int:
         settings = TrainSettings(scenario=scenario, steps=steps, seed=args.seed, cell=args.cell,
                                  camera_noise=not args.no_camera_noise)
         trainer = Trainer.new(Path(args.out), make_env, settings, config)
-    summary = trainer.run(progress=not args.quiet)
+    sink = None
+    if args.record:
+        from twin.events import EventBus
+        from viewer.rerun_recorder import RerunSink
+
+        trainer.bus = EventBus()
+        sink = RerunSink(trainer.bus, trainer.env.config, trainer.env.world, path=args.record,
+                         properties={"command": "twin train", "seed": trainer.settings.seed,
+                                     "run_dir": str(trainer.run_dir)})
+        sink.start()
+    try:
+        summary = trainer.run(progress=not args.quiet)
+    finally:
+        if sink is not None:
+            sink.close()
     print(json.dumps({"run_dir": str(trainer.run_dir), **summary}))
     return 0

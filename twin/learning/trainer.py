@@ -31,6 +31,7 @@ import torch
 from twin.atomic import write_text_atomic
 from twin.config import load_cell_config
 from twin.errors import ConfigError
+from twin.events import DecisionEvent, ObservationEvent, OutcomeEvent
 from twin.learning.agent import LearnedPolicy
 from twin.learning.checkpoint import capture_rng_states, load_checkpoint, restore_rng_states, save_checkpoint
 from twin.learning.config import LearningConfig
@@ -109,6 +110,7 @@ class Trainer:
         self.settings = settings
         self.state = state
         self.observation = None  # heightmaps of the current state, None between episodes
+        self.bus = None  # a twin.events.EventBus to publish each step on (`twin train --record`)
 
     @classmethod
     def new(cls, run_dir: Path, make_env: Callable[[TrainSettings], Any], settings: TrainSettings,
@@ -191,10 +193,13 @@ class Trainer:
             observation = self.env.reset(self.settings.scenario,
                                          seed=episode_seed(self.settings.seed, state.episode))
             self.observation = observation.heightmaps
+            self._publish_observation(observation)
             state.in_episode = True
             state.episode_actions = []
         self.learner.last_loss = None
         decision = self.policy.decide(self.observation)
+        self._publish(DecisionEvent(state.step, state.episode, decision.primitive, decision.q_value,
+                                    decision.q_maps, decision.masks, decision.epsilon, decision.explored))
         result = self.env.step(decision.primitive)
         outcome = result.outcome
         self.policy.observe_outcome(decision, outcome, result.observation.heightmaps, terminal=result.done)
@@ -212,6 +217,9 @@ class Trainer:
             "grasp_success_rolling": self.rolling_success(), "done": bool(result.done),
             "done_reason": result.done_reason or "", "wall_s": round(time.perf_counter() - started, 4),
         }
+        self._publish(OutcomeEvent(state.step, state.episode, outcome, row["grasp_success_rolling"],
+                                   self.learner.last_loss))
+        self._publish_observation(result.observation)
         state.episode_actions.append(primitive_to_dict(primitive))
         state.step += 1
         if result.done:
@@ -221,6 +229,15 @@ class Trainer:
         else:
             self.observation = result.observation.heightmaps
         return row
+
+    def _publish(self, event: Any) -> None:
+        if self.bus is not None:
+            self.bus.publish(event)
+
+    def _publish_observation(self, observation: Any) -> None:
+        if self.bus is not None:
+            self.bus.publish(ObservationEvent(self.state.step, self.state.episode, observation.frame,
+                                              observation.heightmaps, observation.camera_pose))
 
     # -- persistence -----------------------------------------------------------------------------
     def save(self) -> None:
