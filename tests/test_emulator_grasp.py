@@ -1,11 +1,10 @@
 """Primitives planned by the twin's motion planner and sent through the HRSS driver really push and
 grasp objects in the emulator's own physics (what real mode's end-to-end run relies on)."""
 
-import dataclasses
 
 import numpy as np
+from helpers import full_speed_config
 
-from twin.config import load_cell_config
 from twin.env import GRASP_SUCCESS_GAP
 from twin.motion import MotionPlanner, MoveSegment
 from twin.real.emulator import Emulator, EmulatorSettings
@@ -26,8 +25,7 @@ def execute(robot: HRSSRobot, plan) -> list[float]:
 
 
 def test_push_then_grasp_a_cube_in_the_emulated_cell():
-    config = load_cell_config()
-    config = dataclasses.replace(config, safety=dataclasses.replace(config.safety, max_override_pct=100))
+    config = full_speed_config()
     settings = EmulatorSettings(ports=(0, 0, 0), camera=False, scenario="random-1", seed=3)
     with (
         Emulator(config, settings) as emulator,

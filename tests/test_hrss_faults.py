@@ -2,14 +2,13 @@
 a dead link never reads as joints (let alone all-zero joints)."""
 
 import _thread
-import dataclasses
 import threading
 import time
 
 import numpy as np
 import pytest
+from helpers import full_speed_config
 
-from twin.config import load_cell_config
 from twin.errors import TwinError
 from twin.real.emulator import Emulator, EmulatorSettings, Fault
 from twin.real.hrss_client import AlarmError, ClientSettings, HRSSClient, HRSSError, LinkError
@@ -17,16 +16,10 @@ from twin.real.hrss_protocol import ProtocolAssumptions
 from twin.real.hrss_robot import HRSSRobot
 
 
-def fast_config():
-    """The shipped cell with the override cap lifted, so test motions take a second, not five."""
-    config = load_cell_config()
-    return dataclasses.replace(config, safety=dataclasses.replace(config.safety, max_override_pct=100))
-
-
 @pytest.fixture(scope="module")
 def emulator(tmp_path_factory):
     log = tmp_path_factory.mktemp("emulator") / "commands.jsonl"
-    emu = Emulator(fast_config(), EmulatorSettings(ports=(0, 0, 0), camera=False, log_path=log)).start()
+    emu = Emulator(full_speed_config(), EmulatorSettings(ports=(0, 0, 0), camera=False, log_path=log)).start()
     yield emu
     emu.stop()
 
@@ -34,7 +27,7 @@ def emulator(tmp_path_factory):
 @pytest.fixture
 def robot(emulator):
     emulator.faults.clear()
-    robot = HRSSRobot.from_config("127.0.0.1", fast_config(), emulator.ports, override_pct=100)
+    robot = HRSSRobot.from_config("127.0.0.1", full_speed_config(), emulator.ports, override_pct=100)
     robot.connect()
     robot.enable()
     yield robot
@@ -212,7 +205,7 @@ def test_connect_retries_until_a_late_controller_listens():
     ports = tuple(probe.getsockname()[1] for probe in probes)
     for probe in probes:
         probe.close()
-    late = Emulator(fast_config(), EmulatorSettings(ports=ports, camera=False))
+    late = Emulator(full_speed_config(), EmulatorSettings(ports=ports, camera=False))
     timer = threading.Timer(0.5, late.start)
     timer.start()
     client = HRSSClient("127.0.0.1", ports, ClientSettings(connect_attempts=10, connect_retry_s=0.2))

@@ -2,11 +2,11 @@
 log proves refused motions never reached it), the override cap holds, trajectories arrive as the
 spline points the plan asked for, and the arm and gripper really move."""
 
-import dataclasses
 import time
 
 import numpy as np
 import pytest
+from helpers import full_speed_config
 
 from twin.config import load_cell_config
 from twin.errors import SafetyError
@@ -21,22 +21,19 @@ HOME = np.radians([0.0, 0.0, 0.0, 0.0, -90.0, 0.0])
 MOTION_NAMES = {c.name for c in hp.MOTION_COMMANDS}
 
 
-def fast_config():
-    config = load_cell_config()
-    return dataclasses.replace(config, safety=dataclasses.replace(config.safety, max_override_pct=100))
 
 
 @pytest.fixture(scope="module")
 def emulator(tmp_path_factory):
     log = tmp_path_factory.mktemp("emulator") / "commands.jsonl"
-    emu = Emulator(fast_config(), EmulatorSettings(ports=(0, 0, 0), camera=False, log_path=log)).start()
+    emu = Emulator(full_speed_config(), EmulatorSettings(ports=(0, 0, 0), camera=False, log_path=log)).start()
     yield emu
     emu.stop()
 
 
 @pytest.fixture
 def robot(emulator):
-    robot = HRSSRobot.from_config("127.0.0.1", fast_config(), emulator.ports, override_pct=100)
+    robot = HRSSRobot.from_config("127.0.0.1", full_speed_config(), emulator.ports, override_pct=100)
     robot.connect()
     robot.enable()
     yield robot
@@ -150,8 +147,9 @@ def test_override_slows_the_same_trajectory(emulator, robot):
 
 
 def test_enable_refuses_a_controller_not_in_ext_mode(tmp_path):
-    emu = Emulator(fast_config(), EmulatorSettings(ports=(0, 0, 0), camera=False, hrss_mode=hp.HrssMode.AUT))
-    with emu, HRSSRobot.from_config("127.0.0.1", fast_config(), emu.ports) as robot:
+    settings = EmulatorSettings(ports=(0, 0, 0), camera=False, hrss_mode=hp.HrssMode.AUT)
+    emu = Emulator(full_speed_config(), settings)
+    with emu, HRSSRobot.from_config("127.0.0.1", full_speed_config(), emu.ports) as robot:
         with pytest.raises(NotReadyError, match="HRSS mode AUT \\(1\\), not EXT \\(3\\)"):
             robot.enable()
         assert not robot.client.servo_on()
@@ -182,8 +180,8 @@ def test_operator_rights_fall_back_to_the_second_permission_level(tmp_path):
     settings = EmulatorSettings(
         ports=(0, 0, 0), camera=False, operator_level=1, log_path=tmp_path / "log.jsonl"
     )
-    with Emulator(fast_config(), settings) as emu:
-        with HRSSRobot.from_config("127.0.0.1", fast_config(), emu.ports) as robot:
+    with Emulator(full_speed_config(), settings) as emu:
+        with HRSSRobot.from_config("127.0.0.1", full_speed_config(), emu.ports) as robot:
             robot.enable()
             assert robot.client.servo_on()
         sent = [(r["name"], r["args"]["p"][:1], r["result"]) for r in emu.log_records()]
@@ -215,10 +213,10 @@ def test_spline_times_from_the_stream_start_keep_the_planned_timing(tmp_path):
     assumptions = hp.ProtocolAssumptions(spline_time_is_segment=False)
     settings = EmulatorSettings(ports=(0, 0, 0), camera=False, assumptions=assumptions)
     with (
-        Emulator(fast_config(), settings) as emu,
+        Emulator(full_speed_config(), settings) as emu,
         HRSSRobot.from_config(
             "127.0.0.1",
-            fast_config(),
+            full_speed_config(),
             emu.ports,
             override_pct=100,
             client=ClientSettings(assumptions=assumptions),
@@ -236,7 +234,7 @@ def test_spline_times_from_the_stream_start_keep_the_planned_timing(tmp_path):
 
 def test_ptp_streaming_follows_the_trajectory_in_about_its_planned_time(emulator):
     with HRSSRobot.from_config(
-        "127.0.0.1", fast_config(), emulator.ports, override_pct=100, trajectory_command="ptp"
+        "127.0.0.1", full_speed_config(), emulator.ports, override_pct=100, trajectory_command="ptp"
     ) as robot:
         robot.enable()
         go_home(robot)

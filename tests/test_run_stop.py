@@ -1,14 +1,13 @@
 """Stopping a run: the viewer's Stop (RunControl.request_stop) aborts a real-arm motion in flight,
 within a second, and nothing moves afterwards."""
 
-import dataclasses
 import threading
 import time
 
 import numpy as np
 import pytest
+from helpers import full_speed_config
 
-from twin.config import load_cell_config
 from twin.real import hrss_protocol as hp
 from twin.real.cell import GuardedRobot, RunStopped, guard_stop
 from twin.real.emulator import Emulator, EmulatorSettings
@@ -27,8 +26,7 @@ def test_stop_listeners_hear_a_stop_once_and_the_loop_stops():
 
 @pytest.fixture
 def cell(tmp_path):
-    config = load_cell_config()
-    config = dataclasses.replace(config, safety=dataclasses.replace(config.safety, max_override_pct=100))
+    config = full_speed_config()
     emu = Emulator(config, EmulatorSettings(ports=(0, 0, 0), camera=False, log_path=tmp_path / "log.jsonl"))
     emu.start()
     robot = HRSSRobot.from_config("127.0.0.1", config, emu.ports, override_pct=30)
