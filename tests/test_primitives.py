@@ -115,6 +115,29 @@ def test_grasp_on_empty_table_fails(cell, tmp_path):
     assert not result.done
 
 
+def test_grasp_whose_jaw_would_land_on_a_neighbour_stops_above_it(cell, tmp_path):
+    """A tall cylinder stands where one open jaw of a grasp at a cube would come down: the descent
+    stops with the tips above the cylinder (seen in the heightmap), so the cylinder is neither driven
+    into the table nor flung away, and the grasp, closing above the low cube, fails."""
+    env, world = cell
+    cube, cylinder = [0.022] * 3, [0.024, 0.024, 0.042]
+    jaw_centre = 0.033 / 2 + 0.0275 / 2  # open gap / 2 + plate thickness / 2, along the closing axis
+    env.reset(write_scene(tmp_path, [
+        {"shape": "cube", "size": cube, "pose": [0.0, 0.42, 0.0]},
+        {"shape": "cylinder", "size": cylinder, "pose": [jaw_centre, 0.42, 0.0]},
+    ]), 0)
+    before = {name: pose[:3, 3].copy() for name, pose in world.object_poses().items()}
+    table = env.config.workspace.table_z
+    primitive = Primitive("grasp", (0.0, 0.42, table + cube[2]), 0.0)
+    floor = env.grasp_floor(primitive, env.observe().heightmaps)
+    assert floor == pytest.approx(table + cylinder[2] + 0.0032 + 0.003, abs=0.003)
+    result = env.step(primitive)
+    assert not result.outcome.success and not result.outcome.refused
+    for name, pose in world.object_poses().items():
+        np.testing.assert_allclose(pose[:3, 3], before[name], atol=0.005, err_msg=name)
+    assert not result.done
+
+
 @pytest.mark.parametrize("phi", [0.0, np.pi / 2, 5 * np.pi / 4])
 def test_push_moves_an_isolated_cube_five_centimetres(cell, tmp_path, phi):
     env, world = cell

@@ -10,6 +10,8 @@ paper and VPG (method-and-baselines.md):
   than 1 cm); reward 0.5.
 - a primitive the planner refuses (unreachable, unsafe) is a failed action with the reason recorded;
   the arm does not move.
+- a grasp never descends so far that an open jaw would land on something the camera sees
+  (grasp_floor): the plate stops above it and the jaws close higher, as a careful real cell would.
 - the episode ends when the workspace is empty (completed), after MAX_CONSECUTIVE_FAILURES failed
   actions in a row, or when an object left the workspace (incomplete).
 """
@@ -24,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from twin.config import CellConfig
+from twin.description import JAW_TIP_BEYOND_TCP
 from twin.errors import SafetyError, UnreachableError
 from twin.interfaces import Camera, Robot
 from twin.motion import (
@@ -35,7 +38,8 @@ from twin.motion import (
     MoveSegment,
     bin_drop_spots,
 )
-from twin.perception import changed_pixels, make_heightmaps, push_change_threshold
+from twin.perception import base_to_pixel, changed_pixels, make_heightmaps, push_change_threshold
+from twin.perception.jaws import jaw_landing_height
 from twin.safety import SafetyLimits
 from twin.types import Heightmaps, Outcome, Primitive, RGBDFrame
 
@@ -43,6 +47,7 @@ GRASP_SUCCESS_GAP = 0.002  # m: fully closed is 1 mm; anything held keeps the ja
 GRASP_REWARD = 1.0
 PUSH_REWARD = 0.5
 MAX_CONSECUTIVE_FAILURES = 10
+LANDING_CLEARANCE = 0.003  # m between the open jaw tips and what they would land on
 PARK_TOLERANCE = 0.01  # rad: closer than this to the park pose counts as parked
 
 DONE_EMPTY = "workspace empty"
@@ -165,7 +170,8 @@ class CellEnv:
         try:
             if primitive.kind == "grasp":
                 drop = self.drop_spots[self.grasped % len(self.drop_spots)]
-                plan = self.planner.plan_grasp(x, y, z, primitive.angle, self.robot.joint_positions(), drop)
+                plan = self.planner.plan_grasp(x, y, z, primitive.angle, self.robot.joint_positions(), drop,
+                                               floor_z=self.grasp_floor(primitive, before.heightmaps))
             elif primitive.kind == "push":
                 plan = self.planner.plan_push(x, y, z, primitive.angle, self.robot.joint_positions())
             else:
@@ -183,6 +189,20 @@ class CellEnv:
         outcome.info["execute_wall_s"] = time.perf_counter() - planned_wall
         outcome.sim_time = self._sim_time() - started_sim
         return self._finish(outcome, before, moved=True)
+
+    def grasp_floor(self, primitive: Primitive, heightmaps: Heightmaps) -> float | None:
+        """Lowest tcp z (Base frame) for this grasp: the open jaw tips stop LANDING_CLEARANCE above
+        the highest surface the camera sees under either plate, never pressing into an object.
+        None off the heightmap (the planner refuses grasps outside the workspace)."""
+        x, y, _ = primitive.position
+        if primitive.pixel is not None:
+            row, col = primitive.pixel
+        elif heightmaps.workspace.contains_xy(x, y):
+            row, col = base_to_pixel(x, y, heightmaps.workspace, heightmaps.depth.shape[0])
+        else:
+            return None
+        landing = jaw_landing_height(heightmaps.depth, (row, col), primitive.angle, heightmaps.resolution)
+        return self.config.workspace.table_z + landing + JAW_TIP_BEYOND_TCP + LANDING_CLEARANCE
 
     def _grasp(self, primitive: Primitive, plan: MotionPlan) -> Outcome:
         lift = plan.index("lift")

@@ -149,16 +149,18 @@ class MotionPlanner:
         phi: float,
         q_current: np.ndarray,
         drop_xy: tuple[float, float] | None = None,
+        floor_z: float | None = None,
     ) -> MotionPlan:
         """Open, move above (x, y), descend, close, lift, carry over the bin, lower, release, rise.
 
         z is the surface height (Base frame) at the grasp point, e.g. from the depth heightmap;
-        drop_xy where over the bin to release (default its centre; see bin_drop_spots).
+        drop_xy where over the bin to release (default its centre; see bin_drop_spots); floor_z the
+        lowest tcp height the descent may reach (the open jaws' landing, see CellEnv.grasp_floor).
         """
         p = self.params
         self._check_in_workspace(x, y)
         table = self.workspace.table_z
-        grasp_z = max(z - p.grasp_depth, table + p.min_tcp_height)
+        grasp_z = max(z - p.grasp_depth, table + p.min_tcp_height, -np.inf if floor_z is None else floor_z)
         above_z = grasp_z + p.approach_height
         carry_z = max(table + p.carry_height, above_z)
         yaw, q_above = self._choose_yaw(x, y, above_z, phi, q_current)

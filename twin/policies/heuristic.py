@@ -11,19 +11,18 @@ Angles are snapped to the 16 rotation bins the learned policy uses, so the two a
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 
 from twin.description import JAW_TIP_BEYOND_TCP
 from twin.motion import DEFAULT_PARAMS, MotionParams
 from twin.perception import object_centres, pixel_to_base, push_mask, segment_objects
-from twin.perception.masks import JAW_PLATE_ACROSS, JAW_PLATE_ALONG
+from twin.perception.jaws import OPEN_GAP, open_jaw_footprint
+from twin.perception.masks import JAW_PLATE_ACROSS
 from twin.policies import register_policy
 from twin.policies.base import Decision
 from twin.types import Heightmaps, Outcome, Primitive
 
 ROTATIONS = 16
-OPEN_GAP = 0.033  # XEG-32 jaw gap fully open
 GRASP_CLEARANCE = 0.0  # per side beyond the measured width (which already adds a pixel, ~0.7 mm a side)
 LANDING_MARGIN = 0.003  # jaw tips must clear whatever is below them by this much
 EDGE_MARGIN = 0.04  # a push should leave its object this far inside the workspace
@@ -32,22 +31,6 @@ FAILED_PUSH_RADIUS_PX = 8  # a push starting this close to one that changed noth
 
 def _bin_angle(k: int) -> float:
     return k * 2 * np.pi / ROTATIONS
-
-
-def _jaw_footprint(shape: tuple[int, int], centre: tuple[int, int], phi: float, res: float) -> np.ndarray:
-    """bool mask of the two open jaw plates around `centre` (row, col) closing along phi (the part
-    inside the heightmap: beyond the workspace is bare table)."""
-    mask = np.zeros(shape, np.uint8)
-    along = np.array([np.cos(phi), np.sin(phi)])  # (x ~ col, y ~ row)
-    across = np.array([-along[1], along[0]])
-    inner, outer = OPEN_GAP / 2, OPEN_GAP / 2 + JAW_PLATE_ALONG
-    half_width = JAW_PLATE_ACROSS / 2
-    c = np.array([centre[1], centre[0]], dtype=float)
-    for sign in (1.0, -1.0):
-        offsets = ((inner, -half_width), (outer, -half_width), (outer, half_width), (inner, half_width))
-        corners = [c + (sign * d * along + w * across) / res for d, w in offsets]
-        cv2.fillConvexPoly(mask, np.round(np.array(corners)).astype(np.int32), 1)
-    return mask.astype(bool)
 
 
 def _only_target_between(
@@ -161,7 +144,7 @@ class HeuristicPolicy:
         p = self.params
         tcp = max(height - p.grasp_depth, p.min_tcp_height)
         tips = tcp - JAW_TIP_BEYOND_TCP
-        footprint = _jaw_footprint(depth.shape, centre, phi, res) & ~region
+        footprint = open_jaw_footprint(depth.shape, centre, phi, res) & ~region
         return not footprint.any() or float(depth[footprint].max()) < tips - LANDING_MARGIN
 
     def _choose_push(

@@ -376,9 +376,9 @@ class SimWorld:
         return {name: self.data.xpos[body].copy() for name, body in self.object_body_ids.items()}
 
     def _in_bin(self, p: np.ndarray) -> bool:
+        # no upper bound: the last objects of a big scene rest on the pile, above the wall tops
         (bx, by), (sx, sy) = self.config.bin.center, self.config.bin.size
-        return (abs(p[0] - bx) <= sx / 2 and abs(p[1] - by) <= sy / 2
-                and p[2] <= self.config.workspace.table_z + self.config.bin.wall_height)
+        return abs(p[0] - bx) <= sx / 2 and abs(p[1] - by) <= sy / 2 and p[2] > self.config.workspace.table_z
 
     def objects_in_workspace(self) -> list[str]:
         """Objects whose centre is over the workspace square, not below the table top."""
@@ -387,7 +387,7 @@ class SimWorld:
                 if ws.x_min <= p[0] <= ws.x_max and ws.y_min <= p[1] <= ws.y_max and p[2] > ws.table_z]
 
     def objects_in_bin(self) -> list[str]:
-        """Objects whose centre lies inside the bin, below its wall tops."""
+        """Objects whose centre lies over the bin's floor (in it, or on the pile in it)."""
         return [n for n, p in self._positions().items() if self._in_bin(p)]
 
     def objects_out_of_bounds(self) -> list[str]:
