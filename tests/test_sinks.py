@@ -114,8 +114,9 @@ def test_an_optional_live_rerun_viewer_on_a_busy_port_still_records(busy_port, t
     record = tmp_path / "run.rrd"
     args = _args(viewer="rerun", viewer_port=busy_port, viewer_optional=True, record=str(record))
     sinks = start_sinks(args, bus, None, None)
-    assert len(sinks) == 1 and sinks[0].recorder.server is None
-    assert "warning: viewer not started" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert len(sinks) == 1 and "warning: viewer not started" in out
+    assert f"recording: {record}" in out and "viewer: http" not in out  # recording, no live viewer
     for sink in sinks:
         sink.close()
     assert record.is_file()

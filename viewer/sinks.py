@@ -2,7 +2,9 @@
 
 Every sink drains its own bounded, drop-oldest `EventBus` subscription, so a slow browser or disk
 loses old frames instead of slowing the arm or the trainer. A sink that fails while handling an
-event warns once and keeps going: a viewer must never stop a run.
+event warns once and keeps going: a viewer must never stop a run. `start_sinks` (the runtime's
+entry point) runs them in a child process (viewer.process_host) so that they do not compete with
+the loop for the GIL either; `open_sinks` builds them in the calling process (the child uses it).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import logging
 import socket
 import threading
 import time
+from dataclasses import dataclass, replace
 from typing import Any
 
 from twin.errors import TwinError
@@ -58,6 +61,8 @@ class Sink:
         """Block until the queue is drained and handled (for tests and orderly shutdown)."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
+            if not self._thread.is_alive():  # stopped (or never started): nothing will drain it
+                return self._drained()
             self._idle.clear()
             if self._idle.wait(timeout=max(0.0, deadline - time.monotonic())) and self._drained():
                 return True
@@ -133,53 +138,147 @@ def free_port(host: str = "127.0.0.1") -> int:
         return int(probe.getsockname()[1])
 
 
-def _warn_not_started(error: TwinError) -> None:
-    log.warning("viewer not started: %s", error)
-    print(f"warning: viewer not started: {error}", flush=True)
+@dataclass(frozen=True)
+class SinkRequest:
+    """What the user asked to watch (--viewer, --viewer-host/-port, --viewer-optional, --record,
+    --cell): plain values, so it can be sent to the sinks' process."""
+
+    viewer: str = "none"
+    host: str = "127.0.0.1"
+    port: int = 8080
+    optional: bool = False
+    record: str | None = None
+    cell: str | None = None
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> SinkRequest:
+        record = getattr(args, "record", None)
+        cell = getattr(args, "cell", None)
+        return cls(viewer=getattr(args, "viewer", "none") or "none",
+                   host=getattr(args, "viewer_host", "127.0.0.1"), port=getattr(args, "viewer_port", 8080),
+                   optional=bool(getattr(args, "viewer_optional", False)),
+                   record=None if record is None else str(record), cell=None if cell is None else str(cell))
+
+    @property
+    def wanted(self) -> bool:
+        return self.viewer != "none" or self.record is not None
+
+    @property
+    def live_viewer_name(self) -> str | None:
+        """How the live viewer names itself in errors, or None without one."""
+        return LIVE_VIEWER_NAMES.get(self.viewer)
 
 
-def start_sinks(args: argparse.Namespace, bus: EventBus, control: Any, world: Any) -> list[Sink]:
-    """Start the sinks that `args` asks for (--viewer viser|rerun, --record FILE) and return them.
+LIVE_VIEWER_NAMES = {"viser": "viser viewer", "rerun": "rerun web viewer"}
 
-    `control` is the run's RunControl (the viewer's pause / resume / single-step buttons call it);
-    `world` is the SimWorld whose model the viewer draws, or None in real mode (the robot is then
-    built from twin.description). A viewer that cannot start raises TwinError, or warns and is left
-    out when args.viewer_optional is set; a recorder that cannot write always raises.
+
+def not_started_line(error: TwinError) -> str:
+    """The warning printed when an optional viewer could not start."""
+    return f"warning: viewer not started: {error}"
+
+
+def open_sinks(
+    request: SinkRequest, bus: EventBus, control: Any, world: Any
+) -> tuple[list[Sink], list[str]]:
+    """Build and start, in this process, the sinks `request` asks for; returns them and the lines
+    to show the user ("viewer: URL", "recording: PATH", warnings).
+
+    `control` is the run's RunControl (or anything with its pause / resume / single_step /
+    request_stop / is_paused); `world` is what the viewer draws (see model_scene.drawable_model).
+    A viewer that cannot start raises TwinError, or is left out with a warning line when
+    request.optional is set; a recorder that cannot write always raises.
     """
     from twin.config import load_cell_config
 
-    config = load_cell_config(getattr(args, "cell", None))
-    viewer = getattr(args, "viewer", "none") or "none"
-    record = getattr(args, "record", None)
-    host = getattr(args, "viewer_host", "127.0.0.1")
-    port = getattr(args, "viewer_port", 8080)
+    config = load_cell_config(request.cell)
+    host, port = request.host, request.port
     sinks: list[Sink] = []
+    lines: list[str] = []
     try:
-        if viewer == "viser":
+        if request.viewer == "viser":
             try:
                 from viewer.viser_viewer import ViserSink
 
-                sinks.append(ViserSink(bus, control, world, config, host=host, port=port))
+                viser_sink = ViserSink(bus, control, world, config, host=host, port=port, announce=False)
+                sinks.append(viser_sink)
+                lines.append(f"viewer: {viser_sink.url}")
             except TwinError as error:
-                if not getattr(args, "viewer_optional", False):
+                if not request.optional:
                     raise
-                _warn_not_started(error)
-        if viewer == "rerun" or record:
+                lines.append(not_started_line(error))
+        if request.viewer == "rerun" or request.record:
             from viewer.rerun_recorder import RerunSink
 
-            live = (host, port) if viewer == "rerun" else None
+            live = (host, port) if request.viewer == "rerun" else None
             try:
-                sinks.append(RerunSink(bus, config, world, path=record, live=live))
+                recorder = RerunSink(bus, config, world, path=request.record, live=live, announce=False)
             except TwinError as error:
-                if live is None or not getattr(args, "viewer_optional", False):
+                if live is None or not request.optional:
                     raise
-                _warn_not_started(error)
-                if record:  # the recording was asked for too: it must start (or fail loudly)
-                    sinks.append(RerunSink(bus, config, world, path=record))
+                lines.append(not_started_line(error))
+                recorder = None
+                if request.record:  # the recording was asked for too: it must start (or fail loudly)
+                    recorder = RerunSink(bus, config, world, path=request.record, announce=False)
+            if recorder is not None:
+                sinks.append(recorder)
+                if recorder.recorder.server is not None:
+                    lines.append(f"viewer: {recorder.recorder.server.url}")
+                if request.record:
+                    lines.append(f"recording: {request.record}")
     except BaseException:
         for sink in sinks:
             sink.close()
         raise
     for sink in sinks:
         sink.start()
-    return sinks
+    return sinks, lines
+
+
+def show_lines(lines: list[str]) -> None:
+    """Print the sinks' lines for the user; warnings go to the log too."""
+    for line in lines:
+        if line.startswith("warning: "):
+            log.warning("%s", line.removeprefix("warning: "))
+        print(line, flush=True)
+
+
+def _probe_live_viewer(request: SinkRequest) -> tuple[SinkRequest, list[str]]:
+    """Check the live viewer's port here, before a process is started for it: a busy port is the
+    one-line error at once, or with --viewer-optional a warning and no live viewer."""
+    name = request.live_viewer_name
+    if name is None:
+        return request, []
+    try:
+        ensure_port_free(request.host, request.port, name)
+    except TwinError as error:
+        if not request.optional:
+            raise
+        return replace(request, viewer="none"), [not_started_line(error)]
+    return request, []
+
+
+def start_sinks(args: argparse.Namespace, bus: EventBus, control: Any, world: Any) -> list[Any]:
+    """Start the sinks that `args` asks for (--viewer viser|rerun, --record FILE) in a child process
+    and return its handle in a list (empty when nothing runs); each has close().
+
+    The sinks work in their own process so that their CPU never competes with the loop for the
+    GIL (viewer.process_host). `control` is the run's RunControl (the page's buttons call it
+    through the child); `world` is the SimWorld whose model the viewer draws (sent to the child
+    whenever it changes), or None (the robot from twin.description). Start-up failures are
+    one-line TwinErrors raised here, or warnings with args.viewer_optional, as before.
+    """
+    request = SinkRequest.from_args(args)
+    if not request.wanted:
+        return []
+    request, lines = _probe_live_viewer(request)
+    show_lines(lines)
+    if not request.wanted:
+        return []
+    from viewer.process_host import SinkProcess
+
+    process = SinkProcess(request, bus, control, world)
+    show_lines(process.lines)
+    if not process.sink_count:
+        process.close()
+        return []
+    return [process]

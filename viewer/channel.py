@@ -1,0 +1,163 @@
+"""A one-way channel that moves numpy-laden objects to another process at little cost to the sender.
+
+Objects are pickled with protocol 5: the big array buffers stay out of the pickle and are copied
+(by numpy, which releases the GIL while it copies) into a ring of shared memory, and only the
+small pickle header and the buffers' places in the ring go through the pipe. So shipping a
+2 x 16 x 224 x 224 Q-map costs the sender a ~2 ms memcpy, not a pickle copy plus a hundred 64 KB
+pipe writes. The receiver copies the buffers out at once and tells the sender (through whatever
+back-channel it has) up to where the ring is free again.
+"""
+
+from __future__ import annotations
+
+import mmap
+import os
+import pickle
+import threading
+from collections.abc import Callable
+from multiprocessing.connection import Connection
+from typing import Any
+
+import numpy as np
+
+RING_BYTES = 64 * 1024 * 1024  # a few decisions' Q-maps and observations in flight
+INLINE_BYTES = 64 * 1024  # buffers smaller than this travel inside the pickle
+ALIGN = 64
+
+
+class ReceiverGone(Exception):
+    """The other end stopped listening (its process ended, or the channel is closing)."""
+
+
+def _aligned(size: int) -> int:
+    return (size + ALIGN - 1) // ALIGN * ALIGN
+
+
+class SharedRing:
+    """Bytes in shared memory handed out as contiguous spans, freed in the order they were taken.
+
+    The memory is an anonymous memfd: the child gets its descriptor (pass_fds), so there is no
+    name to clean up and nothing is left behind when either side is killed. Positions only grow;
+    a span that would cross the end of the memory starts at the next lap. The writer waits for
+    room; `release(end)` (called when the reader is done up to `end`) makes it.
+    """
+
+    def __init__(self, fd: int) -> None:
+        self._fd = fd
+        self.size = os.fstat(fd).st_size
+        self._map = mmap.mmap(fd, self.size)
+        self._buffer = memoryview(self._map)
+        self._head = 0
+        self._tail = 0
+        self._room = threading.Condition()
+        self._abandoned = False
+
+    @classmethod
+    def create(cls, size: int = RING_BYTES) -> SharedRing:
+        fd = os.memfd_create("twin-viewer-ring")
+        os.ftruncate(fd, size)
+        return cls(fd)
+
+    @property
+    def fileno(self) -> int:
+        """The descriptor to hand to the reader's process."""
+        return self._fd
+
+    def reserve(self, size: int, poll_s: float = 0.5) -> int:
+        """The start of `size` free bytes, waiting for the reader to free them if need be.
+        Raises ReceiverGone once `abandon()` was called, ValueError for more than the ring holds."""
+        if size > self.size:
+            raise ValueError(f"{size} bytes do not fit a {self.size}-byte ring")
+        with self._room:
+            start = self._head
+            if start % self.size + size > self.size:
+                start += self.size - start % self.size
+            end = start + size
+            while end - self._tail > self.size and not self._abandoned:
+                self._room.wait(timeout=poll_s)
+            if self._abandoned:
+                raise ReceiverGone("the ring's reader is gone")
+            self._head = end
+            return start
+
+    def release(self, end: int) -> None:
+        """The reader is done with everything before position `end`."""
+        with self._room:
+            self._tail = max(self._tail, end)
+            self._room.notify_all()
+
+    def abandon(self) -> None:
+        """Wake and fail every writer waiting for room (the reader will never free it)."""
+        with self._room:
+            self._abandoned = True
+            self._room.notify_all()
+
+    def view(self, position: int, size: int) -> memoryview:
+        offset = position % self.size
+        return self._buffer[offset : offset + size]
+
+    def close(self) -> None:
+        """Unmap and close (a view still held elsewhere keeps the mapping until it is dropped)."""
+        try:
+            self._buffer.release()
+            self._map.close()
+        except BufferError:
+            pass
+        os.close(self._fd)
+
+
+class ChannelSender:
+    """Sends objects through `connection`, their big buffers through `ring`; thread-safe."""
+
+    def __init__(self, connection: Connection, ring: SharedRing) -> None:
+        self._connection = connection
+        self._ring = ring
+        self._lock = threading.Lock()
+
+    def send(self, message: Any) -> None:
+        """Raises ReceiverGone when the receiver has gone away (the message is lost)."""
+        buffers: list[memoryview] = []
+
+        def out_of_band(buffer: pickle.PickleBuffer) -> bool:
+            raw = buffer.raw()
+            if raw.nbytes < INLINE_BYTES:
+                return True  # in the pickle
+            buffers.append(raw)
+            return False
+
+        header = pickle.dumps(message, protocol=5, buffer_callback=out_of_band)
+        with self._lock:  # spans are taken and announced in the same order
+            spans = []
+            if buffers:
+                position = self._ring.reserve(sum(_aligned(b.nbytes) for b in buffers))
+                for raw in buffers:
+                    target = np.frombuffer(self._ring.view(position, raw.nbytes), dtype=np.uint8)
+                    np.copyto(target, np.frombuffer(raw, dtype=np.uint8))
+                    spans.append((position, raw.nbytes))
+                    position += _aligned(raw.nbytes)
+                del target
+            try:
+                self._connection.send((header, spans))
+            except (OSError, ValueError) as error:  # broken pipe, or closed here
+                raise ReceiverGone(str(error)) from None
+
+
+class ChannelReceiver:
+    """Receives what a ChannelSender sent; `freed(end)` is called once the ring is free up to `end`."""
+
+    def __init__(self, connection: Connection, ring: SharedRing, freed: Callable[[int], None]) -> None:
+        self._connection = connection
+        self._ring = ring
+        self._freed = freed
+
+    def poll(self, timeout: float) -> bool:
+        return self._connection.poll(timeout)
+
+    def receive(self) -> Any:
+        """The next object (waits for it); EOFError once the sender is gone."""
+        header, spans = self._connection.recv()
+        buffers = [bytearray(self._ring.view(position, size)) for position, size in spans]
+        if spans:
+            position, size = spans[-1]
+            self._freed(position + _aligned(size))
+        return pickle.loads(header, buffers=buffers)

@@ -1,0 +1,260 @@
+"""The parent's side of the viewer sinks' own process: start it, feed it, obey its buttons, stop it.
+
+On 2 cores, sink threads inside the run's process took ~70 ms CPU per action and the loop waited
+for the GIL behind them (+25 % wall per action). In a child process they only compete for the
+other core. Here a forwarder thread drains a bounded, drop-oldest bus subscription (the loop only
+publishes, as before) and ships each event through a viewer.channel (big arrays by shared memory);
+the SimWorld's compiled model goes along whenever reset recompiled it, and RunControl's paused flag
+whenever it changes. A listener thread applies the page's Pause / Resume / Single step / Stop to
+the RunControl and frees the channel's ring. A child that dies never stops or slows the run: one
+warning, and events are dropped from then on. The child (viewer.sink_child) exits when we do.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import subprocess
+import sys
+import threading
+import time
+from multiprocessing.connection import Connection
+from typing import Any
+
+import numpy as np
+
+from twin.errors import TwinError
+from twin.events import Event, EventBus
+from viewer.channel import ChannelSender, ReceiverGone, SharedRing
+from viewer.sinks import Sink, SinkRequest
+
+log = logging.getLogger(__name__)
+
+START_TIMEOUT_S = 120.0  # the child imports viser, rerun and mujoco on a busy 2-core machine
+CLOSE_TIMEOUT_S = 30.0  # the child drains its queues and finishes the .rrd
+CONTROL_ACTIONS = frozenset({"pause", "resume", "single_step", "request_stop"})
+
+
+def model_message(world: Any) -> tuple[Any, np.ndarray | None] | None:
+    """What the child needs to draw `world`: its compiled model and current qpos (None: no world)."""
+    if world is None:
+        return None
+    model, data = world.model, world.data
+    qpos = np.array(data.qpos) if data.qpos.shape[0] == model.nq else None
+    return model, qpos
+
+
+class _Forwarder(Sink):
+    """Bus -> channel, on its own thread; the model and the paused flag go along when they change."""
+
+    queue_size = 256
+
+    def __init__(self, host: SinkProcess, bus: EventBus, world: Any, control: Any) -> None:
+        super().__init__(bus, name="viewer-forwarder")
+        self._host = host
+        self._world = world
+        self._control = control
+        self._sent_model = None if world is None else world.model
+        self._sent_paused: bool | None = None
+
+    def handle(self, event: Event) -> None:
+        world = self._world
+        if world is not None and world.model is not self._sent_model:
+            self._sent_model = world.model
+            self._host.send(("model", model_message(world)))
+        self._host.send(("event", event))
+
+    def tick(self) -> None:
+        if self._control is None:
+            return
+        paused = bool(self._control.is_paused)
+        if paused != self._sent_paused:
+            self._sent_paused = paused
+            self._host.send(("paused", paused))
+
+    def stop_soon(self) -> None:
+        """Stop forwarding (from any thread, this one included) and leave the bus."""
+        self._stop.set()
+        with contextlib.suppress(ValueError):
+            self._bus.unsubscribe(self._subscription)
+
+
+class SinkProcess:
+    """The sinks of `request` running in a child process, fed from `bus`.
+
+    Returns once the child reports that its sinks started (raises TwinError with the child's one
+    line if they did not). `lines` are what the child has to tell the user ("viewer: URL", ...).
+    """
+
+    def __init__(self, request: SinkRequest, bus: EventBus, control: Any, world: Any) -> None:
+        self._control = control
+        self._closing = False
+        self._gone = threading.Event()
+        self._warned = False
+        self._synced = threading.Condition()
+        self._sync_answered = 0
+        self._sync_asked = 0
+        self.child_cpu_seconds: float | None = None  # the child's own CPU time, known after close
+        self._ring = SharedRing.create()
+        events_out, events_in = os.pipe()
+        replies_out, replies_in = os.pipe()
+        # A fresh interpreter, not a fork (the parent has MuJoCo / EGL / torch state) and not
+        # multiprocessing's spawn (which would re-run the caller's main script in the child).
+        command = [sys.executable, "-m", "viewer.sink_child", str(events_out), str(replies_in),
+                   str(self._ring.fileno)]
+        try:
+            self._process = subprocess.Popen(command, stdin=subprocess.DEVNULL,
+                                             pass_fds=(events_out, replies_in, self._ring.fileno))
+        except OSError as error:
+            for fd in (events_in, replies_out):
+                os.close(fd)
+            self._ring.close()
+            raise TwinError(f"viewer process could not start: {error}") from None
+        finally:
+            os.close(events_out)  # the child holds these ends now: its death closes them (EOF here)
+            os.close(replies_in)
+        self._events = Connection(events_in, readable=False)
+        self._replies = Connection(replies_out, writable=False)
+        self._channel = ChannelSender(self._events, self._ring)
+        try:
+            self._channel.send(("start", request, model_message(world), control is not None))
+            self.lines, self.sink_count = self._await_start()
+        except BaseException:
+            self._stop_child(timeout=5.0)
+            self._replies.close()
+            raise
+        self._listener = threading.Thread(target=self._listen, name="viewer-listener", daemon=True)
+        self._listener.start()
+        self._forwarder = _Forwarder(self, bus, world, control)
+        self._forwarder.start()
+
+    @property
+    def pid(self) -> int | None:
+        return self._process.pid
+
+    @property
+    def alive(self) -> bool:
+        return not self._gone.is_set() and self._process.poll() is None
+
+    @property
+    def dropped(self) -> int:
+        """Events lost to a full queue in the parent (the child fell behind)."""
+        return self._forwarder.dropped
+
+    @property
+    def forwarder_cpu_seconds(self) -> float:
+        """CPU time of the forwarder thread, known once it has stopped."""
+        return self._forwarder.cpu_seconds
+
+    # ---- start-up ------------------------------------------------------------------------------
+    def _await_start(self) -> tuple[list[str], int]:
+        reply = None
+        with contextlib.suppress(EOFError, OSError):
+            if self._replies.poll(START_TIMEOUT_S):
+                reply = self._replies.recv()
+        if reply is not None and reply[0] == "ready":
+            _, lines, count = reply
+            return lines, count
+        if reply is not None and reply[0] == "failed":
+            raise TwinError(reply[1])
+        try:
+            code = self._process.wait(timeout=1.0)
+        except subprocess.TimeoutExpired:
+            raise TwinError(f"viewer process did not start in {START_TIMEOUT_S:.0f} s") from None
+        raise TwinError(f"viewer process ended during start-up (exit code {code})")
+
+    # ---- while running -------------------------------------------------------------------------
+    def send(self, message: Any) -> None:
+        """Ship one message to the child; once it is gone, warn once and drop everything."""
+        if self._gone.is_set():
+            return
+        try:
+            self._channel.send(message)
+        except ReceiverGone:
+            self._child_gone()
+        except ValueError as error:  # bigger than the ring: this one message is lost
+            log.warning("viewer: %s not sent: %s", message[0], error)
+
+    def _listen(self) -> None:
+        """Apply the child's replies: buttons to the RunControl, freed ring space, sync answers."""
+        while True:
+            try:
+                reply = self._replies.recv()
+            except (EOFError, OSError):
+                break
+            kind = reply[0]
+            if kind == "freed":
+                self._ring.release(reply[1])
+            elif kind == "control" and reply[1] in CONTROL_ACTIONS and self._control is not None:
+                getattr(self._control, reply[1])()
+            elif kind == "synced":
+                with self._synced:
+                    self._sync_answered = max(self._sync_answered, reply[1])
+                    self._synced.notify_all()
+            elif kind == "closed":
+                self.child_cpu_seconds = reply[1]
+        self._child_gone()
+
+    def _child_gone(self) -> None:
+        first = not self._gone.is_set()
+        self._gone.set()
+        self._ring.abandon()
+        with self._synced:
+            self._synced.notify_all()
+        forwarder = getattr(self, "_forwarder", None)
+        if forwarder is not None:
+            forwarder.stop_soon()
+        if first and not self._closing and not self._warned:
+            self._warned = True
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self._process.wait(timeout=1.0)
+            message = (f"viewer process ended unexpectedly (exit code {self._process.returncode}); "
+                       f"the run goes on without it")
+            log.warning("%s", message)
+            print(f"warning: {message}", flush=True)
+
+    def wait_idle(self, timeout: float = 10.0) -> bool:
+        """Block until everything published so far was handled by the child's sinks (tests)."""
+        deadline = time.monotonic() + timeout
+        if not self._forwarder.wait_idle(timeout=timeout):
+            return False
+        with self._synced:
+            self._sync_asked += 1
+            asked = self._sync_asked
+        self.send(("sync", asked, max(0.1, deadline - time.monotonic())))
+        with self._synced:
+            return self._synced.wait_for(
+                lambda: self._sync_answered >= asked or self._gone.is_set(),
+                timeout=max(0.0, deadline - time.monotonic()),
+            ) and self._sync_answered >= asked
+
+    # ---- shut-down -----------------------------------------------------------------------------
+    def close(self) -> None:
+        """Forward what is queued, let the child drain and close its sinks (the .rrd appears), stop it."""
+        if self._closing:
+            return
+        self._forwarder.close()
+        self._closing = True
+        self.send(("close",))
+        self._stop_child(timeout=CLOSE_TIMEOUT_S)
+        self._listener.join(timeout=5.0)
+        self._replies.close()
+
+    def _stop_child(self, timeout: float) -> None:
+        self._closing = True
+        try:
+            self._process.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            log.warning("viewer process did not stop in %.0f s: terminating it", timeout)
+            self._process.terminate()
+            try:
+                self._process.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                self._process.kill()
+                self._process.wait(timeout=5.0)
+        self._gone.set()
+        self._ring.abandon()
+        with contextlib.suppress(OSError):
+            self._events.close()
+        self._ring.close()

@@ -1,0 +1,151 @@
+"""The viewer sinks' own process: the existing ViserSink / RerunSink, fed from the parent's channel.
+
+Started as `python -m viewer.sink_child` with three inherited descriptors (the channel's pipe,
+the reply pipe, the ring's memory). The parent (viewer.process_host) sends ("start", SinkRequest,
+(MjModel, qpos) or None, has_control) first, then ("event", Event), ("model", (MjModel, qpos)) when its
+SimWorld recompiled, ("paused", bool), ("sync", n, timeout) and ("close",). Events go onto a local
+EventBus, so each sink keeps its own thread and bounded, drop-oldest queue exactly as it had in
+the run's process. Replies go back on a second pipe: ("ready", lines, sink count) or ("failed",
+one line) once at start, ("control", action) for the page's buttons, ("freed", position) for the
+channel's ring, ("synced", n) and ("closed", cpu seconds).
+
+The child ignores Ctrl-C (the parent closes it in order, so the .rrd is finished) and exits when
+the parent's end of the channel closes: no orphan server keeps the port.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import sys
+import threading
+import time
+from multiprocessing.connection import Connection
+from typing import Any
+
+import numpy as np
+
+from twin.errors import TwinError
+from twin.events import EventBus
+from viewer.channel import ChannelReceiver, SharedRing
+from viewer.sinks import open_sinks
+
+PARENT_CHECK_S = 1.0  # how often the child looks whether its parent is still there
+
+
+class Replies:
+    """The pipe back to the parent, shared by the main thread and the viewer's button callbacks."""
+
+    def __init__(self, connection: Connection) -> None:
+        self._connection = connection
+        self._lock = threading.Lock()
+
+    def send(self, *message: Any) -> None:
+        with self._lock, contextlib.suppress(OSError):  # the parent is gone: nobody to tell
+            self._connection.send(message)
+
+
+class ControlRelay:
+    """Stands in for the parent's RunControl: buttons become messages, `is_paused` is the parent's
+    last word on it."""
+
+    def __init__(self, replies: Replies) -> None:
+        self._replies = replies
+        self.is_paused = False
+
+    def pause(self) -> None:
+        self._replies.send("control", "pause")
+
+    def resume(self) -> None:
+        self._replies.send("control", "resume")
+
+    def single_step(self) -> None:
+        self._replies.send("control", "single_step")
+
+    def request_stop(self) -> None:
+        self._replies.send("control", "request_stop")
+
+
+class _Qpos:
+    def __init__(self, qpos: np.ndarray | None) -> None:
+        self.qpos = np.zeros(0) if qpos is None else qpos
+
+
+class ReceivedWorld:
+    """The parent's SimWorld as the sinks read it: `model` (replaced when the parent's was) and
+    `data.qpos`."""
+
+    def __init__(self, model: Any, qpos: np.ndarray | None) -> None:
+        self.replace(model, qpos)
+
+    def replace(self, model: Any, qpos: np.ndarray | None) -> None:
+        self.data = _Qpos(qpos)  # before the model: a sink that sees the new model sees its qpos
+        self.model = model
+
+
+def main(events_fd: int, replies_fd: int, ring_fd: int) -> None:
+    """Entry point of the child (`python -m viewer.sink_child EVENTS REPLIES RING`, descriptors)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    parent = os.getppid()
+    replies = Replies(Connection(replies_fd, readable=False))
+    ring = SharedRing(ring_fd)
+    channel = ChannelReceiver(Connection(events_fd, writable=False), ring,
+                              freed=lambda end: replies.send("freed", end))
+    try:
+        _, request, model, has_control = channel.receive()
+    except (EOFError, OSError):
+        return
+    world = None if model is None else ReceivedWorld(*model)
+    control = ControlRelay(replies) if has_control else None
+    bus = EventBus()
+    try:
+        sinks, lines = open_sinks(request, bus, control, world)
+    except TwinError as error:
+        replies.send("failed", str(error))
+        return
+    except Exception as error:  # a bug, but still one line for the user
+        replies.send("failed", f"viewer could not start: {type(error).__name__}: {error}")
+        return
+    replies.send("ready", lines, len(sinks))
+    try:
+        _serve(channel, bus, sinks, world, control, replies, parent)
+    finally:
+        for sink in sinks:
+            with contextlib.suppress(Exception):
+                sink.close()
+        replies.send("closed", time.process_time())
+        ring.close()
+
+
+def _serve(channel: ChannelReceiver, bus: EventBus, sinks: list, world: ReceivedWorld | None,
+           control: ControlRelay | None, replies: Replies, parent: int) -> None:
+    """Hand the parent's messages to the sinks until it says close, or goes away."""
+    while True:
+        if not channel.poll(PARENT_CHECK_S):
+            if os.getppid() != parent:
+                return
+            continue
+        try:
+            message = channel.receive()
+        except (EOFError, OSError):
+            return
+        kind = message[0]
+        if kind == "event":
+            bus.publish(message[1])
+        elif kind == "model" and world is not None and message[1] is not None:
+            world.replace(*message[1])
+        elif kind == "paused" and control is not None:
+            control.is_paused = message[1]
+        elif kind == "sync":
+            _, asked, timeout = message
+            deadline = time.monotonic() + timeout
+            for sink in sinks:
+                sink.wait_idle(timeout=max(0.0, deadline - time.monotonic()))
+            replies.send("synced", asked)
+        elif kind == "close":
+            return
+
+
+if __name__ == "__main__":
+    main(*(int(fd) for fd in sys.argv[1:4]))
