@@ -24,13 +24,15 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
+from benchlib import provenance  # noqa: E402
 
+from twin.atomic import write_json_atomic  # noqa: E402
 from twin.learning.agent import LearnedPolicy, action_masks  # noqa: E402
 from twin.learning.config import LearningConfig  # noqa: E402
 from twin.learning.device import cpu_has_native_bf16, use_bf16  # noqa: E402
 from twin.learning.network import PushGraspNet  # noqa: E402
 from twin.learning.simenv import SimTrainingEnv  # noqa: E402
-from twin.learning.trainer import Trainer, TrainSettings, machine_info, write_json_atomic  # noqa: E402
+from twin.learning.trainer import Trainer, TrainSettings  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "decision.json"
 
@@ -99,7 +101,7 @@ def main() -> int:
     heightmaps = env.reset("random-10", seed=0).heightmaps
     results = {
         "bench": "decision", "seed": 0, "scenario": "random-10",
-        "machine": {**machine_info(), "native_bf16": cpu_has_native_bf16(),
+        "machine": {**provenance(), "native_bf16": cpu_has_native_bf16(),
                     "load_average_at_start": os.getloadavg()},
         "decisions": [time_decisions(backbone, heightmaps, repeats, args.precision, n)
                       for backbone, repeats in (("fast", args.repeats),

@@ -16,32 +16,52 @@ drawn in learning_speed.png. Not a test.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import fcntl
 import json
 import os
+import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
+from benchlib import provenance  # noqa: E402
 
+from twin.atomic import write_json_atomic  # noqa: E402
 from twin.learning.checkpoint import load_checkpoint  # noqa: E402
 from twin.learning.config import LearningConfig  # noqa: E402
 from twin.learning.curves import save_learning_curve, steps_to_threshold  # noqa: E402
 from twin.learning.simenv import SimTrainingEnv  # noqa: E402
-from twin.learning.trainer import (  # noqa: E402
-    CHECKPOINT,
-    Trainer,
-    TrainSettings,
-    TrainState,
-    machine_info,
-    write_json_atomic,
-)
+from twin.learning.trainer import CHECKPOINT, Trainer, TrainSettings, TrainState  # noqa: E402
 
 RESULTS_DIR = Path(__file__).resolve().parent / "results"
 PROFILES = {"quick": {"objects": [10], "seeds": [0, 1, 2]},
             "full": {"objects": [8, 10, 12, 16], "seeds": [0, 1, 2]}}
+
+
+@contextlib.contextmanager
+def results_lock(results_dir: Path) -> Iterator[None]:
+    """Several benchmark processes may share one results folder (one per core): each holds this
+    lock while it reads, updates and rewrites the results files."""
+    with open(results_dir / ".learning_speed.lock", "w") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def source_commit() -> str | None:
+    """The commit the runs were made with: the simulation's behaviour is part of what is measured."""
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              cwd=Path(__file__).parent, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
 
 
 def _load(path: Path, default):
@@ -72,6 +92,12 @@ def run_one(work: Path, mask: str, objects: int, seed: int, max_steps: int, conf
 def record(results_dir: Path, config: LearningConfig, state: TrainState, objects: int, seed: int,
            max_steps: int) -> int | None:
     """Add this run's seed to its (mask, objects, max_steps, config) entry; redraw the curves."""
+    with results_lock(results_dir):
+        return _record_locked(results_dir, config, state, objects, seed, max_steps)
+
+
+def _record_locked(results_dir: Path, config: LearningConfig, state: TrainState, objects: int, seed: int,
+                   max_steps: int) -> int | None:
     mask = config.mask
     steps = steps_to_threshold(state.grasp_steps, state.grasp_successes)
     results_path = results_dir / "learning_speed.json"
@@ -80,7 +106,8 @@ def record(results_dir: Path, config: LearningConfig, state: TrainState, objects
     entry = next((e for e in entries if all(e.get(k) == v for k, v in key.items())
                   and e.get("config") == config.to_dict()), None)
     if entry is None:
-        entry = {**key, "seeds": [], "steps_to_80": [], "machine": machine_info(), "config": config.to_dict()}
+        entry = {**key, "seeds": [], "steps_to_80": [], "machine": provenance(), "commit": source_commit(),
+                 "config": config.to_dict()}
         entries.append(entry)
     if seed in entry["seeds"]:
         entry["steps_to_80"][entry["seeds"].index(seed)] = steps

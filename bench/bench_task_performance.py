@@ -23,11 +23,12 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import torch  # noqa: E402
+from benchlib import provenance  # noqa: E402
 
+from twin.atomic import write_json_atomic  # noqa: E402
 from twin.learning.agent import DEFAULT_MODEL, load_policy  # noqa: E402
 from twin.learning.evaluation import evaluate  # noqa: E402
 from twin.learning.simenv import SimTrainingEnv  # noqa: E402
-from twin.learning.trainer import machine_info, write_json_atomic  # noqa: E402
 from twin.scenarios import SCENARIOS  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "task_performance.json"
@@ -55,7 +56,7 @@ def main() -> int:
     checkpoints = dict(spec.split("=", 1) for spec in args.checkpoint) if args.checkpoint \
         else {"shipped": str(DEFAULT_MODEL)}
     results = json.loads(args.out.read_text()) if args.out.exists() else \
-        {"bench": "task_performance", "machine": machine_info(), "results": []}
+        {"bench": "task_performance", "machine": provenance(), "results": []}
     env = SimTrainingEnv(seed=args.seed)
     for label, path in checkpoints.items():
         checkpoint = Path(path) / "checkpoint.pt" if Path(path).is_dir() else Path(path)

@@ -41,6 +41,15 @@ def versions(*names: str) -> dict[str, str]:
     return found
 
 
+def provenance() -> dict[str, Any]:
+    """machine_info() plus the library versions and torch's thread count, for results files that
+    keep their own layout (one entry per run) instead of write_result's."""
+    info = {**machine_info(), "versions": versions()}
+    if "torch" in sys.modules:
+        info["torch_threads"] = sys.modules["torch"].get_num_threads()
+    return info
+
+
 def write_result(path: Path, result: dict[str, Any]) -> Path:
     """Write `result` to `path` as JSON atomically, stamped with machine, versions and time."""
     result = {**result, "machine": machine_info(), "versions": versions(),
