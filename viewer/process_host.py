@@ -211,8 +211,7 @@ class SinkProcess:
                 self._process.wait(timeout=1.0)
             message = (f"viewer process ended unexpectedly (exit code {self._process.returncode}); "
                        f"the run goes on without it")
-            log.warning("%s", message)
-            print(f"warning: {message}", flush=True)
+            print(f"warning: {message}", file=sys.stderr, flush=True)  # once, not also in the log
 
     def wait_idle(self, timeout: float = 10.0) -> bool:
         """Block until everything published so far was handled by the child's sinks (tests)."""

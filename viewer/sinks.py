@@ -235,10 +235,9 @@ def open_sinks(
 
 
 def show_lines(lines: list[str]) -> None:
-    """Print the sinks' lines for the user; warnings go to the log too."""
+    """Print the sinks' lines for the user (once each: not also through the log, which would
+    repeat warnings on stderr)."""
     for line in lines:
-        if line.startswith("warning: "):
-            log.warning("%s", line.removeprefix("warning: "))
         print(line, flush=True)
 
 

@@ -1,0 +1,194 @@
+"""The viewer sinks run in their own process: start-up failures are still one synchronous line, the
+SimWorld's new model reaches the child after a reset, a killed child neither stops nor slows the
+run (one warning), and the child goes away when its parent dies (no server left on the port)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import socket
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from rerun.chunk import RrdReader
+
+from twin.config import load_cell_config
+from twin.errors import TwinError
+from twin.events import EventBus, JointStateEvent
+from twin.runtime import RunControl
+from twin.sim.world import SimWorld
+from viewer import sinks as sinks_module
+from viewer.sinks import free_port, start_sinks
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _args(**overrides) -> argparse.Namespace:
+    values = dict(viewer="none", viewer_host="127.0.0.1", viewer_port=free_port(), viewer_optional=False,
+                  record=None, cell=None)
+    values.update(overrides)
+    return argparse.Namespace(**values)
+
+
+def _child_cmdline(pid: int) -> str:
+    return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except FileNotFoundError:
+        return False
+    return state != "Z"  # a zombie has exited already
+
+
+def _listening(port: int) -> bool:
+    try:
+        with socket.create_connection(("127.0.0.1", port), timeout=0.2):
+            return True
+    except OSError:
+        return False
+
+
+def _wait(condition, timeout: float, message: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, message
+        time.sleep(0.05)
+
+
+@pytest.fixture
+def busy_port():
+    with socket.socket() as holder:
+        holder.bind(("127.0.0.1", 0))
+        holder.listen(1)
+        yield holder.getsockname()[1]
+
+
+def test_a_port_taken_after_the_probe_is_still_a_one_line_error_from_the_child(busy_port, monkeypatch):
+    """The parent's early port probe is skipped: the child's own bind fails and says so, in time."""
+    monkeypatch.setattr(sinks_module, "_probe_live_viewer", lambda request: (request, []))
+    with pytest.raises(TwinError) as error:
+        start_sinks(_args(viewer="viser", viewer_port=busy_port), EventBus(), RunControl(), None)
+    message = str(error.value)
+    assert message.startswith(f"viser viewer cannot listen on 127.0.0.1:{busy_port}") and "\n" not in message
+
+
+def test_a_recording_that_cannot_be_written_fails_at_start(tmp_path):
+    with pytest.raises(TwinError, match=r"--record .*run\.rrd: folder .*nope does not exist"):
+        start_sinks(_args(record=str(tmp_path / "nope" / "run.rrd")), EventBus(), None, None)
+
+
+def _index(path: Path) -> set[str]:
+    return {chunk.entity_path for chunk in RrdReader(path).stream()}
+
+
+def test_the_child_redraws_the_new_scene_after_a_reset(tmp_path):
+    """static-easy has 4 objects, static-hard 10: obj_09 can only come from the re-sent model."""
+    config = load_cell_config()
+    world = SimWorld(config, seed=1)
+    world.reset("static-easy", seed=1)
+    record = tmp_path / "run.rrd"
+    bus = EventBus()
+    (host,) = start_sinks(_args(record=str(record)), bus, RunControl(), world)
+    assert host.pid != os.getpid() and "viewer.sink_child" in _child_cmdline(host.pid)
+    park = np.radians(config.robot.park_deg)
+    bus.publish(JointStateEvent(time=0.0, measured=park, object_poses=world.object_poses()))
+    assert host.wait_idle()
+    world.reset("static-hard", seed=1)
+    bus.publish(JointStateEvent(time=1.0, measured=park, object_poses=world.object_poses()))
+    host.close()
+    assert not _alive(host.pid)
+    entities = _index(record)
+    assert "/world/twin/objects/obj_00/mesh" in entities
+    assert "/world/twin/objects/obj_09/mesh" in entities, "the second scene's objects were not drawn"
+    assert "/world/twin/robot/link_1/mesh" in entities
+
+
+def test_a_killed_child_warns_once_and_publishing_stays_fast(capsys):
+    bus = EventBus()
+    port = free_port()
+    (host,) = start_sinks(_args(viewer="viser", viewer_port=port), bus, RunControl(), None)
+    try:
+        assert _listening(port)
+        os.kill(host.pid, signal.SIGKILL)
+        _wait(lambda: not host.alive, 10, "the parent did not notice its viewer process died")
+        started = time.perf_counter()
+        for i in range(2000):
+            bus.publish(JointStateEvent(time=i / 100, measured=np.zeros(6)))
+        publish_s = time.perf_counter() - started
+        assert publish_s < 0.5, f"publishing 2000 events took {publish_s:.2f} s after the child died"
+        time.sleep(0.5)
+    finally:
+        host.close()
+    err = capsys.readouterr().err
+    assert err.count("warning: viewer process ended unexpectedly (exit code -9)") == 1, err
+    assert not _listening(port)
+
+
+def test_the_child_exits_when_its_parent_is_killed(tmp_path):
+    port = free_port()
+    script = textwrap.dedent(f"""
+        import argparse, time
+        from twin.events import EventBus
+        from viewer.sinks import start_sinks
+        args = argparse.Namespace(viewer="viser", viewer_host="127.0.0.1", viewer_port={port},
+                                  viewer_optional=False, record=None, cell=None)
+        (host,) = start_sinks(args, EventBus(), None, None)
+        print("child", host.pid, flush=True)
+        time.sleep(120)
+    """)
+    parent = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True, cwd=REPO)
+    try:
+        line = parent.stdout.readline()
+        assert line.startswith("viewer: http://127.0.0.1:"), line
+        line = parent.stdout.readline()
+        assert line.startswith("child "), line
+        child = int(line.split()[1])
+        assert _alive(child) and _listening(port)
+        parent.kill()
+        parent.wait(timeout=10)
+        _wait(lambda: not _alive(child), 15, "the viewer process outlived its parent")
+        assert not _listening(port), "a server still holds the viewer's port"
+    finally:
+        parent.kill()
+        parent.wait(timeout=10)
+
+
+def test_twin_run_goes_on_when_its_viewer_process_is_killed():
+    command = [sys.executable, "-m", "twin.cli", "run", "--scenario", "static-easy", "--episodes", "2",
+               "--policy", "heuristic",
+               "--viewer", "viser", "--viewer-port", str(free_port())]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=REPO,
+                               env=dict(os.environ, MUJOCO_GL="egl"))
+    lines: list[str] = []
+    killed_at = None
+    try:
+        for line in process.stdout:
+            lines.append(line)
+            if killed_at is None and line.startswith("episode ") and " action " in line:
+                children = Path(f"/proc/{process.pid}/task/{process.pid}/children").read_text().split()
+                viewer = [int(pid) for pid in children if "viewer.sink_child" in _child_cmdline(int(pid))]
+                assert len(viewer) == 1, children
+                os.kill(viewer[0], signal.SIGKILL)
+                killed_at = len(lines)
+        assert process.wait(timeout=120) == 0, "".join(lines)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    output = "".join(lines)
+    assert killed_at is not None, output
+    after = [line for line in lines[killed_at:] if line.startswith("episode ") and " action " in line]
+    assert len(after) >= 2, f"the run did not go on after the viewer died:\n{output}"
+    assert output.count("viewer process ended unexpectedly") == 1, output
+    assert "completion" in output  # the run's summary
