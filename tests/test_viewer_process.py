@@ -1,6 +1,7 @@
 """The viewer sinks run in their own process: start-up failures are still one synchronous line, the
 SimWorld's new model reaches the child after a reset, a killed child neither stops nor slows the
-run (one warning), and the child goes away when its parent dies (no server left on the port)."""
+run (one warning), the child goes away when its parent dies (no server left on the port), and the
+page it serves renders in headless Chromium with its buttons reaching the parent's RunControl."""
 
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import test_viewer_browser as pages
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -30,6 +32,7 @@ from viewer import sinks as sinks_module
 from viewer.sinks import free_port, start_sinks
 
 REPO = Path(__file__).resolve().parents[1]
+browser = pages.browser  # the headless Chromium fixture of the viewer's browser tests
 
 
 def _args(**overrides) -> argparse.Namespace:
@@ -192,3 +195,35 @@ def test_twin_run_goes_on_when_its_viewer_process_is_killed():
     assert len(after) >= 2, f"the run did not go on after the viewer died:\n{output}"
     assert output.count("viewer process ended unexpectedly") == 1, output
     assert "completion" in output  # the run's summary
+
+
+@pytest.mark.browser
+def test_the_page_served_by_the_child_follows_the_arm_and_its_buttons_reach_the_run(browser):
+    config = load_cell_config()
+    world = SimWorld(config, seed=1)
+    world.reset("static-easy", seed=1)
+    bus, control = EventBus(), RunControl()
+    (host,) = start_sinks(_args(viewer="viser"), bus, control, world)
+    url = next(line.split()[1] for line in host.lines if line.startswith("viewer: "))
+    try:
+        assert host.pid != os.getpid()
+        page = pages._open(browser, url, "child_first_load")
+        parked = pages._settled_shot(page, "child_parked")
+        assert pages._filled_fraction(parked) > 0.10, "the canvas looks blank"
+        moved_q = np.radians(config.robot.park_deg) + np.radians([-90.0, 30.0, 20.0, 0.0, 0.0, 0.0])
+        bus.publish(JointStateEvent(time=1.0, measured=moved_q, gripper_width=0.033,
+                                    object_poses=world.object_poses()))
+        assert host.wait_idle()
+        moved = pages._settled_shot(page, "child_moved")
+        assert pages._changed(parked, moved).mean() > 0.02, "the drawn arm did not move"
+
+        control.pause()  # the parent's state reaches the page ...
+        shows_paused = "() => [...document.querySelectorAll('input')].some(i => i.value === 'paused')"
+        page.wait_for_function(shows_paused, timeout=30_000)
+        page.get_by_role("button", name="Resume").click()  # ... and the page's buttons reach the parent
+        _wait(lambda: not control.is_paused, 10, "Resume in the page did not resume the run")
+        page.get_by_role("button", name="Stop").click()
+        _wait(lambda: control.stop_requested, 10, "Stop in the page did not stop the run")
+        page.close()
+    finally:
+        host.close()
