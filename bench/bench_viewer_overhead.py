@@ -4,11 +4,12 @@ against the same run with neither. Target (issue 5): under 5 % of step time.
 Not a test. Runs the heuristic policy on the simulated cell (`twin.runtime.run_command`, exactly
 what `twin run` does) for --repeats interleaved pairs (off, on) of --episodes episodes with the
 same seed, and compares the median wall time per action between each run's first and last action
-(so the viewer's start-up, ~0.3 s once per run, is left out); the process CPU time per action is reported
-too, for the whole process and for the loop's own thread (the sinks work on their own threads, so
-process CPU rises while the loop's does not). No browser is
-connected (a browser would run on the user's machine; here it would compete for the same cores).
-Writes bench/results/viewer_overhead.json with machine, load, versions and seeds.
+(so the viewer's start-up, ~3 s once per run for its process, is left out). CPU time per action is
+reported for the loop's own thread, for the whole run process (the loop plus the forwarder thread
+that ships events to the sinks' process), for the forwarder alone, and for the sinks' child
+process (viewer.process_host), read from /proc at each action. No browser is connected (a browser
+would run on the user's machine; here it would compete for the same cores). Writes
+bench/results/viewer_overhead.json with machine, load, versions and seeds.
 
     MUJOCO_GL=egl .venv/bin/python bench/bench_viewer_overhead.py [--repeats 3] [--scenario static-easy]
 """
@@ -24,6 +25,7 @@ import platform
 import statistics
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -41,17 +43,53 @@ from viewer.sinks import free_port  # noqa: E402
 RESULTS = Path(__file__).resolve().parent / "results" / "viewer_overhead.json"
 
 
+CLOCK_TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
+
+
+def _stat_cpu_s(stat_path: str) -> float:
+    """utime + stime of a process or thread from its /proc stat file."""
+    with open(stat_path) as stat:
+        fields = stat.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) * CLOCK_TICK_S
+
+
+def _viewer_child_stat() -> str | None:
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                cmdline = (entry / "cmdline").read_bytes()
+                ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, ValueError, IndexError):
+                continue
+            if ppid == os.getpid() and b"viewer.sink_child" in cmdline:
+                return str(entry / "stat")
+    return None
+
+
+def _forwarder_stat() -> str | None:
+    thread = next((t for t in threading.enumerate() if t.name == "viewer-forwarder"), None)
+    return None if thread is None else f"/proc/self/task/{thread.native_id}/stat"
+
+
 class ActionClock(io.StringIO):
     """Captures `twin run`'s output and notes the clocks whenever an action's progress line is
     written (on the loop's thread), so start-up and shut-down stay out of the per-action figures."""
 
-    def __init__(self) -> None:
+    def __init__(self, watch: bool) -> None:
         super().__init__()
-        self.marks: list[tuple[float, float, float]] = []  # (wall, loop-thread CPU, process CPU)
+        self._watch = watch
+        self._child: str | None = None
+        self._forwarder: str | None = None
+        self.marks: list[tuple[float, ...]] = []  # (wall, loop CPU, process CPU, forwarder, child)
 
     def write(self, text: str) -> int:
         if text.startswith("episode ") and " action " in text:
-            self.marks.append((time.perf_counter(), time.thread_time(), time.process_time()))
+            wall, loop, process = time.perf_counter(), time.thread_time(), time.process_time()
+            if self._watch and self._child is None:  # found once, at the first action
+                self._child, self._forwarder = _viewer_child_stat(), _forwarder_stat()
+            child = _stat_cpu_s(self._child) if self._child else 0.0
+            forwarder = _stat_cpu_s(self._forwarder) if self._forwarder else 0.0
+            self.marks.append((wall, loop, process, forwarder, child))
         return super().write(text)
 
 
@@ -63,14 +101,16 @@ def run_once(scenario: str, seed: int, watch: bool, record_dir: Path, episodes: 
         viewer_port=free_port(), viewer_optional=False,
         record=str(record_dir / f"run_{time.monotonic_ns()}.rrd") if watch else None,
     )
-    output = ActionClock()
+    output = ActionClock(watch)
     with contextlib.redirect_stdout(output):
-        run_command(args)  # the loop runs on this thread; the sinks on their own
+        run_command(args)  # the loop runs on this thread; the sinks in their own process
     summary = json.loads(output.getvalue().strip().splitlines()[-1])
-    (wall0, loop0, cpu0), (wall1, loop1, cpu1) = output.marks[0], output.marks[-1]
+    first, last = output.marks[0], output.marks[-1]
     intervals = max(1, len(output.marks) - 1)
-    return {"wall_per_action_s": (wall1 - wall0) / intervals, "cpu_per_action_s": (cpu1 - cpu0) / intervals,
-            "loop_cpu_per_action_s": (loop1 - loop0) / intervals, "actions": summary["actions"],
+    per_action = [(b - a) / intervals for a, b in zip(first, last, strict=True)]
+    return {"wall_per_action_s": per_action[0], "loop_cpu_per_action_s": per_action[1],
+            "cpu_per_action_s": per_action[2], "forwarder_cpu_per_action_s": per_action[3],
+            "child_cpu_per_action_s": per_action[4], "actions": summary["actions"],
             "wall_s": summary["wall_s"]}
 
 
@@ -82,6 +122,7 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     runs: dict[str, list[dict]] = {"off": [], "on": []}
+    load_before = os.getloadavg()
     with tempfile.TemporaryDirectory() as folder, tqdm(total=2 * args.repeats, desc="runs") as bar:
         run_once(args.scenario, args.seed, True, Path(folder), 1)  # warm caches (GL, meshes, imports)
         for _ in range(args.repeats):
@@ -90,7 +131,8 @@ def main() -> int:
                 runs[mode].append(run_once(args.scenario, args.seed, watch, Path(folder), args.episodes))
                 bar.update()
     medians = {mode: {key: statistics.median(r[key] for r in results)
-                      for key in ("wall_per_action_s", "cpu_per_action_s", "loop_cpu_per_action_s")}
+                      for key in ("wall_per_action_s", "cpu_per_action_s", "loop_cpu_per_action_s",
+                                  "forwarder_cpu_per_action_s", "child_cpu_per_action_s")}
                for mode, results in runs.items()}
     wall_overhead = medians["on"]["wall_per_action_s"] / medians["off"]["wall_per_action_s"] - 1.0
     cpu_overhead = medians["on"]["cpu_per_action_s"] / medians["off"]["cpu_per_action_s"] - 1.0
@@ -105,20 +147,26 @@ def main() -> int:
         "process_cpu_overhead": cpu_overhead,
         "meets_target": wall_overhead < 0.05, "runs": runs,
         "machine": {"platform": platform.platform(), "processor": platform.processor(),
-                    "cpus": os.cpu_count(), "load_average": os.getloadavg()},
+                    "cpus": os.cpu_count(), "load_average_before": load_before,
+                    "load_average": os.getloadavg()},
         "versions": {"python": sys.version.split()[0], "mujoco": mujoco.__version__,
                      "viser": viser.__version__, "rerun": rerun.__version__},
-        "notes": "no browser connected. The machine is shared (see load_average): wall time per action"
-                 " varies by +-20 % between identical runs, so loop_thread_cpu_overhead (work added to"
-                 " the loop's own thread) is the steadier figure; process_cpu_overhead includes the"
-                 " sinks' threads, which run beside the loop.",
+        "notes": "no browser connected. The sinks run in a child process (viewer.process_host); the"
+                 " run's process keeps the loop and a forwarder thread. The machine is shared (see"
+                 " load_average_before / load_average): wall time per action varies by +-20 % between"
+                 " identical runs, so loop_thread_cpu_overhead (work added to the loop's own thread) is"
+                 " the steadier figure; process_cpu_overhead is the run's process (loop + forwarder);"
+                 " child_cpu_per_action_s is the sinks' process, which competes for the other core.",
     }
     write_json_atomic(RESULTS, result)
     off, on = medians["off"]["wall_per_action_s"], medians["on"]["wall_per_action_s"]
     verdict = "met" if result["meets_target"] else "NOT met"
+    child = medians["on"]["child_cpu_per_action_s"]
+    forwarder = medians["on"]["forwarder_cpu_per_action_s"]
     print(f"wall per action: off {off * 1000:.0f} ms, on {on * 1000:.0f} ms -> overhead "
           f"{100 * wall_overhead:+.1f} %; loop-thread CPU {100 * loop_overhead:+.1f} %, "
-          f"process CPU {100 * cpu_overhead:+.1f} %; target < 5 %: {verdict}")
+          f"process CPU {100 * cpu_overhead:+.1f} % (forwarder {forwarder * 1000:.1f} ms/action); "
+          f"sinks' process {child * 1000:.0f} ms CPU/action; target < 5 %: {verdict}")
     print(f"wrote {RESULTS}")
     return 0
 

@@ -33,6 +33,8 @@ log = logging.getLogger(__name__)
 
 START_TIMEOUT_S = 120.0  # the child imports viser, rerun and mujoco on a busy 2-core machine
 CLOSE_TIMEOUT_S = 30.0  # the child drains its queues and finishes the .rrd
+BATCH_HZ = 40.0  # forwarder sends per second at most (the viewer redraws the arm at 40 Hz)
+PAUSED_POLL_S = 0.1  # how soon the page shows that the run was paused, when nothing else happens
 CONTROL_ACTIONS = frozenset({"pause", "resume", "single_step", "request_stop"})
 
 
@@ -46,9 +48,14 @@ def model_message(world: Any) -> tuple[Any, np.ndarray | None] | None:
 
 
 class _Forwarder(Sink):
-    """Bus -> channel, on its own thread; the model and the paused flag go along when they change."""
+    """Bus -> channel on its own thread, in batches: whatever queued up since the last send goes in
+    one message, at most BATCH_HZ times a second. Every wake-up of this thread takes the GIL from
+    the loop (on a busy machine each hand-off can cost the loop a scheduler slice), so it wakes
+    ~40 times a second instead of once per event plus 60 ticks. The model and the paused flag go
+    along when they change."""
 
     queue_size = 256
+    tick_interval = 1.0 / BATCH_HZ
 
     def __init__(self, host: SinkProcess, bus: EventBus, world: Any, control: Any) -> None:
         super().__init__(bus, name="viewer-forwarder")
@@ -58,14 +65,29 @@ class _Forwarder(Sink):
         self._sent_model = None if world is None else world.model
         self._sent_paused: bool | None = None
 
-    def handle(self, event: Event) -> None:
+    def _loop(self) -> None:
+        while not self._stop.is_set():
+            started = time.monotonic()
+            first = self._subscription.get(timeout=PAUSED_POLL_S)
+            if first is not None:
+                batch = [first]
+                while (event := self._subscription.get(timeout=0)) is not None:
+                    batch.append(event)
+                self._guarded(self._forward, batch)
+            self._guarded(self._send_paused)
+            if self._drained():
+                self._idle.set()
+            if first is not None:  # let the next batch gather
+                time.sleep(max(0.0, self.tick_interval - (time.monotonic() - started)))
+
+    def _forward(self, batch: list[Event]) -> None:
         world = self._world
         if world is not None and world.model is not self._sent_model:
             self._sent_model = world.model
             self._host.send(("model", model_message(world)))
-        self._host.send(("event", event))
+        self._host.send(("events", batch))
 
-    def tick(self) -> None:
+    def _send_paused(self) -> None:
         if self._control is None:
             return
         paused = bool(self._control.is_paused)

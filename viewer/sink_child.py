@@ -1,16 +1,17 @@
 """The viewer sinks' own process: the existing ViserSink / RerunSink, fed from the parent's channel.
 
-Started as `python -m viewer.sink_child` with three inherited descriptors (the channel's pipe,
-the reply pipe, the ring's memory). The parent (viewer.process_host) sends ("start", SinkRequest,
-(MjModel, qpos) or None, has_control) first, then ("event", Event), ("model", (MjModel, qpos)) when its
-SimWorld recompiled, ("paused", bool), ("sync", n, timeout) and ("close",). Events go onto a local
-EventBus, so each sink keeps its own thread and bounded, drop-oldest queue exactly as it had in
-the run's process. Replies go back on a second pipe: ("ready", lines, sink count) or ("failed",
-one line) once at start, ("control", action) for the page's buttons, ("freed", position) for the
-channel's ring, ("synced", n) and ("closed", cpu seconds).
+Started as `python -m viewer.sink_child EVENTS REPLIES RING` (three inherited descriptors: the
+channel's pipe, the reply pipe, the ring's memory). The parent (viewer.process_host) sends
+("start", SinkRequest, (MjModel, qpos) or None, has_control) first, then ("events", [Event, ...]),
+("model", (MjModel, qpos)) when its SimWorld recompiled, ("paused", bool), ("sync", n, timeout)
+and ("close",). Events go onto a local EventBus, so each sink keeps its own thread and bounded,
+drop-oldest queue exactly as it had in the run's process. Replies go back on the second pipe:
+("ready", lines, sink count) or ("failed", one line) once at start, ("control", action) for the
+page's buttons, ("freed", position) for the channel's ring, ("synced", n) and ("closed", CPU s).
 
-The child ignores Ctrl-C (the parent closes it in order, so the .rrd is finished) and exits when
-the parent's end of the channel closes: no orphan server keeps the port.
+The child runs at a lower priority (nice +10), so on busy cores the scheduler favours the run; it
+ignores Ctrl-C (the parent closes it in order, so the .rrd is finished) and exits when the
+parent's end of the channel closes: no orphan server keeps the port.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from viewer.channel import ChannelReceiver, SharedRing
 from viewer.sinks import open_sinks
 
 PARENT_CHECK_S = 1.0  # how often the child looks whether its parent is still there
+NICENESS = 10  # when the cores are busy, the run goes first; the viewer lags (and drops old frames)
 
 
 class Replies:
@@ -87,6 +89,7 @@ class ReceivedWorld:
 def main(events_fd: int, replies_fd: int, ring_fd: int) -> None:
     """Entry point of the child (`python -m viewer.sink_child EVENTS REPLIES RING`, descriptors)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    os.nice(NICENESS)
     parent = os.getppid()
     replies = Replies(Connection(replies_fd, readable=False))
     ring = SharedRing(ring_fd)
@@ -131,8 +134,9 @@ def _serve(channel: ChannelReceiver, bus: EventBus, sinks: list, world: Received
         except (EOFError, OSError):
             return
         kind = message[0]
-        if kind == "event":
-            bus.publish(message[1])
+        if kind == "events":
+            for event in message[1]:
+                bus.publish(event)
         elif kind == "model" and world is not None and message[1] is not None:
             world.replace(*message[1])
         elif kind == "paused" and control is not None:
