@@ -1,0 +1,72 @@
+"""Where the open jaws land: the plates' footprint on the heightmap and the landing height that limits
+a grasp's descent (twin.perception.jaws)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from twin.perception.jaws import (
+    LANDING_MARGIN,
+    LANDING_MIN_PIXELS,
+    OPEN_GAP,
+    jaw_landing_height,
+    open_jaw_footprint,
+)
+
+RES = 0.3 / 224
+SHAPE = (224, 224)
+CENTRE = (112, 112)
+
+
+def px(metres: float) -> int:
+    return int(round(metres / RES))
+
+
+def test_footprint_is_two_plates_beside_the_gap_along_phi() -> None:
+    footprint = open_jaw_footprint(SHAPE, CENTRE, 0.0, RES)  # closing along +x = columns
+    rows, cols = np.nonzero(footprint)
+    offsets = cols - CENTRE[1]
+    assert np.all(np.abs(offsets) >= px(OPEN_GAP / 2) - 1)  # nothing in the gap
+    assert offsets.min() < 0 < offsets.max()  # a plate on each side
+    assert np.ptp(rows) == pytest.approx(px(0.019), abs=2)  # 19 mm wide across the closing axis
+    turned = open_jaw_footprint(SHAPE, CENTRE, np.pi / 2, RES)
+    np.testing.assert_array_equal(turned, footprint.T)  # phi = 90 deg closes along rows (Base y)
+
+
+def test_margin_grows_the_plates_outwards_and_sideways_but_not_into_the_gap() -> None:
+    plain = open_jaw_footprint(SHAPE, CENTRE, 0.0, RES)
+    grown = open_jaw_footprint(SHAPE, CENTRE, 0.0, RES, margin=0.003)
+    assert np.all(grown[plain])
+    assert grown.sum() > plain.sum() * 1.2
+    gap = np.abs(np.arange(SHAPE[1]) - CENTRE[1]) < px(OPEN_GAP / 2) - 1
+    assert not grown[:, gap].any()
+
+
+def test_landing_height_sees_an_object_corner_under_a_plate_but_not_a_few_noisy_pixels() -> None:
+    depth = np.zeros(SHAPE, np.float32)
+    assert jaw_landing_height(depth, CENTRE, 0.0, RES) == 0.0
+    plate = np.argwhere(open_jaw_footprint(SHAPE, CENTRE, 0.0, RES))
+    noisy = depth.copy()
+    for row, col in plate[:LANDING_MIN_PIXELS - 1]:
+        noisy[row, col] = 0.05
+    assert jaw_landing_height(noisy, CENTRE, 0.0, RES) == 0.0
+    corner = depth.copy()
+    outer_col = CENTRE[1] + px(OPEN_GAP / 2 + 0.0275)  # the right plate's outer edge
+    corner[CENTRE[0]:CENTRE[0] + 3, outer_col - 2:outer_col + 1] = 0.03  # a 3 x 3 pixel corner
+    assert jaw_landing_height(corner, CENTRE, 0.0, RES) == pytest.approx(0.03)
+
+
+def test_landing_height_counts_what_lies_just_beyond_the_plates_outline() -> None:
+    depth = np.zeros(SHAPE, np.float32)
+    beyond = CENTRE[1] + px(OPEN_GAP / 2 + 0.0275) + 1  # one pixel past the plate's outer edge
+    depth[CENTRE[0] - 2:CENTRE[0] + 3, beyond:beyond + px(LANDING_MARGIN) - 1] = 0.025
+    assert not open_jaw_footprint(SHAPE, CENTRE, 0.0, RES)[depth > 0].any()
+    assert jaw_landing_height(depth, CENTRE, 0.0, RES) == pytest.approx(0.025)
+
+
+def test_an_object_between_the_plates_does_not_raise_the_landing() -> None:
+    depth = np.zeros(SHAPE, np.float32)
+    half = px(0.028 / 2)  # a 28 mm block centred between the open jaws
+    depth[CENTRE[0] - half:CENTRE[0] + half, CENTRE[1] - half:CENTRE[1] + half] = 0.025
+    assert jaw_landing_height(depth, CENTRE, 0.0, RES) == 0.0
