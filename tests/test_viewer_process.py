@@ -6,6 +6,7 @@ page it serves renders in headless Chromium with its buttons reaching the parent
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import signal
 import socket
@@ -25,9 +26,10 @@ from rerun.chunk import RrdReader
 
 from twin.config import load_cell_config
 from twin.errors import TwinError
-from twin.events import EventBus, JointStateEvent
+from twin.events import DecisionEvent, EventBus, JointStateEvent
 from twin.runtime import RunControl
 from twin.sim.world import SimWorld
+from twin.types import Primitive
 from viewer import sinks as sinks_module
 from viewer.sinks import free_port, start_sinks
 
@@ -136,6 +138,33 @@ def test_a_killed_child_warns_once_and_publishing_stays_fast(capsys):
     err = capsys.readouterr().err
     assert err.count("warning: viewer process ended unexpectedly (exit code -9)") == 1, err
     assert not _listening(port)
+
+
+def test_a_stalled_child_neither_blocks_publishing_nor_hangs_close():
+    """The child stops reading (SIGSTOP): the ring fills, the forwarder waits, the bus drops the
+    oldest events, publishing stays fast, and close() still returns (the child is killed)."""
+    bus = EventBus()
+    (host,) = start_sinks(_args(record=None, viewer="viser"), bus, RunControl(), None)
+    os.kill(host.pid, signal.SIGSTOP)
+    try:
+        maps = [np.full((16, 224, 224), i, np.float32) for i in range(12)]  # 12 x 3.2 MB
+        primitive = Primitive("grasp", (0.0, 0.4, -0.36), 0.0)
+        publish_s = 0.0
+        for step in range(400):  # ~2.5 GB through a 64 MB ring, and more events than the queue holds
+            started = time.perf_counter()
+            q_maps = {"grasp": maps[step % 12], "push": maps[(step + 1) % 12]}
+            bus.publish(DecisionEvent(step, 0, primitive, 0.5, q_maps=q_maps))
+            publish_s += time.perf_counter() - started
+            time.sleep(0.001)
+        assert publish_s < 0.5, f"publishing took {publish_s:.2f} s while the viewer was stalled"
+        assert host.dropped > 0  # the forwarder fell behind and the bus dropped old events
+        closing = time.perf_counter()
+        host.close(timeout=2.0)
+        assert time.perf_counter() - closing < 15.0
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(host.pid, signal.SIGKILL)
+    assert not _alive(host.pid)
 
 
 def test_the_child_exits_when_its_parent_is_killed(tmp_path):

@@ -114,8 +114,9 @@ class ChannelSender:
         self._ring = ring
         self._lock = threading.Lock()
 
-    def send(self, message: Any) -> None:
-        """Raises ReceiverGone when the receiver has gone away (the message is lost)."""
+    def send(self, message: Any, wait_s: float = -1) -> None:
+        """Raises ReceiverGone when the receiver has gone away, or when another send still holds
+        the channel after `wait_s` seconds (default: wait as long as it takes); the message is lost."""
         buffers: list[memoryview] = []
 
         def out_of_band(buffer: pickle.PickleBuffer) -> bool:
@@ -126,7 +127,9 @@ class ChannelSender:
             return False
 
         header = pickle.dumps(message, protocol=5, buffer_callback=out_of_band)
-        with self._lock:  # spans are taken and announced in the same order
+        if not self._lock.acquire(timeout=wait_s):
+            raise ReceiverGone(f"the channel is still busy after {wait_s:g} s")
+        try:  # spans are taken and announced in the same order
             spans = []
             if buffers:
                 position = self._ring.reserve(sum(_aligned(b.nbytes) for b in buffers))
@@ -140,6 +143,8 @@ class ChannelSender:
                 self._connection.send((header, spans))
             except (OSError, ValueError) as error:  # broken pipe, or closed here
                 raise ReceiverGone(str(error)) from None
+        finally:
+            self._lock.release()
 
 
 class ChannelReceiver:

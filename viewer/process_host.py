@@ -25,16 +25,18 @@ from typing import Any
 import numpy as np
 
 from twin.errors import TwinError
-from twin.events import Event, EventBus
+from twin.events import DecisionEvent, Event, EventBus, ObservationEvent
 from viewer.channel import ChannelSender, ReceiverGone, SharedRing
 from viewer.sinks import Sink, SinkRequest
 
 log = logging.getLogger(__name__)
 
 START_TIMEOUT_S = 120.0  # the child imports viser, rerun and mujoco on a busy 2-core machine
-CLOSE_TIMEOUT_S = 30.0  # the child drains its queues and finishes the .rrd
+DRAIN_TIMEOUT_S = 2.0  # for the forwarder to hand over what is queued at close
+CLOSE_TIMEOUT_S = 30.0  # for the child to drain its queues and finish the .rrd
 BATCH_HZ = 40.0  # forwarder sends per second at most (the viewer redraws the arm at 40 Hz)
 PAUSED_POLL_S = 0.1  # how soon the page shows that the run was paused, when nothing else happens
+LARGE_EVENTS = (ObservationEvent, DecisionEvent)  # megabytes each: camera frames, Q-maps
 CONTROL_ACTIONS = frozenset({"pause", "resume", "single_step", "request_stop"})
 
 
@@ -85,7 +87,14 @@ class _Forwarder(Sink):
         if world is not None and world.model is not self._sent_model:
             self._sent_model = world.model
             self._host.send(("model", model_message(world)))
-        self._host.send(("events", batch))
+        chunk: list[Event] = []
+        for event in batch:  # one image-sized event per message, so that every message fits the ring
+            chunk.append(event)
+            if isinstance(event, LARGE_EVENTS):
+                self._host.send(("events", chunk))
+                chunk = []
+        if chunk:
+            self._host.send(("events", chunk))
 
     def _send_paused(self) -> None:
         if self._control is None:
@@ -187,12 +196,12 @@ class SinkProcess:
         raise TwinError(f"viewer process ended during start-up (exit code {code})")
 
     # ---- while running -------------------------------------------------------------------------
-    def send(self, message: Any) -> None:
+    def send(self, message: Any, wait_s: float = -1) -> None:
         """Ship one message to the child; once it is gone, warn once and drop everything."""
         if self._gone.is_set():
             return
         try:
-            self._channel.send(message)
+            self._channel.send(message, wait_s)
         except ReceiverGone:
             self._child_gone()
         except ValueError as error:  # bigger than the ring: this one message is lost
@@ -251,14 +260,19 @@ class SinkProcess:
             ) and self._sync_answered >= asked
 
     # ---- shut-down -----------------------------------------------------------------------------
-    def close(self) -> None:
-        """Forward what is queued, let the child drain and close its sinks (the .rrd appears), stop it."""
+    def close(self, timeout: float = CLOSE_TIMEOUT_S) -> None:
+        """Forward what is queued, let the child drain and close its sinks (the .rrd appears), stop
+        it; a child still busy after `timeout` seconds is terminated."""
         if self._closing:
             return
-        self._forwarder.close()
         self._closing = True
-        self.send(("close",))
-        self._stop_child(timeout=CLOSE_TIMEOUT_S)
+        if not self._forwarder.wait_idle(timeout=DRAIN_TIMEOUT_S):  # the child is far behind:
+            self._ring.abandon()  # what is still queued here is dropped
+        self._forwarder.close()
+        self.send(("close",), wait_s=1.0)  # the child also ends at EOF: closing the pipe says it too
+        with contextlib.suppress(OSError):
+            self._events.close()
+        self._stop_child(timeout=timeout)
         self._listener.join(timeout=5.0)
         self._replies.close()
 
@@ -270,7 +284,7 @@ class SinkProcess:
             log.warning("viewer process did not stop in %.0f s: terminating it", timeout)
             self._process.terminate()
             try:
-                self._process.wait(timeout=5.0)
+                self._process.wait(timeout=2.0)
             except subprocess.TimeoutExpired:
                 self._process.kill()
                 self._process.wait(timeout=5.0)

@@ -9,8 +9,8 @@ drop-oldest queue exactly as it had in the run's process. Replies go back on the
 ("ready", lines, sink count) or ("failed", one line) once at start, ("control", action) for the
 page's buttons, ("freed", position) for the channel's ring, ("synced", n) and ("closed", CPU s).
 
-The child runs at a lower priority (nice +10), so on busy cores the scheduler favours the run; it
-ignores Ctrl-C (the parent closes it in order, so the .rrd is finished) and exits when the
+Once started, the child runs at a lower priority (nice +10), so on busy cores the scheduler
+favours the run; it ignores Ctrl-C (the parent closes it in order, so the .rrd is finished) and exits when the
 parent's end of the channel closes: no orphan server keeps the port.
 """
 
@@ -33,7 +33,7 @@ from viewer.channel import ChannelReceiver, SharedRing
 from viewer.sinks import open_sinks
 
 PARENT_CHECK_S = 1.0  # how often the child looks whether its parent is still there
-NICENESS = 10  # when the cores are busy, the run goes first; the viewer lags (and drops old frames)
+NICENESS = 10  # added once started: on busy cores the run goes first, the viewer lags and drops frames
 
 
 class Replies:
@@ -86,10 +86,19 @@ class ReceivedWorld:
         self.model = model
 
 
+def lower_priority(increment: int) -> None:
+    """Make every thread of this process `increment` nicer (Linux keeps a nice value per thread;
+    threads started later inherit their starter's). Done after start-up, so that a busy machine
+    does not hold up the run's start while the viewer imports and binds its port."""
+    for task in os.listdir("/proc/self/task"):
+        with contextlib.suppress(OSError):  # a thread that just ended
+            tid = int(task)
+            os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + increment))
+
+
 def main(events_fd: int, replies_fd: int, ring_fd: int) -> None:
     """Entry point of the child (`python -m viewer.sink_child EVENTS REPLIES RING`, descriptors)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    os.nice(NICENESS)
     parent = os.getppid()
     replies = Replies(Connection(replies_fd, readable=False))
     ring = SharedRing(ring_fd)
@@ -111,6 +120,7 @@ def main(events_fd: int, replies_fd: int, ring_fd: int) -> None:
         replies.send("failed", f"viewer could not start: {type(error).__name__}: {error}")
         return
     replies.send("ready", lines, len(sinks))
+    lower_priority(NICENESS)
     try:
         _serve(channel, bus, sinks, world, control, replies, parent)
     finally:

@@ -44,6 +44,10 @@ class Sink:
         self._thread.start()
 
     @property
+    def is_running(self) -> bool:
+        return self._thread.is_alive()
+
+    @property
     def dropped(self) -> int:
         """Events lost to a full queue (the sink fell behind)."""
         return self._subscription.dropped
