@@ -41,7 +41,8 @@ CONTROL_ACTIONS = frozenset({"pause", "resume", "single_step", "request_stop"})
 
 
 def model_message(world: Any) -> tuple[Any, np.ndarray | None] | None:
-    """What the child needs to draw `world`: its compiled model and current qpos (None: no world)."""
+    """What the child needs to draw `world`: its compiled model and current qpos (None: no world).
+    The same pair as model_scene.drawable_model gives, without importing viser into the run."""
     if world is None:
         return None
     model, data = world.model, world.data
@@ -51,10 +52,9 @@ def model_message(world: Any) -> tuple[Any, np.ndarray | None] | None:
 
 class _Forwarder(Sink):
     """Bus -> channel on its own thread, in batches: whatever queued up since the last send goes in
-    one message, at most BATCH_HZ times a second. Every wake-up of this thread takes the GIL from
-    the loop (on a busy machine each hand-off can cost the loop a scheduler slice), so it wakes
-    ~40 times a second instead of once per event plus 60 ticks. The model and the paused flag go
-    along when they change."""
+    one message, at most BATCH_HZ times a second. Each wake-up of this thread wants the GIL and a
+    core the loop may be using, so it wakes ~40 times a second instead of once per event plus 60
+    ticks. The model and the paused flag go along when they change."""
 
     queue_size = 256
     tick_interval = 1.0 / BATCH_HZ
