@@ -6,12 +6,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from twin.motion import MotionParams
 from twin.perception.jaws import (
     LANDING_MARGIN,
     LANDING_MIN_PIXELS,
     OPEN_GAP,
+    clear_grasp_rotations,
     jaw_landing_height,
     open_jaw_footprint,
+    tcp_floor_height,
 )
 
 RES = 0.3 / 224
@@ -70,3 +73,33 @@ def test_an_object_between_the_plates_does_not_raise_the_landing() -> None:
     half = px(0.028 / 2)  # a 28 mm block centred between the open jaws
     depth[CENTRE[0] - half:CENTRE[0] + half, CENTRE[1] - half:CENTRE[1] + half] = 0.025
     assert jaw_landing_height(depth, CENTRE, 0.0, RES) == 0.0
+
+
+def test_clear_rotations_close_across_a_long_block_never_along_it() -> None:
+    depth = np.zeros(SHAPE, np.float32)
+    half_long, half_short = px(0.040 / 2), px(0.020 / 2)  # 40 mm along x (columns), 20 mm along y
+    depth[CENTRE[0] - half_short:CENTRE[0] + half_short, CENTRE[1] - half_long:CENTRE[1] + half_long] = 0.02
+    allowed = np.zeros(SHAPE, bool)
+    allowed[CENTRE] = True
+    clear = clear_grasp_rotations(depth, allowed, 16, RES, MotionParams().grasp_tcp_height)
+    assert clear.shape == (16, *SHAPE) and not clear[:, ~allowed].any()
+    rotations = set(np.flatnonzero(clear[:, CENTRE[0], CENTRE[1]]))
+    assert {4, 12} <= rotations  # closing along y, across the 20 mm side
+    assert not rotations & {0, 1, 7, 8, 9, 15}  # along the 40 mm side a plate lands on the block
+
+
+def test_clear_rotations_agree_with_the_landing_height_the_cell_uses() -> None:
+    rng = np.random.default_rng(0)
+    depth = np.zeros(SHAPE, np.float32)
+    for _ in range(12):  # blocks of random size and height
+        r, c = rng.integers(20, 200, size=2)
+        h, w = rng.integers(10, 30, size=2)
+        depth[r:r + h, c:c + w] = rng.uniform(0.015, 0.04)
+    allowed = depth > 0.01
+    params = MotionParams()
+    clear = clear_grasp_rotations(depth, allowed, 16, RES, params.grasp_tcp_height)
+    for row, col in np.argwhere(allowed)[::37]:
+        for k in range(16):
+            landing = jaw_landing_height(depth, (row, col), 2 * np.pi * k / 16, RES)
+            reaches = tcp_floor_height(landing) <= params.grasp_tcp_height(depth[row, col]) + 1e-9
+            assert clear[k, row, col] == reaches, (row, col, k)

@@ -232,3 +232,31 @@ def test_push_reach_must_stay_inside_the_workspace():
     assert inside[0, 100, 100] and not inside[0, 100, 140]  # +x (bin 0) from col 140 leaves
     assert inside[8, 100, 140] and not inside[8, 100, 80]  # -x (bin 8) from col 80 leaves
     assert not inside[4, 200, 100] and inside[12, 200, 100]  # +y (bin 4) towards row 224 leaves
+
+
+def test_clear_jaws_grasps_only_where_the_open_jaws_land_on_nothing(monkeypatch):
+    """A 40 x 20 mm block, Q highest for closing along its long side (a plate would land on it):
+    with clear_jaws the policy closes across it instead, exploring or greedy; without, it does not."""
+    from twin.learning.agent import LearnedPolicy
+    from twin.learning.network import PushGraspNet
+
+    size, centre = 224, (112, 112)
+    resolution = 0.30 / size
+    depth = np.zeros((size, size), np.float32)
+    depth[112 - 7:112 + 7, 112 - 15:112 + 15] = 0.02  # ~40 mm along x, ~19 mm along y
+    heightmaps = Heightmaps(np.zeros((size, size, 3), np.uint8), depth, load_cell_config().workspace.bounds)
+    assert heightmaps.resolution == pytest.approx(resolution)
+    only_centre = np.zeros((size, size), bool)
+    only_centre[centre] = True
+    monkeypatch.setattr(agent, "action_masks", lambda h, mask: {"grasp": only_centre, "push": ~only_centre})
+    along_first = {"grasp": np.zeros((16, size, size)), "push": np.full((16, size, size), -1.0)}
+    along_first["grasp"][[0, 8]] = 1.0  # closing along x: onto the block's ends
+    chosen = {}
+    for clear_jaws in (False, True):
+        config = LearningConfig(precision="fp32", clear_jaws=clear_jaws)
+        policy = LearnedPolicy(PushGraspNet(), config, np.random.default_rng(0), epsilon=0.5)
+        monkeypatch.setattr(policy, "q_maps", lambda h: along_first)
+        decisions = [policy.decide(heightmaps) for _ in range(20)]
+        chosen[clear_jaws] = {d.primitive.rotation for d in decisions if d.primitive.kind == "grasp"}
+    assert chosen[False] and chosen[False] <= {0, 8}
+    assert chosen[True] and chosen[True].isdisjoint({0, 1, 7, 8, 9, 15})

@@ -26,7 +26,6 @@ from typing import Any
 import numpy as np
 
 from twin.config import CellConfig
-from twin.description import JAW_TIP_BEYOND_TCP
 from twin.errors import SafetyError, UnreachableError
 from twin.interfaces import Camera, Robot
 from twin.motion import (
@@ -39,7 +38,7 @@ from twin.motion import (
     bin_drop_spots,
 )
 from twin.perception import base_to_pixel, changed_pixels, make_heightmaps, push_change_threshold
-from twin.perception.jaws import jaw_landing_height
+from twin.perception.jaws import jaw_landing_height, tcp_floor_height
 from twin.safety import SafetyLimits
 from twin.types import Heightmaps, Outcome, Primitive, RGBDFrame
 
@@ -47,7 +46,6 @@ GRASP_SUCCESS_GAP = 0.002  # m: fully closed is 1 mm; anything held keeps the ja
 GRASP_REWARD = 1.0
 PUSH_REWARD = 0.5
 MAX_CONSECUTIVE_FAILURES = 10
-LANDING_CLEARANCE = 0.003  # m between the open jaw tips and what they would land on
 PARK_TOLERANCE = 0.01  # rad: closer than this to the park pose counts as parked
 
 DONE_EMPTY = "workspace empty"
@@ -191,7 +189,7 @@ class CellEnv:
         return self._finish(outcome, before, moved=True)
 
     def grasp_floor(self, primitive: Primitive, heightmaps: Heightmaps) -> float | None:
-        """Lowest tcp z (Base frame) for this grasp: the open jaw tips stop LANDING_CLEARANCE above
+        """Lowest tcp z (Base frame) for this grasp: the open jaw tips stop a clearance above
         the highest surface the camera sees under either plate, never pressing into an object.
         None off the heightmap (the planner refuses grasps outside the workspace)."""
         x, y, _ = primitive.position
@@ -202,7 +200,7 @@ class CellEnv:
         else:
             return None
         landing = jaw_landing_height(heightmaps.depth, (row, col), primitive.angle, heightmaps.resolution)
-        return self.config.workspace.table_z + landing + JAW_TIP_BEYOND_TCP + LANDING_CLEARANCE
+        return self.config.workspace.table_z + float(tcp_floor_height(landing))
 
     def _grasp(self, primitive: Primitive, plan: MotionPlan) -> Outcome:
         lift = plan.index("lift")

@@ -53,6 +53,11 @@ class MotionParams:
     max_branch_jump: float = 0.35  # rad between neighbouring IK waypoints before it counts as a flip
     grasp_force: float = 1.0  # XEG-32 force level (0, 1]
 
+    def grasp_tcp_height(self, surface: float | np.ndarray) -> float | np.ndarray:
+        """How high above the table the tcp closes a grasp at a surface `surface` m above the table
+        (before any limit from what the open jaws would land on)."""
+        return np.maximum(surface - self.grasp_depth, self.min_tcp_height)
+
 
 DEFAULT_PARAMS = MotionParams()
 
@@ -160,7 +165,7 @@ class MotionPlanner:
         p = self.params
         self._check_in_workspace(x, y)
         table = self.workspace.table_z
-        grasp_z = max(z - p.grasp_depth, table + p.min_tcp_height, -np.inf if floor_z is None else floor_z)
+        grasp_z = max(table + float(p.grasp_tcp_height(z - table)), -np.inf if floor_z is None else floor_z)
         above_z = grasp_z + p.approach_height
         carry_z = max(table + p.carry_height, above_z)
         yaw, q_above = self._choose_yaw(x, y, above_z, phi, q_current)

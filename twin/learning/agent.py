@@ -15,6 +15,11 @@ makes possible, so a greedy policy can shuffle an object back and forth for ever
 pushes in a row the next action is a grasp. `keep_in` (same spirit): no push whose reach (the
 5 cm stroke plus PUSH_OBJECT_MARGIN for the object in front of the jaws) ends outside the workspace,
 since the object it drives would leave it and end the trial.
+
+`clear_jaws` (config; an improvement on the paper's masks, off by default): grasps only at the
+rotations whose open jaws come down on nothing (twin.perception.jaws), in exploration, in the greedy
+choice and in the label's max over the next state. The centre mask says where an object is; this
+says from which sides the gripper can take it.
 """
 
 from __future__ import annotations
@@ -113,13 +118,14 @@ class LearnedPolicy:
     def decide(self, heightmaps: Heightmaps) -> Decision:
         q_maps = self.q_maps(heightmaps)
         masks = action_masks(heightmaps, self.config.mask)
+        allowed_q = self._with_clear_jaws(q_maps, masks, heightmaps) if self.config.clear_jaws else q_maps
         if self.learner is not None:
-            self.learner.finish_pending(q_maps, masks)
+            self.learner.finish_pending(allowed_q, masks)
         explored = bool(self.rng.random() < self.epsilon)
         explore_kind = PRIMITIVES[int(self.rng.integers(len(PRIMITIVES)))] if explored else None
         if self.max_pushes is not None and self.pushes_in_a_row >= self.max_pushes:
             explore_kind = "grasp"
-        candidates = q_maps
+        candidates = allowed_q
         if self.keep_in:
             inside = push_stays_inside(heightmaps.depth.shape, heightmaps.resolution,
                                        self.config.num_rotations)
@@ -139,6 +145,19 @@ class LearnedPolicy:
         self.last_heightmaps = heightmaps
         return Decision(primitive=primitive, q_value=q_value, q_maps=q_maps, masks=masks,
                         explored=explored, epsilon=self.epsilon)
+
+    def _with_clear_jaws(self, q_maps: dict[str, np.ndarray], masks: dict[str, np.ndarray],
+                         heightmaps: Heightmaps) -> dict[str, np.ndarray]:
+        """Grasp Q only where both open jaws reach their depth without landing on anything (the
+        grasps the cell would not raise, see twin.perception.jaws); unchanged when no grasp is clear."""
+        from twin.motion import DEFAULT_PARAMS
+        from twin.perception.jaws import clear_grasp_rotations
+
+        clear = clear_grasp_rotations(heightmaps.depth, masks["grasp"], self.config.num_rotations,
+                                      heightmaps.resolution, DEFAULT_PARAMS.grasp_tcp_height)
+        if not clear.any():
+            return q_maps
+        return {**q_maps, "grasp": np.where(clear, q_maps["grasp"], -np.inf)}
 
     def _without_failed(self, q_maps: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         if not self.failed:

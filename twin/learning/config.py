@@ -30,6 +30,7 @@ class LearningConfig:
     epsilon_min: float = 0.1
     replay: bool = True  # one prioritised replay sample per step
     recompute_replay_labels: bool = False  # improvement: relabel replayed samples with the current net
+    clear_jaws: bool = False  # improvement: grasp only at rotations whose open jaws land on nothing
     precision: str = "auto"
 
     def __post_init__(self) -> None:

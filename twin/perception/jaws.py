@@ -10,10 +10,13 @@ between the plates at that height, or on air.
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
+
 import cv2
 import numpy as np
 
-from twin.description import JAW_CLOSED_GAP, JAW_PLATE_X, JAW_PLATE_Z, JAW_TRAVEL
+from twin.description import JAW_CLOSED_GAP, JAW_PLATE_X, JAW_PLATE_Z, JAW_TIP_BEYOND_TCP, JAW_TRAVEL
 
 OPEN_GAP = JAW_CLOSED_GAP + 2 * JAW_TRAVEL  # 33 mm between the open jaw faces
 # A surface counts when it covers this many pixels under the plates (7 mm^2 at 1.34 mm per pixel):
@@ -23,6 +26,7 @@ LANDING_MIN_PIXELS = 4
 # The plates are looked at this much larger than they are: a heightmap pixel is 1.34 mm, and an
 # object's edge seen by the camera can sit a pixel inside its true side.
 LANDING_MARGIN = 0.003
+LANDING_CLEARANCE = 0.003  # m between the open jaw tips and what they would land on
 
 
 def open_jaw_footprint(
@@ -44,13 +48,62 @@ def open_jaw_footprint(
     return mask.astype(bool)
 
 
+@functools.lru_cache(maxsize=64)
+def _plate_kernel(phi: float, resolution: float) -> np.ndarray:
+    """The plates' footprint, grown by LANDING_MARGIN, on a small square centred on the tcp pixel:
+    the same for every pixel, so it is made once per angle."""
+    radius = int(np.ceil(np.hypot(OPEN_GAP / 2 + JAW_PLATE_X, JAW_PLATE_Z / 2) / resolution
+                         + LANDING_MARGIN * 2 / resolution)) + 1
+    size = 2 * radius + 1
+    return open_jaw_footprint((size, size), (radius, radius), phi, resolution, LANDING_MARGIN)
+
+
+def _landing_heights(padded: np.ndarray, radius: int, pixels: np.ndarray, kernel: np.ndarray) -> np.ndarray:
+    """The LANDING_MIN_PIXELS-th highest height under `kernel` at each (row, col) of `pixels`, read
+    from the heightmap padded by `radius` with bare table."""
+    rows, cols = np.nonzero(kernel)
+    heights = padded[pixels[:, :1] + rows[None], pixels[:, 1:] + cols[None]]  # (N, kernel pixels)
+    return np.maximum(np.partition(heights, -LANDING_MIN_PIXELS, axis=1)[:, -LANDING_MIN_PIXELS], 0.0)
+
+
 def jaw_landing_height(
     depth_hm: np.ndarray, centre: tuple[int, int], phi: float, resolution: float
 ) -> float:
     """Height (metres above the table, as the heightmap holds it) of the highest surface under the
     open plates of a grasp at `centre` along phi; 0.0 when both plates are over bare table or off
     the map."""
-    heights = depth_hm[open_jaw_footprint(depth_hm.shape, centre, phi, resolution, LANDING_MARGIN)]
-    if heights.size < LANDING_MIN_PIXELS:
-        return 0.0
-    return max(0.0, float(np.partition(heights, -LANDING_MIN_PIXELS)[-LANDING_MIN_PIXELS]))
+    kernel = _plate_kernel(float(phi), float(resolution))
+    radius = kernel.shape[0] // 2
+    padded = np.pad(depth_hm, radius)
+    return float(_landing_heights(padded, radius, np.array([centre]), kernel)[0])
+
+
+def tcp_floor_height(landing_height: float | np.ndarray) -> float | np.ndarray:
+    """The lowest tcp height (above the table) that keeps the open jaw tips LANDING_CLEARANCE above a
+    surface `landing_height` high."""
+    return landing_height + JAW_TIP_BEYOND_TCP + LANDING_CLEARANCE
+
+
+def clear_grasp_rotations(
+    depth_hm: np.ndarray,
+    allowed: np.ndarray,
+    num_rotations: int,
+    resolution: float,
+    tcp_height: Callable[[np.ndarray], np.ndarray],
+) -> np.ndarray:
+    """(R, H, W) bool: the grasps at `allowed` pixels whose open jaws reach the depth the planner
+    would take them to, `tcp_height(surface height)` above the table, without landing on anything.
+    Exploration and the greedy choice then try only grasps that can close around their object."""
+    clear = np.zeros((num_rotations, *depth_hm.shape), dtype=bool)
+    pixels = np.argwhere(allowed)
+    if not len(pixels):
+        return clear
+    reach = tcp_height(depth_hm[pixels[:, 0], pixels[:, 1]])
+    for k in range(num_rotations):
+        kernel = _plate_kernel(2 * np.pi * k / num_rotations, float(resolution))
+        radius = kernel.shape[0] // 2
+        if k == 0:
+            padded = np.pad(depth_hm, radius)
+        floors = tcp_floor_height(_landing_heights(padded, radius, pixels, kernel))
+        clear[k, pixels[:, 0], pixels[:, 1]] = floors <= reach + 1e-9
+    return clear

@@ -142,7 +142,7 @@ class HeuristicPolicy:
                     height: float, res: float) -> bool:
         """Both open jaws land on nothing taller than their tips at the grasp height."""
         p = self.params
-        tcp = max(height - p.grasp_depth, p.min_tcp_height)
+        tcp = float(p.grasp_tcp_height(height))
         tips = tcp - JAW_TIP_BEYOND_TCP
         footprint = open_jaw_footprint(depth.shape, centre, phi, res) & ~region
         return not footprint.any() or float(depth[footprint].max()) < tips - LANDING_MARGIN
