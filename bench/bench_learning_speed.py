@@ -74,7 +74,7 @@ def _reached(trainer: Trainer) -> bool:
 
 def run_one(work: Path, mask: str, objects: int, seed: int, max_steps: int, config: LearningConfig,
             progress: bool) -> Trainer:
-    run_dir = work / f"{mask}-o{objects}-s{seed}"
+    run_dir = work / f"{mask}{'-clear' if config.clear_jaws else ''}-o{objects}-s{seed}"
 
     def make_env(settings: TrainSettings) -> SimTrainingEnv:
         return SimTrainingEnv(settings.cell, settings.seed, settings.camera_noise)
@@ -122,9 +122,10 @@ def _record_locked(results_dir: Path, config: LearningConfig, state: TrainState,
 
     curves_path = results_dir / "learning_speed_curves.json"
     curves = _load(curves_path, {})
-    curves[f"{mask} o{objects} s{seed}"] = {"grasp_steps": state.grasp_steps,
-                                            "successes": [int(s) for s in state.grasp_successes],
-                                            "steps": state.step}
+    label = f"{mask} + clear jaws" if config.clear_jaws else mask
+    curves[f"{label} o{objects} s{seed}"] = {"grasp_steps": state.grasp_steps,
+                                             "successes": [int(s) for s in state.grasp_successes],
+                                             "steps": state.step}
     write_json_atomic(curves_path, curves)
     save_learning_curve(results_dir / "learning_speed.png",
                         {label: (c["grasp_steps"], c["successes"]) for label, c in sorted(curves.items())},
@@ -142,6 +143,8 @@ def main() -> int:
     parser.add_argument("--optimiser", default="adam")
     parser.add_argument("--lr", type=float, default=1e-3)
     parser.add_argument("--backbone", default="fast")
+    parser.add_argument("--clear-jaws", action="store_true",
+                        help="grasp only where the open jaws land on nothing (twin train --clear-jaws)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--work", type=Path, default=Path("/tmp/twin-bench-learning"))
     parser.add_argument("--results", type=Path, default=RESULTS_DIR)
@@ -169,14 +172,15 @@ def main() -> int:
         for seed in seeds:
             for mask in masks:
                 config = LearningConfig(backbone=args.backbone, mask=mask, optimiser=args.optimiser,
-                                        lr=args.lr)
+                                        lr=args.lr, clear_jaws=args.clear_jaws)
+                label = f"{mask} + clear jaws" if args.clear_jaws else mask
                 if any(e["mask"] == mask and e["objects"] == n and e["max_steps"] == args.max_steps
                        and e.get("config") == config.to_dict() and seed in e["seeds"] for e in done):
-                    print(f"{mask} mask, {n} objects, seed {seed}: already in the results")
+                    print(f"{label} mask, {n} objects, seed {seed}: already in the results")
                     continue
                 trainer = run_one(args.work, mask, n, seed, args.max_steps, config, not args.quiet)
                 steps = record(args.results, trainer.policy.config, trainer.state, n, seed, args.max_steps)
-                print(f"{mask} mask, {n} objects, seed {seed}: steps to 80 % = {steps} "
+                print(f"{label} mask, {n} objects, seed {seed}: steps to 80 % = {steps} "
                       f"(ran {trainer.state.step} of max {args.max_steps})", flush=True)
     return 0
 
