@@ -238,14 +238,22 @@ def run_command(args: argparse.Namespace) -> int:
     finally:
         for sink in sinks:
             sink.close()
-    summary = summarize(trials).as_dict()
-    summary.update(wall_s=time.perf_counter() - started, mode="sim", policy=args.policy,
-                   scenario=scenario.name, seed=args.seed, episodes=len(trials),
-                   per_trial=[{"n_objects": t.n_objects, "actions": t.actions, "grasps": t.grasps,
-                            "successful_grasps": t.successful_grasps, "pushes": t.pushes,
-                            "completed": t.completed, "reason": t.reason} for t in trials])
-    print_summary(summary, as_json=args.json)
+    print_summary(run_summary(trials, started, "sim", args, scenario.name), as_json=args.json)
     return 0
+
+
+def run_summary(trials: list[TrialRecord], started: float, mode: str, args: argparse.Namespace,
+                scenario: str, **extra: Any) -> dict:
+    """What `twin run` reports at the end, sim and real alike: the task metrics, the run's settings
+    and one row per trial (`extra` adds mode-specific figures)."""
+    summary = summarize(trials).as_dict()
+    summary.update(wall_s=time.perf_counter() - started, mode=mode, policy=args.policy, scenario=scenario,
+                   seed=args.seed, episodes=len(trials),
+                   per_trial=[{"n_objects": t.n_objects, "actions": t.actions, "grasps": t.grasps,
+                               "successful_grasps": t.successful_grasps, "pushes": t.pushes,
+                               "completed": t.completed, "reason": t.reason} for t in trials],
+                   **extra)
+    return summary
 
 
 def print_summary(summary: dict, as_json: bool) -> None:

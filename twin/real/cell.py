@@ -209,7 +209,7 @@ def run_real(args: argparse.Namespace) -> int:
     from twin.real.hrss_robot import HRSSRobot
     from twin.real.mirror import TwinMirror
     from twin.real.preview import TwinPreview
-    from twin.runtime import RunControl, Runner, print_progress, print_summary
+    from twin.runtime import RunControl, Runner, print_progress, print_summary, run_summary
 
     host = _require(args.robot, "--robot HOST", "the HRSS controller's address")
     calibration_file = _require(args.calibration, "--calibration FILE", "twin calibrate writes one")
@@ -283,13 +283,9 @@ def run_real(args: argparse.Namespace) -> int:
             sink.close()
         camera.close()
         robot.close()
-    from twin.metrics import summarize
-
     stats = mirror.stats()
-    summary = summarize(trials).as_dict()
-    summary.update(wall_s=time.perf_counter() - started, mode="real", policy=args.policy, scenario="real",
-                   seed=args.seed, episodes=len(trials), dry_run=bool(args.dry_run),
-                   mirror_rate_hz=stats.rate_hz, mirror_lag_p99_ms=stats.lag_p99_ms,
-                   tracking_error_deg=stats.tracking_error_deg)
+    summary = run_summary(trials, started, "real", args, "real", dry_run=bool(args.dry_run),
+                          mirror_rate_hz=stats.rate_hz, mirror_lag_p99_ms=stats.lag_p99_ms,
+                          tracking_error_deg=stats.tracking_error_deg)
     print_summary(summary, as_json=args.json)
     return 0
