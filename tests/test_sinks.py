@@ -4,6 +4,7 @@ things: geometry from the twin's model, body poses that agree with the kinematic
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import socket
 import threading
@@ -17,9 +18,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from twin.config import load_cell_config
 from twin.errors import TwinError
-from twin.events import EventBus, JointStateEvent, OutcomeEvent
+from twin.events import DecisionEvent, EventBus, JointStateEvent, ObservationEvent, OutcomeEvent
 from twin.kinematics import Kinematics
-from twin.types import Outcome, Primitive
+from twin.types import CameraIntrinsics, Heightmaps, Outcome, Primitive, RGBDFrame
 from viewer.mjgeometry import geom_mesh, visible_geom_meshes
 from viewer.model_scene import ModelPose, drawable_model
 from viewer.primitive_pose import GripperPlacer
@@ -210,14 +211,51 @@ def test_gripper_ghost_closes_its_jaws_along_the_primitive_angle(robot_model):
         assert xpos[body][2] > -0.36 + 0.05  # the gripper body is above the tcp: pointing down
 
 
-def test_the_viser_viewer_draws_a_fast_joint_stream_at_30_hz_or_more():
+class StandInBrowser:
+    """A websocket client that viser counts as a connected browser (it reports a camera, as the
+    page does) and that reads everything the server sends, on its own thread."""
+
+    def __init__(self, port: int) -> None:
+        import msgspec
+        import viser
+        from viser import _messages
+        from websockets.sync.client import connect
+
+        self.messages = 0
+        self._socket = connect(f"ws://127.0.0.1:{port}", subprotocols=[f"viser-v{viser.__version__}"],
+                               max_size=None)
+        camera = _messages.ViewerCameraMessage(
+            wxyz=(1.0, 0.0, 0.0, 0.0), position=(0.0, -0.5, 0.5), fov=1.0, near=0.01, far=100.0,
+            image_height=480, image_width=640, look_at=(0.0, 0.4, -0.37), up_direction=(0.0, 0.0, 1.0))
+        self._socket.send(msgspec.msgpack.encode(camera.as_serializable_dict()))
+        self._thread = threading.Thread(target=self._read, daemon=True)
+        self._thread.start()
+
+    def _read(self) -> None:
+        with contextlib.suppress(Exception):  # the server closed
+            for _ in self._socket:
+                self.messages += 1
+
+    def close(self) -> None:
+        self._socket.close()
+        self._thread.join(timeout=5)
+
+
+def _viser_sink(bus: EventBus):
     from viewer.sinks import free_port
     from viewer.viser_viewer import ViserSink
 
-    config = load_cell_config()
+    return ViserSink(bus, None, None, load_cell_config(), port=free_port(), announce=False)
+
+
+def test_the_viser_viewer_draws_a_fast_joint_stream_at_30_hz_or_more():
+    from viewer.viser_viewer import wait_for_clients
+
     bus = EventBus()
-    sink = ViserSink(bus, None, None, config, port=free_port(), announce=False)
+    sink = _viser_sink(bus)
     assert sink.viewer._grid.visible  # real mode's robot-only model gets a grid for a table
+    browser = StandInBrowser(sink.server.get_port())
+    assert wait_for_clients(sink.server, 1)
     sink.start()
     try:
         started = time.monotonic()
@@ -231,9 +269,72 @@ def test_the_viser_viewer_draws_a_fast_joint_stream_at_30_hz_or_more():
         assert sink.wait_idle()
     finally:
         sink.close()
+        browser.close()
     rate = sink.viewer.joint_updates / elapsed
     assert rate >= 30.0, f"the arm was redrawn at {rate:.1f} Hz"
     assert sink.viewer.joint_updates < i / 2  # coalesced: not every event is sent to the browsers
+
+
+def _observation_and_decision(config) -> tuple[ObservationEvent, DecisionEvent]:
+    ws, camera = config.workspace, config.camera
+    intrinsics = CameraIntrinsics(64, 48, camera.fx / 10, camera.fy / 10, 32.0, 24.0)
+    depth = np.full((48, 64), 0.5, np.float32)
+    frame = RGBDFrame(np.full((48, 64, 3), 200, np.uint8), depth, intrinsics, 0.0)
+    size = ws.heightmap_size
+    heightmaps = Heightmaps(np.zeros((size, size, 3), np.uint8), np.zeros((size, size), np.float32), ws)
+    observation = ObservationEvent(step=1, episode=0, frame=frame, heightmaps=heightmaps,
+                                   camera_pose=camera.pose)
+    q_maps = np.zeros((16, size, size), np.float32)
+    q_maps[2, 100, 100] = 1.0
+    mask = np.zeros((size, size), bool)
+    mask[100, 100] = True
+    primitive = Primitive("grasp", (0.0, 0.42, ws.table_z + 0.01), 0.4, pixel=(100, 100), rotation=2)
+    decision = DecisionEvent(step=1, episode=0, primitive=primitive, q_value=1.0, q_maps={"grasp": q_maps},
+                             masks={"grasp": mask})
+    return observation, decision
+
+
+def test_the_viser_viewer_draws_nothing_for_nobody_and_catches_up_when_a_browser_connects():
+    from viewer.viser_viewer import JOINT_RATE_HZ, POINT_STRIDE, wait_for_clients
+
+    bus = EventBus()
+    sink = _viser_sink(bus)
+    viewer = sink.viewer
+    observation, decision = _observation_and_decision(viewer.config)
+    sink.start()
+    browser = None
+    try:
+        moved = np.radians([30.0, 10.0, 0.0, 0.0, -90.0, 0.0])
+        bus.publish(JointStateEvent(time=0.1, measured=moved, gripper_width=0.02))
+        bus.publish(observation)
+        bus.publish(decision)
+        assert sink.wait_idle()
+        time.sleep(3 / JOINT_RATE_HZ)  # several ticks with nobody watching
+        assert viewer.joint_updates == 0 and not viewer._qmap.visible and not viewer._points.visible
+        assert not viewer.tool_nodes.visible
+
+        browser = StandInBrowser(sink.server.get_port())
+        assert wait_for_clients(sink.server, 1)
+        deadline = time.monotonic() + 5.0
+        while viewer.joint_updates == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        time.sleep(2 / JOINT_RATE_HZ)
+        assert viewer.joint_updates >= 1  # the arm as last published, drawn for the new browser
+        joint = viewer.pose.arm_qpos[0]
+        assert viewer.pose.data.qpos[joint] == pytest.approx(moved[0])
+        assert viewer._qmap.visible and viewer._points.visible and viewer.tool_nodes.visible
+        every = -(-64 // POINT_STRIDE) * -(-48 // POINT_STRIDE)  # every POINT_STRIDE-th pixel of 64 x 48
+        assert viewer._points.points.shape == (every, 3)
+
+        updates = viewer.joint_updates, viewer.scene_updates
+        bus.publish(JointStateEvent(time=0.2, measured=moved, gripper_width=0.02))  # the arm holds still
+        assert sink.wait_idle()
+        time.sleep(3 / JOINT_RATE_HZ)
+        assert viewer.joint_updates == updates[0] + 1 and viewer.scene_updates == updates[1]  # not re-sent
+    finally:
+        sink.close()
+        if browser is not None:
+            browser.close()
 
 
 def test_sink_thread_ends_on_close():
@@ -259,10 +360,14 @@ def test_sparse_scores_are_widened_for_display_and_dense_ones_left_alone():
 def test_recorded_q_tensors_keep_the_scores_to_within_half_a_percent():
     from viewer.rerun_recorder import quantise_scores
 
-    maps = np.random.default_rng(0).normal(size=(16, 8, 8)).astype(np.float32)
-    maps[0, 0, 0] = np.nan
-    quantised, low, high = quantise_scores(maps)
-    assert quantised.dtype == np.uint8 and quantised[0, 0, 0] == 0
-    recovered = low + quantised / 255.0 * (high - low)
-    valid = np.isfinite(maps)
-    assert np.max(np.abs(recovered[valid] - maps[valid])) <= 0.5 / 255 * (high - low) + 1e-6
+    finite = np.random.default_rng(0).normal(size=(16, 8, 8)).astype(np.float32)
+    masked = finite.copy()
+    masked[0, 0, 0] = np.nan
+    masked[1, 2, 3] = -np.inf
+    for maps in (finite, masked):  # a net's maps (OpenCV path), and maps with masked-out pixels
+        quantised, low, high = quantise_scores(maps)
+        valid = np.isfinite(maps)
+        assert quantised.dtype == np.uint8 and np.all(quantised[~valid] == 0)
+        assert (low, high) == (maps[valid].min(), maps[valid].max())
+        recovered = low + quantised / 255.0 * (high - low)
+        assert np.max(np.abs(recovered[valid] - maps[valid])) <= 0.5 / 255 * (high - low) + 1e-6

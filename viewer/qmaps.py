@@ -17,6 +17,8 @@ COLORMAP = "turbo"
 MASK_COLORS = {"grasp": (40, 220, 90), "push": (60, 140, 255)}  # RGB per mask kind
 OTHER_MASK_COLOR = (240, 200, 40)
 SPARSE_PIXELS = 200  # masks with fewer pixels are drawn as dots
+LEVELS = 256  # colours in the colour map's lookup table (matplotlib's own resolution for "turbo")
+COLOR_TABLE = colormaps[COLORMAP](np.linspace(0.0, 1.0, LEVELS), bytes=True)[:, :3].copy()  # (256, 3) uint8
 
 
 @dataclass(frozen=True)
@@ -90,15 +92,22 @@ def heat_rgba(scores: np.ndarray, alpha: float = 0.8, fade: float = 0.0) -> np.n
     minimum), so the scene shows through where the policy sees nothing."""
     scores = np.asarray(scores, dtype=np.float32)
     valid = np.isfinite(scores)
-    rgba = np.zeros((*scores.shape, 4), dtype=np.uint8)
     if not valid.any():
-        return rgba
-    low, high = float(scores[valid].min()), float(scores[valid].max())
-    normalised = (scores - low) / (high - low) if high > low else np.full_like(scores, 0.5)
-    colours = colormaps[COLORMAP](np.where(valid, normalised, 0.0), bytes=True)
-    rgba[..., :3] = colours[..., :3]
-    opacity = alpha * (1.0 - fade * (1.0 - np.clip(normalised, 0.0, 1.0)))
-    rgba[..., 3] = np.where(valid, np.round(255 * opacity), 0).astype(np.uint8)
+        return np.zeros((*scores.shape, 4), dtype=np.uint8)
+    all_valid = bool(valid.all())
+    finite = scores if all_valid else scores[valid]
+    low, high = float(finite.min()), float(finite.max())
+    # level = floor(normalised * 256) clipped to 255: the colour matplotlib's colormap would give
+    scale = np.float32(LEVELS / (high - low) if high > low else 0.0)
+    base = np.float32(0.0 if high > low else LEVELS / 2)
+    levels = np.clip((scores - np.float32(low)) * scale + base, 0, LEVELS - 1)
+    if not all_valid:
+        levels[~valid] = 0
+    opacities = np.round(255 * alpha * (1.0 - fade * (1.0 - np.arange(LEVELS) / (LEVELS - 1))))
+    table = np.concatenate([COLOR_TABLE, opacities.astype(np.uint8)[:, None]], axis=1)  # level -> RGBA
+    rgba = np.take(table, levels.astype(np.uint8), axis=0)
+    if not all_valid:
+        rgba[~valid] = 0
     return rgba
 
 

@@ -19,6 +19,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+import cv2
 import mujoco
 import numpy as np
 import rerun as rr
@@ -357,23 +358,30 @@ def quantise_scores(maps: np.ndarray) -> tuple[np.ndarray, float, float]:
     A float tensor of 16 x 224 x 224 per kind per step costs 3 MB and ~10 ms to log; as uint8 it is
     0.8 MB and ~3 ms, and q = q_min + value / 255 * (q_max - q_min) recovers the scores to 0.4 %.
     """
+    maps = np.ascontiguousarray(maps, dtype=np.float32)
+    rows = maps.reshape(-1, maps.shape[-1])  # OpenCV works on 2-D arrays
+    if np.isfinite(np.sum(rows, dtype=np.float64)):  # all finite (a net's maps): a NaN or inf sums to one
+        low, high = cv2.minMaxLoc(rows)[:2]
+        scale = 255.0 / (high - low) if high > low else 0.0
+        # saturate(round(|scale * q - scale * low|)); q >= low, so the absolute value changes nothing
+        return cv2.convertScaleAbs(rows, alpha=scale, beta=-low * scale).reshape(maps.shape), low, high
     valid = np.isfinite(maps)
-    all_valid = bool(valid.all())
-    if not all_valid and not valid.any():
+    if not valid.any():
         return np.zeros(maps.shape, np.uint8), 0.0, 0.0
-    finite = maps if all_valid else maps[valid]
+    finite = maps[valid]
     low, high = float(finite.min()), float(finite.max())
     scale = np.float32(255.0 / (high - low) if high > low else 0.0)
     scaled = (maps - np.float32(low)) * scale + np.float32(0.5)
-    if not all_valid:
-        scaled[~valid] = 0.0
+    scaled[~valid] = 0.0
     return scaled.astype(np.uint8), low, high
 
 
 def _millimetres(depth: np.ndarray) -> np.ndarray:
-    depth = np.asarray(depth, dtype=np.float32)
-    clean = np.where(np.isfinite(depth) & (depth > 0), depth, 0.0)
-    return np.clip(np.round(clean * DEPTH_UNITS_PER_METRE), 0, 65535).astype(np.uint16)
+    """Depth in metres -> uint16 millimetres; missing (0, NaN, inf, negative) -> 0."""
+    scaled = np.multiply(depth, np.float32(DEPTH_UNITS_PER_METRE), dtype=np.float32)
+    np.nan_to_num(scaled, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+    np.clip(scaled, 0.0, 65535.0, out=scaled)
+    return np.rint(scaled, out=scaled).astype(np.uint16)
 
 
 class RerunSink(Sink):

@@ -6,9 +6,12 @@ joints, the latest decision's Q-map as a heat map over the workspace (masks as a
 chosen primitive as a gripper ghost (with an arrow for pushes) and its outcome, and a panel with
 the run's numbers and pause / resume / single-step buttons.
 
-All drawing happens on the sink's thread from the event stream; joint states are coalesced to at
-most `JOINT_RATE_HZ` scene updates. Viser keeps the scene on the server, so browsers that connect
-late see the current state and several browsers can watch at once.
+All drawing happens on the sink's thread from the event stream, and only while a browser is
+connected: events only note what changed, and `tick` draws the latest of each (joint states at most
+`JOINT_RATE_HZ` times a second; the point cloud, heat map and primitive once per observation or
+decision). Viser keeps the scene on the server, so a browser that connects late gets the scene as
+last drawn followed, within a tick, by whatever changed while nobody watched; several can watch at
+once. With nobody watching the viewer costs almost nothing (bench/bench_viewer_overhead.py).
 """
 
 from __future__ import annotations
@@ -40,6 +43,28 @@ GHOST_COLOR = (255, 150, 40)
 PRIMITIVE_COLORS = {"pending": (70, 200, 255), "success": (60, 220, 90), "failure": (240, 70, 60)}
 QMAP_LIFT = 0.004  # metres above the tallest thing in the heightmap
 ROTATIONS = 16
+STILL_TOLERANCE = 1e-5  # radians / metres: a joint state closer than this to the drawn one is not redrawn
+
+
+def robot_signature(model: mujoco.MjModel, robot_bodies: set[int]) -> tuple:
+    """What the drawn arm depends on: its bodies' ids and names, and their visual geoms' shapes,
+    sizes and colours. Equal signatures: the arm's scene nodes can be kept for the new model."""
+    bodies = sorted(robot_bodies)
+    geoms = np.flatnonzero(np.isin(model.geom_bodyid, bodies))
+    names = tuple(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in bodies)
+    shapes = np.concatenate([model.geom_type[geoms], model.geom_dataid[geoms], model.geom_group[geoms]])
+    fields = ("geom_size", "geom_rgba", "geom_pos", "geom_quat")
+    numbers = [shapes, *(getattr(model, field)[geoms] for field in fields)]
+    return tuple(bodies), names, b"".join(array.tobytes() for array in numbers)
+
+
+def joint_state_vector(event: JointStateEvent) -> np.ndarray:
+    """What a joint state draws, as one vector: arm joints, jaw gap, object poses (by name)."""
+    parts = [np.asarray(event.measured, dtype=float).ravel(),
+             np.array([-1.0 if event.gripper_width is None else float(event.gripper_width)])]
+    poses = sorted((event.object_poses or {}).items())
+    parts += [np.asarray(pose, dtype=float)[:3].ravel() for _, pose in poses]
+    return np.concatenate(parts)
 
 
 def camera_points(
@@ -69,9 +94,15 @@ class ViserViewer:
         self.model: mujoco.MjModel | None = None
         self._last_joint_state: JointStateEvent | None = None
         self._joint_dirty = False
+        self._drawn_state: np.ndarray | None = None  # joint_state_vector of the arm as last drawn
         self._decision: DecisionEvent | None = None
+        self._observation: ObservationEvent | None = None
+        self._outcome: OutcomeEvent | None = None
+        self._robot: tuple | None = None  # robot_signature of the drawn model
+        self._robot_nodes: list[BodyNodes] = []  # the arm, its commanded ghost, the primitive's gripper
+        self._cell_nodes: list[BodyNodes] = []  # everything else: table, bin, objects
+        self._pending: set[str] = set()  # what changed since it was last drawn: see PENDING_ORDER
         self._table_top = config.workspace.table_z
-        self._qmap_dirty = False
         self._has_points = False
         self._ghost_drawn = -math.inf
         self.scene_updates = 0  # body poses re-sent
@@ -159,78 +190,120 @@ class ViserViewer:
             getattr(self.control, action)()
 
     def _mark_qmap_dirty(self) -> None:
-        self._qmap_dirty = True
+        self._pending.add("qmap")
+
+    @property
+    def watched(self) -> bool:
+        """Whether a browser is connected (nothing is drawn for nobody)."""
+        return bool(self.server.get_clients())
 
     # ---- the model ----------------------------------------------------------------------------
     def set_model(self, model: mujoco.MjModel, qpos: np.ndarray | None = None) -> None:
-        """(Re)build the drawn model: at start and whenever the SimWorld recompiled its scene."""
-        for nodes in getattr(self, "_model_nodes", []):
+        """(Re)build the drawn model: at start and whenever the SimWorld recompiled its scene (a
+        reset: new objects). The arm's nodes and its ghosts are kept when the new model's robot is
+        the same (~2/3 of the ~80 ms a rebuild costs); the cell and the objects are redrawn."""
+        pose = ModelPose(model, qpos)
+        robot = robot_signature(model, pose.robot_bodies)
+        keep_robot = self.model is not None and robot == self._robot
+        stale = self._cell_nodes if keep_robot else [*self._cell_nodes, *self._robot_nodes]
+        for nodes in stale:
             nodes.remove()
-        self.model = model
-        self.pose = ModelPose(model, qpos)
+        self.model, self._robot = model, robot
+        self.pose = pose
         self.commanded_pose = ModelPose(model, qpos)
         self.tool_pose = ModelPose(model, qpos)
         self.placer = GripperPlacer(self.tool_pose)
         scene = self.server.scene
-        self.scene_nodes = BodyNodes(scene, "/twin/model", model)
-        self.ghost_nodes = BodyNodes(
-            scene, "/twin/commanded", model, self.pose.robot_bodies, color=GHOST_COLOR, opacity=0.3
-        )
-        self.ghost_nodes.visible = False
-        self.tool_nodes = BodyNodes(
-            scene, "/policy/gripper", model, set(self.placer.bodies), color=PRIMITIVE_COLORS["pending"],
-            opacity=0.45,
-        )
-        self.tool_nodes.visible = False
-        self._model_nodes = [self.scene_nodes, self.ghost_nodes, self.tool_nodes]
-        self._grid.visible = not (set(range(model.nbody)) - self.pose.robot_bodies - {0})
-        self.scene_nodes.update(self.pose.data.xpos, self.pose.data.xquat)
+        with self.server.atomic():
+            if not keep_robot:
+                self.robot_nodes = BodyNodes(scene, "/twin/model/robot", model, pose.robot_bodies)
+                self.ghost_nodes = BodyNodes(
+                    scene, "/twin/commanded", model, pose.robot_bodies, color=GHOST_COLOR, opacity=0.3
+                )
+                self.ghost_nodes.visible = False
+                self.tool_nodes = BodyNodes(
+                    scene, "/policy/gripper", model, set(self.placer.bodies),
+                    color=PRIMITIVE_COLORS["pending"], opacity=0.45,
+                )
+                self.tool_nodes.visible = False
+                self._robot_nodes = [self.robot_nodes, self.ghost_nodes, self.tool_nodes]
+            cell_bodies = set(range(model.nbody)) - pose.robot_bodies
+            self.cell_nodes = BodyNodes(scene, "/twin/model/cell", model, cell_bodies)
+            self._cell_nodes = [self.cell_nodes]
+            self._grid.visible = not (cell_bodies - {0})
+            self._draw_bodies()
+        self._drawn_state = None
         if self._decision is not None:
-            self._show_primitive_ghost(self._decision)
+            self._pending.update(("decision", "outcome") if self._outcome is not None else ("decision",))
 
     # ---- events -------------------------------------------------------------------------------
     def handle(self, event: Event) -> None:
+        """Note what the event changes; `tick` draws it."""
         self.state.update(event)
         if isinstance(event, JointStateEvent):
             self._last_joint_state = event
             self._joint_dirty = True
             return
         if isinstance(event, ObservationEvent):
-            self._show_observation(event)
+            self._observation = event
+            heights = event.heightmaps.depth
+            self._table_top = event.heightmaps.workspace.table_z + float(np.max(heights, initial=0.0))
+            self._pending.update(("observation", "qmap"))  # the heat map floats over the new heights
         elif isinstance(event, DecisionEvent):
-            self._decision = event
-            self._show_primitive_ghost(event)
-            self._qmap_dirty = True
+            self._decision, self._outcome = event, None
+            self._pending.update(("decision", "qmap"))
+            self._pending.discard("outcome")
         elif isinstance(event, OutcomeEvent):
-            self._show_outcome(event)
-        self._refresh_panel()
+            self._outcome = event
+            self._pending.add("outcome")
+        self._pending.add("panel")
 
     def tick(self) -> None:
-        """Flush coalesced work: the latest joint state, a re-coloured Q-map, the paused flag."""
-        if self._joint_dirty and self.model is not None:
-            self._joint_dirty = False
-            self._apply_joint_state(self._last_joint_state)
-        if self._qmap_dirty:
-            self._qmap_dirty = False
-            self._draw_qmap()
-        if self.control is not None:
-            text = "paused" if getattr(self.control, "is_paused", False) else "running"
-            if self._run_state.value != text:
-                self._run_state.value = text
+        """Draw, while a browser watches, what changed since the last tick: the latest joint state,
+        observation, decision, outcome, Q-map and panel, and the paused flag."""
+        if not self.watched:
+            return
+        with self.server.atomic():
+            if self._joint_dirty and self.model is not None:  # the Sink ticks at most JOINT_RATE_HZ
+                self._joint_dirty = False
+                self._apply_joint_state(self._last_joint_state)
+            pending, self._pending = self._pending, set()
+            if "observation" in pending and self._observation is not None:
+                self._show_observation(self._observation)
+            if "decision" in pending and self._decision is not None and self.model is not None:
+                self._show_primitive_ghost(self._decision)
+            if "outcome" in pending and self._outcome is not None and self.model is not None:
+                self._show_outcome(self._outcome)
+            if "qmap" in pending:
+                self._draw_qmap()
+            if "panel" in pending:
+                self._refresh_panel()
+            if self.control is not None:
+                text = "paused" if getattr(self.control, "is_paused", False) else "running"
+                if self._run_state.value != text:
+                    self._run_state.value = text
 
     def _apply_joint_state(self, event: JointStateEvent) -> None:
         self.joint_updates += 1
-        with self.server.atomic():
+        state = joint_state_vector(event)
+        drawn = self._drawn_state
+        if drawn is None or drawn.shape != state.shape or np.max(np.abs(drawn - state)) > STILL_TOLERANCE:
+            self._drawn_state = state  # the arm, its jaws or an object moved since the last drawing
             self.pose.set_state(event.measured, event.gripper_width, event.object_poses)
-            self.scene_updates += self.scene_nodes.update(self.pose.data.xpos, self.pose.data.xquat)
-            show_ghost = event.commanded is not None and self._show_ghost.value
-            now = time.monotonic()
-            if show_ghost and now - self._ghost_drawn >= 1.0 / GHOST_RATE_HZ:
-                self._ghost_drawn = now
-                self.commanded_pose.set_state(event.commanded, event.gripper_width)
-                self.ghost_nodes.update(self.commanded_pose.data.xpos, self.commanded_pose.data.xquat)
-            if self.ghost_nodes.visible != show_ghost:
-                self.ghost_nodes.visible = show_ghost
+            self.scene_updates += self._draw_bodies()
+        show_ghost = event.commanded is not None and self._show_ghost.value
+        now = time.monotonic()
+        if show_ghost and now - self._ghost_drawn >= 1.0 / GHOST_RATE_HZ:
+            self._ghost_drawn = now
+            self.commanded_pose.set_state(event.commanded, event.gripper_width)
+            self.ghost_nodes.update(self.commanded_pose.data.xpos, self.commanded_pose.data.xquat)
+        if self.ghost_nodes.visible != show_ghost:
+            self.ghost_nodes.visible = show_ghost
+
+    def _draw_bodies(self) -> int:
+        """Move the arm's and the cell's body nodes to self.pose; returns how many moved."""
+        xpos, xquat = self.pose.data.xpos, self.pose.data.xquat
+        return self.robot_nodes.update(xpos, xquat) + self.cell_nodes.update(xpos, xquat)
 
     def _show_observation(self, event: ObservationEvent) -> None:
         frame = event.frame
@@ -246,8 +319,6 @@ class ViserViewer:
                 self._points.points, self._points.colors = points, colors
                 self._has_points = True
             self._points.visible = self._has_points and self._show_points.value
-        heights = event.heightmaps.depth
-        self._table_top = event.heightmaps.workspace.table_z + float(np.max(heights, initial=0.0))
 
     def _show_primitive_ghost(self, event: DecisionEvent) -> None:
         primitive = event.primitive
