@@ -106,6 +106,7 @@ class RerunRecorder:
         self._motion: list[tuple[int, float, np.ndarray, np.ndarray]] = []
         self._tracked: list[int] = []
         self._decision: DecisionEvent | None = None
+        self._mask_classes: list | None = None  # the masks' annotation classes as last logged
         self._log_static(properties or {})
         if model is not None:
             self.set_model(model)
@@ -254,7 +255,7 @@ class RerunRecorder:
         self.stream.log(bp.CAMERA, rr.Pinhole(
             image_from_camera=intr.matrix, resolution=[intr.width, intr.height],
             camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=0.08))
-        self.stream.log(bp.CAMERA_RGB, rr.Image(np.ascontiguousarray(frame.rgb)).compress(JPEG_QUALITY))
+        self.stream.log(bp.CAMERA_RGB, rr.EncodedImage(contents=_jpeg(frame.rgb), media_type="image/jpeg"))
         table = self.config.camera.position[2] - self.config.workspace.table_z  # the camera looks down
         shown = np.array([table - CAMERA_DEPTH_SPAN[0], table + CAMERA_DEPTH_SPAN[1]]) * DEPTH_UNITS_PER_METRE
         self.stream.log(bp.CAMERA_DEPTH, rr.DepthImage(
@@ -274,7 +275,9 @@ class RerunRecorder:
         if classes is not None:
             image, labels = classes
             classes_info = [(k, v, (*MASK_COLORS.get(v, OTHER_MASK_COLOR), 255)) for k, v in labels.items()]
-            self.stream.log(bp.MASKS, rr.AnnotationContext([(0, "none", (0, 0, 0, 0)), *classes_info]))
+            if classes_info != self._mask_classes:  # the classes hold until the kinds of mask change
+                self._mask_classes = classes_info
+                self.stream.log(bp.MASKS, rr.AnnotationContext([(0, "none", (0, 0, 0, 0)), *classes_info]))
             self.stream.log(bp.MASKS, rr.SegmentationImage(image))
         for kind, maps in event.q_maps.items():
             maps = np.asarray(maps, dtype=np.float32)
@@ -359,9 +362,9 @@ def quantise_scores(maps: np.ndarray) -> tuple[np.ndarray, float, float]:
     0.8 MB and ~3 ms, and q = q_min + value / 255 * (q_max - q_min) recovers the scores to 0.4 %.
     """
     maps = np.ascontiguousarray(maps, dtype=np.float32)
-    rows = maps.reshape(-1, maps.shape[-1])  # OpenCV works on 2-D arrays
-    if np.isfinite(np.sum(rows, dtype=np.float64)):  # all finite (a net's maps): a NaN or inf sums to one
-        low, high = cv2.minMaxLoc(rows)[:2]
+    low, high = float(maps.min()), float(maps.max())  # NaN propagates, and an inf is the min or max
+    if math.isfinite(low) and math.isfinite(high):  # every score finite (a net's maps): OpenCV, one pass
+        rows = maps.reshape(-1, maps.shape[-1])  # OpenCV works on 2-D arrays
         scale = 255.0 / (high - low) if high > low else 0.0
         # saturate(round(|scale * q - scale * low|)); q >= low, so the absolute value changes nothing
         return cv2.convertScaleAbs(rows, alpha=scale, beta=-low * scale).reshape(maps.shape), low, high
@@ -374,6 +377,16 @@ def quantise_scores(maps: np.ndarray) -> tuple[np.ndarray, float, float]:
     scaled = (maps - np.float32(low)) * scale + np.float32(0.5)
     scaled[~valid] = 0.0
     return scaled.astype(np.uint8), low, high
+
+
+def _jpeg(rgb: np.ndarray) -> bytes:
+    """RGB uint8 -> JPEG bytes by OpenCV: half the CPU of rr.Image(...).compress(), which first
+    converts the raw image to Arrow and then to PIL."""
+    ok, encoded = cv2.imencode(".jpg", cv2.cvtColor(np.asarray(rgb, dtype=np.uint8), cv2.COLOR_RGB2BGR),
+                               [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+    if not ok:
+        raise TwinError(f"rerun recorder: could not JPEG-encode a {np.shape(rgb)} colour image")
+    return encoded.tobytes()
 
 
 def _millimetres(depth: np.ndarray) -> np.ndarray:
