@@ -252,11 +252,12 @@ def test_clear_jaws_grasps_only_where_the_open_jaws_land_on_nothing(monkeypatch)
     along_first = {"grasp": np.zeros((16, size, size)), "push": np.full((16, size, size), -1.0)}
     along_first["grasp"][[0, 8]] = 1.0  # closing along x: onto the block's ends
     chosen = {}
-    for clear_jaws in (False, True):
+    for clear_jaws, keep_in in [(False, False), (True, False), (True, True)]:  # training, and greedy use
         config = LearningConfig(precision="fp32", clear_jaws=clear_jaws)
-        policy = LearnedPolicy(PushGraspNet(), config, np.random.default_rng(0), epsilon=0.5)
+        policy = LearnedPolicy(PushGraspNet(), config, np.random.default_rng(0), epsilon=0.5, keep_in=keep_in)
         monkeypatch.setattr(policy, "q_maps", lambda h: along_first)
         decisions = [policy.decide(heightmaps) for _ in range(20)]
-        chosen[clear_jaws] = {d.primitive.rotation for d in decisions if d.primitive.kind == "grasp"}
-    assert chosen[False] and chosen[False] <= {0, 8}
-    assert chosen[True] and chosen[True].isdisjoint({0, 1, 7, 8, 9, 15})
+        chosen[clear_jaws, keep_in] = {d.primitive.rotation for d in decisions if d.primitive.kind == "grasp"}
+    assert chosen[False, False] and chosen[False, False] <= {0, 8}
+    for keep_in in (False, True):
+        assert chosen[True, keep_in] and chosen[True, keep_in].isdisjoint({0, 1, 7, 8, 9, 15}), keep_in

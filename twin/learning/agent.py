@@ -129,7 +129,7 @@ class LearnedPolicy:
         if self.keep_in:
             inside = push_stays_inside(heightmaps.depth.shape, heightmaps.resolution,
                                        self.config.num_rotations)
-            candidates = {**q_maps, "push": np.where(inside, q_maps["push"], -np.inf)}
+            candidates = {**candidates, "push": np.where(inside, candidates["push"], -np.inf)}
         kind, q_value, rotation, row, col = choose(self._without_failed(candidates), masks, explore_kind)
         if not np.isfinite(q_value):  # every allowed action already failed: start afresh
             self.failed.clear()
