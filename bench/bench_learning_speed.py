@@ -16,20 +16,17 @@ drawn in learning_speed.png. Not a test.
 from __future__ import annotations
 
 import argparse
-import contextlib
-import fcntl
 import json
 import os
 import subprocess
 import sys
-from collections.abc import Iterator
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
-from benchlib import provenance  # noqa: E402
+from benchlib import file_lock, provenance  # noqa: E402
 
 from twin.atomic import write_json_atomic  # noqa: E402
 from twin.learning.checkpoint import load_checkpoint  # noqa: E402
@@ -41,18 +38,6 @@ from twin.learning.trainer import CHECKPOINT, Trainer, TrainSettings, TrainState
 RESULTS_DIR = Path(__file__).resolve().parent / "results"
 PROFILES = {"quick": {"objects": [10], "seeds": [0, 1, 2]},
             "full": {"objects": [8, 10, 12, 16], "seeds": [0, 1, 2]}}
-
-
-@contextlib.contextmanager
-def results_lock(results_dir: Path) -> Iterator[None]:
-    """Several benchmark processes may share one results folder (one per core): each holds this
-    lock while it reads, updates and rewrites the results files."""
-    with open(results_dir / ".learning_speed.lock", "w") as handle:
-        fcntl.flock(handle, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 def source_commit() -> str | None:
@@ -92,7 +77,7 @@ def run_one(work: Path, mask: str, objects: int, seed: int, max_steps: int, conf
 def record(results_dir: Path, config: LearningConfig, state: TrainState, objects: int, seed: int,
            max_steps: int) -> int | None:
     """Add this run's seed to its (mask, objects, max_steps, config) entry; redraw the curves."""
-    with results_lock(results_dir):
+    with file_lock(results_dir / "learning_speed.json"):
         return _record_locked(results_dir, config, state, objects, seed, max_steps)
 
 

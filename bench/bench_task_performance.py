@@ -23,7 +23,7 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import torch  # noqa: E402
-from benchlib import provenance  # noqa: E402
+from benchlib import file_lock, provenance  # noqa: E402
 
 from twin.atomic import write_json_atomic  # noqa: E402
 from twin.learning.agent import DEFAULT_MODEL, load_policy  # noqa: E402
@@ -74,9 +74,11 @@ def main() -> int:
             row = {"label": label, "checkpoint": str(checkpoint), "mask": policy.config.mask,
                    "policy_options": options,
                    "seed": args.seed, **result.as_dict(), "wall_s": round(time.perf_counter() - started, 1)}
-            results["results"] = [r for r in results["results"]
-                                  if not (r["label"] == label and r["scenario"] == name)] + [row]
-            write_json_atomic(args.out, results)
+            with file_lock(args.out):  # other processes may have added rows meanwhile
+                results = json.loads(args.out.read_text()) if args.out.exists() else results
+                results["results"] = [r for r in results["results"]
+                                      if not (r["label"] == label and r["scenario"] == name)] + [row]
+                write_json_atomic(args.out, results)
             s = result.summary
             print(f"{label} {name}: completion {s.completion:.1%}, grasp success {s.grasp_success:.1%}, "
                   f"action efficiency {s.action_efficiency:.1%} ({s.trials} trials)", flush=True)

@@ -3,11 +3,14 @@ an atomic JSON write (a killed benchmark never leaves half a results file)."""
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import importlib
 import os
 import platform
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -55,3 +58,15 @@ def write_result(path: Path, result: dict[str, Any]) -> Path:
     result = {**result, "machine": machine_info(), "versions": versions(),
               "time_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     return write_json_atomic(path, result)
+
+
+@contextlib.contextmanager
+def file_lock(path: Path) -> Iterator[None]:
+    """Held while a results file is read, updated and rewritten: benchmarks that fill one table
+    may run as several processes (one per core)."""
+    with open(path.with_name(f".{path.name}.lock"), "w") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
