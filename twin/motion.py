@@ -46,6 +46,9 @@ class MotionParams:
     carry_height: float = 0.15  # tcp above the table while carrying to the bin
     release_height: float = 0.10  # tcp above the table when the jaws open inside the bin's walls
     linear_speed: float = 0.50  # peak tool speed on free straight lines (m/s)
+    # peak tool speed while an object is in the jaws (lift, carry, lower): at 0.5 m/s the twin's
+    # contacts let a held block slip out during the carry's acceleration (3 of 40 evaluation trials)
+    carry_speed: float = 0.25
     contact_speed: float = 0.25  # peak tool speed on descents and pushes (m/s)
     joint_speed_fraction: float = 0.6  # of the safety speed caps
     waypoint_spacing: float = 0.008  # m between IK waypoints on straight lines
@@ -179,10 +182,10 @@ class MotionPlanner:
         }
         approach = self._joint_move("approach", q_current, q_above)
         descend = self._line("descend", q_above, targets["above"], targets["grasp"], yaw, p.contact_speed)
-        lift = self._line("lift", descend.q[-1], targets["grasp"], targets["lift"], yaw, p.linear_speed)
-        carry = self._line("carry", lift.q[-1], targets["lift"], targets["bin"], yaw, p.linear_speed)
+        lift = self._line("lift", descend.q[-1], targets["grasp"], targets["lift"], yaw, p.carry_speed)
+        carry = self._line("carry", lift.q[-1], targets["lift"], targets["bin"], yaw, p.carry_speed)
         # lower into the bin before opening (a drop from the carry height scatters and piles objects)
-        lower = self._line("lower", carry.q[-1], targets["bin"], targets["release"], yaw, p.linear_speed)
+        lower = self._line("lower", carry.q[-1], targets["bin"], targets["release"], yaw, p.carry_speed)
         rise = self._line("rise", lower.q[-1], targets["release"], targets["bin"], yaw, p.linear_speed)
         segments: list[Segment] = [
             GripperSegment("open", "open"),
