@@ -107,6 +107,7 @@ class RerunRecorder:
         self._tracked: list[int] = []
         self._decision: DecisionEvent | None = None
         self._mask_classes: list | None = None  # the masks' annotation classes as last logged
+        self._camera: tuple | None = None  # (pose bytes, intrinsics) as last logged
         self._log_static(properties or {})
         if model is not None:
             self.set_model(model)
@@ -251,10 +252,13 @@ class RerunRecorder:
     def _log_observation(self, event: ObservationEvent) -> None:
         frame, intr = event.frame, event.frame.intrinsics
         pose = np.asarray(event.camera_pose, dtype=float)
-        self.stream.log(bp.CAMERA, rr.Transform3D(translation=pose[:3, 3], mat3x3=pose[:3, :3]))
-        self.stream.log(bp.CAMERA, rr.Pinhole(
-            image_from_camera=intr.matrix, resolution=[intr.width, intr.height],
-            camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=0.08))
+        camera = (pose.tobytes(), intr)
+        if camera != self._camera:  # a fixed camera: its pose and pinhole hold from the first step on
+            self._camera = camera
+            self.stream.log(bp.CAMERA, rr.Transform3D(translation=pose[:3, 3], mat3x3=pose[:3, :3]))
+            self.stream.log(bp.CAMERA, rr.Pinhole(
+                image_from_camera=intr.matrix, resolution=[intr.width, intr.height],
+                camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=0.08))
         self.stream.log(bp.CAMERA_RGB, rr.EncodedImage(contents=_jpeg(frame.rgb), media_type="image/jpeg"))
         table = self.config.camera.position[2] - self.config.workspace.table_z  # the camera looks down
         shown = np.array([table - CAMERA_DEPTH_SPAN[0], table + CAMERA_DEPTH_SPAN[1]]) * DEPTH_UNITS_PER_METRE

@@ -99,6 +99,8 @@ class ViserViewer:
         self._observation: ObservationEvent | None = None
         self._outcome: OutcomeEvent | None = None
         self._robot: tuple | None = None  # robot_signature of the drawn model
+        self._built_model: mujoco.MjModel | None = None  # the model the scene nodes were built from
+        self._model_qpos: np.ndarray | None = None
         self._robot_nodes: list[BodyNodes] = []  # the arm, its commanded ghost, the primitive's gripper
         self._cell_nodes: list[BodyNodes] = []  # everything else: table, bin, objects
         self._pending: set[str] = set()  # what changed since it was last drawn: see PENDING_ORDER
@@ -199,16 +201,25 @@ class ViserViewer:
 
     # ---- the model ----------------------------------------------------------------------------
     def set_model(self, model: mujoco.MjModel, qpos: np.ndarray | None = None) -> None:
-        """(Re)build the drawn model: at start and whenever the SimWorld recompiled its scene (a
-        reset: new objects). The arm's nodes and its ghosts are kept when the new model's robot is
-        the same (~2/3 of the ~80 ms a rebuild costs); the cell and the objects are redrawn."""
+        """The model to draw: at start and whenever the SimWorld recompiled its scene (a reset: new
+        objects). Built at once the first time or while a browser watches; otherwise when one
+        connects (a rebuild costs ~25 ms, once per episode)."""
+        self.model, self._model_qpos = model, qpos
+        if self._built_model is None or self.watched:
+            self._build_model()
+
+    def _build_model(self) -> None:
+        """(Re)build the scene nodes of self.model. The arm's nodes and its ghosts are kept when the
+        new model's robot is the same (~2/3 of the ~80 ms a full rebuild costs); the cell and the
+        objects are redrawn."""
+        model, qpos = self.model, self._model_qpos
         pose = ModelPose(model, qpos)
         robot = robot_signature(model, pose.robot_bodies)
-        keep_robot = self.model is not None and robot == self._robot
+        keep_robot = self._built_model is not None and robot == self._robot
         stale = self._cell_nodes if keep_robot else [*self._cell_nodes, *self._robot_nodes]
         for nodes in stale:
             nodes.remove()
-        self.model, self._robot = model, robot
+        self._built_model, self._robot = model, robot
         self.pose = pose
         self.commanded_pose = ModelPose(model, qpos)
         self.tool_pose = ModelPose(model, qpos)
@@ -264,6 +275,8 @@ class ViserViewer:
         if not self.watched:
             return
         with self.server.atomic():
+            if self._built_model is not self.model:  # a new scene came while nobody watched
+                self._build_model()
             if self._joint_dirty and self.model is not None:  # the Sink ticks at most JOINT_RATE_HZ
                 self._joint_dirty = False
                 self._apply_joint_state(self._last_joint_state)
