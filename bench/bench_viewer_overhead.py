@@ -2,14 +2,16 @@
 against the same run with neither. Target (issue 5): under 5 % of step time.
 
 Not a test. Runs the heuristic policy on the simulated cell (`twin.runtime.run_command`, exactly
-what `twin run` does) for --repeats interleaved pairs (off, on) of --episodes episodes with the
-same seed, and compares the median wall time per action between each run's first and last action
-(so the viewer's start-up, ~3 s once per run for its process, is left out). CPU time per action is
+what `twin run` does) for --repeats interleaved rounds (off; on with nobody watching; watched: on
+with a stand-in browser connected to the Viser viewer) of --episodes episodes with the same seed,
+and compares the median wall time per action between each run's first and last action (so the
+viewer's start-up, ~3 s once per run for its process, is left out). CPU time per action is
 reported for the loop's own thread, for the whole run process (the loop plus the forwarder thread
 that ships events to the sinks' process), for the forwarder alone, and for the sinks' child
-process (viewer.process_host), read from /proc at each action. No browser is connected (a browser
-would run on the user's machine; here it would compete for the same cores). Writes
-bench/results/viewer_overhead.json with machine, load, versions and seeds.
+process (viewer.process_host), read from /proc at each action. The stand-in browser
+(viewer.stand_in_browser, its own process) receives everything a page would but draws nothing: a
+real browser runs on the user's machine, and a headless one here would compete for the same cores.
+Writes bench/results/viewer_overhead.json with machine, load, versions and seeds.
 
     MUJOCO_GL=egl .venv/bin/python bench/bench_viewer_overhead.py [--repeats 3] [--scenario static-easy]
 """
@@ -22,7 +24,9 @@ import io
 import json
 import os
 import platform
+import socket
 import statistics
+import subprocess
 import sys
 import tempfile
 import threading
@@ -93,17 +97,37 @@ class ActionClock(io.StringIO):
         return super().write(text)
 
 
-def run_once(scenario: str, seed: int, watch: bool, record_dir: Path, episodes: int) -> dict:
+def _connect_stand_in_browser(port: int, started: list, timeout: float = 120.0) -> None:
+    """Once the viewer listens on `port`, start a stand-in browser process on it (into `started`)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", port), timeout=0.5):
+            started.append(subprocess.Popen([sys.executable, "-m", "viewer.stand_in_browser", str(port)]))
+            return
+        time.sleep(0.1)
+
+
+def run_once(scenario: str, seed: int, watch: bool, record_dir: Path, episodes: int,
+             browser: bool = False) -> dict:
     """One `twin run`; returns wall and CPU seconds per action between the first and last action."""
+    port = free_port()
     args = argparse.Namespace(
         mode="sim", cell=None, policy="heuristic", checkpoint=None, scenario=scenario, episodes=episodes,
         seed=seed, json=True, viewer="viser" if watch else "none", viewer_host="127.0.0.1",
-        viewer_port=free_port(), viewer_optional=False,
+        viewer_port=port, viewer_optional=False,
         record=str(record_dir / f"run_{time.monotonic_ns()}.rrd") if watch else None,
     )
     output = ActionClock(watch)
+    clients: list[subprocess.Popen] = []
+    connector = threading.Thread(target=_connect_stand_in_browser, args=(port, clients), daemon=True)
+    if browser:
+        connector.start()
     with contextlib.redirect_stdout(output):
         run_command(args)  # the loop runs on this thread; the sinks in their own process
+    if browser:
+        connector.join()
+        for client in clients:
+            client.wait(timeout=30)  # it ends when the viewer's server stops
     summary = json.loads(output.getvalue().strip().splitlines()[-1])
     first, last = output.marks[0], output.marks[-1]
     intervals = max(1, len(output.marks) - 1)
@@ -121,14 +145,14 @@ def main() -> int:
     parser.add_argument("--episodes", type=int, default=2, help="episodes per run")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
-    runs: dict[str, list[dict]] = {"off": [], "on": []}
+    runs: dict[str, list[dict]] = {"off": [], "on": [], "watched": []}
     load_before = os.getloadavg()
-    with tempfile.TemporaryDirectory() as folder, tqdm(total=2 * args.repeats, desc="runs") as bar:
+    with tempfile.TemporaryDirectory() as folder, tqdm(total=len(runs) * args.repeats, desc="runs") as bar:
         run_once(args.scenario, args.seed, True, Path(folder), 1)  # warm caches (GL, meshes, imports)
         for _ in range(args.repeats):
-            for mode in ("off", "on"):
-                watch = mode == "on"
-                runs[mode].append(run_once(args.scenario, args.seed, watch, Path(folder), args.episodes))
+            for mode in runs:
+                runs[mode].append(run_once(args.scenario, args.seed, mode != "off", Path(folder),
+                                           args.episodes, browser=mode == "watched"))
                 bar.update()
     medians = {mode: {key: statistics.median(r[key] for r in results)
                       for key in ("wall_per_action_s", "cpu_per_action_s", "loop_cpu_per_action_s",
@@ -137,6 +161,7 @@ def main() -> int:
     wall_overhead = medians["on"]["wall_per_action_s"] / medians["off"]["wall_per_action_s"] - 1.0
     cpu_overhead = medians["on"]["cpu_per_action_s"] / medians["off"]["cpu_per_action_s"] - 1.0
     loop_overhead = medians["on"]["loop_cpu_per_action_s"] / medians["off"]["loop_cpu_per_action_s"] - 1.0
+    watched_overhead = medians["watched"]["wall_per_action_s"] / medians["off"]["wall_per_action_s"] - 1.0
     result = {
         "benchmark": "viewer_overhead",
         "target": "viewer + recorder overhead < 5 % of step time (wall per action)",
@@ -144,14 +169,16 @@ def main() -> int:
         "repeats": args.repeats, "policy": "heuristic",
         "measured": "from the first to the last action of each run (start-up and shut-down excluded)",
         "medians": medians, "wall_overhead": wall_overhead, "loop_thread_cpu_overhead": loop_overhead,
-        "process_cpu_overhead": cpu_overhead,
+        "process_cpu_overhead": cpu_overhead, "watched_wall_overhead": watched_overhead,
         "meets_target": wall_overhead < 0.05, "runs": runs,
         "machine": {"platform": platform.platform(), "processor": platform.processor(),
                     "cpus": os.cpu_count(), "load_average_before": load_before,
                     "load_average": os.getloadavg()},
         "versions": {"python": sys.version.split()[0], "mujoco": mujoco.__version__,
                      "viser": viser.__version__, "rerun": rerun.__version__},
-        "notes": "no browser connected. The sinks run in a child process (viewer.process_host); the"
+        "notes": "on: no browser connected (the Viser viewer then draws nothing; the recorder records"
+                 " everything); watched: a stand-in browser (viewer.stand_in_browser) connected. The"
+                 " sinks run in a child process (viewer.process_host); the"
                  " run's process keeps the loop and a forwarder thread. The machine is shared (see"
                  " load_average_before / load_average): wall time per action varies by +-20 % between"
                  " identical runs, so loop_thread_cpu_overhead (work added to the loop's own thread) is"
@@ -162,11 +189,14 @@ def main() -> int:
     off, on = medians["off"]["wall_per_action_s"], medians["on"]["wall_per_action_s"]
     verdict = "met" if result["meets_target"] else "NOT met"
     child = medians["on"]["child_cpu_per_action_s"]
+    watched_child = medians["watched"]["child_cpu_per_action_s"]
     forwarder = medians["on"]["forwarder_cpu_per_action_s"]
     print(f"wall per action: off {off * 1000:.0f} ms, on {on * 1000:.0f} ms -> overhead "
           f"{100 * wall_overhead:+.1f} %; loop-thread CPU {100 * loop_overhead:+.1f} %, "
           f"process CPU {100 * cpu_overhead:+.1f} % (forwarder {forwarder * 1000:.1f} ms/action); "
           f"sinks' process {child * 1000:.0f} ms CPU/action; target < 5 %: {verdict}")
+    print(f"watched by a (stand-in) browser: wall overhead {100 * watched_overhead:+.1f} %, sinks' process "
+          f"{watched_child * 1000:.0f} ms CPU/action")
     print(f"wrote {RESULTS}")
     return 0
 

@@ -4,7 +4,6 @@ things: geometry from the twin's model, body poses that agree with the kinematic
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
 import socket
 import threading
@@ -27,6 +26,7 @@ from viewer.primitive_pose import GripperPlacer
 from viewer.qmaps import QMapChoice, heat_rgba, masks_rgba, max_over_rotations, select_scores
 from viewer.run_state import RunState
 from viewer.sinks import Sink, ensure_port_free, start_sinks
+from viewer.stand_in_browser import StandInBrowser
 
 
 def _args(**overrides) -> argparse.Namespace:
@@ -209,36 +209,6 @@ def test_gripper_ghost_closes_its_jaws_along_the_primitive_angle(robot_model):
         assert abs(abs(direction @ [np.cos(phi), np.sin(phi)]) - 1.0) < 1e-6
         body = mujoco.mj_name2id(robot_model, mujoco.mjtObj.mjOBJ_BODY, "robot/xeg32")
         assert xpos[body][2] > -0.36 + 0.05  # the gripper body is above the tcp: pointing down
-
-
-class StandInBrowser:
-    """A websocket client that viser counts as a connected browser (it reports a camera, as the
-    page does) and that reads everything the server sends, on its own thread."""
-
-    def __init__(self, port: int) -> None:
-        import msgspec
-        import viser
-        from viser import _messages
-        from websockets.sync.client import connect
-
-        self.messages = 0
-        self._socket = connect(f"ws://127.0.0.1:{port}", subprotocols=[f"viser-v{viser.__version__}"],
-                               max_size=None)
-        camera = _messages.ViewerCameraMessage(
-            wxyz=(1.0, 0.0, 0.0, 0.0), position=(0.0, -0.5, 0.5), fov=1.0, near=0.01, far=100.0,
-            image_height=480, image_width=640, look_at=(0.0, 0.4, -0.37), up_direction=(0.0, 0.0, 1.0))
-        self._socket.send(msgspec.msgpack.encode(camera.as_serializable_dict()))
-        self._thread = threading.Thread(target=self._read, daemon=True)
-        self._thread.start()
-
-    def _read(self) -> None:
-        with contextlib.suppress(Exception):  # the server closed
-            for _ in self._socket:
-                self.messages += 1
-
-    def close(self) -> None:
-        self._socket.close()
-        self._thread.join(timeout=5)
 
 
 def _viser_sink(bus: EventBus):
