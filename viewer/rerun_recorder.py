@@ -22,6 +22,7 @@ from typing import Any
 import cv2
 import mujoco
 import numpy as np
+import pyarrow.compute  # noqa: F401  rerun imports it at the first tensor logged: ~0.2 s, here at start-up instead
 import rerun as rr
 
 from twin.config import CellConfig
