@@ -55,7 +55,8 @@ from viewer.sinks import Sink
 JOINT_RATE_HZ = 30.0  # twin poses recorded per simulated second
 MOTION_BUFFER = 256  # joint-state samples buffered before they are sent as columns
 MOVE_TOLERANCE = 1e-4  # metres / quaternion units: bodies that moved less are not re-logged
-JPEG_QUALITY = 85
+JPEG_QUALITY = 85  # camera image and colour heightmap
+HEAT_JPEG_QUALITY = 95  # the Q-maps' colour-mapped maxima (sharp-edged discs: less loss)
 DEPTH_UNITS_PER_METRE = 1000.0  # depth logged as uint16 millimetres
 CAMERA_DEPTH_SPAN = (0.12, 0.03)  # metres before / beyond the table top that the depth colours span
 HEIGHT_SHOWN = 0.08  # metres above the table: the colour scale of the depth heightmap
@@ -260,13 +261,13 @@ class RerunRecorder:
             self.stream.log(bp.CAMERA, rr.Pinhole(
                 image_from_camera=intr.matrix, resolution=[intr.width, intr.height],
                 camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=0.08))
-        self.stream.log(bp.CAMERA_RGB, rr.EncodedImage(contents=_jpeg(frame.rgb), media_type="image/jpeg"))
+        self.stream.log(bp.CAMERA_RGB, _jpeg_image(frame.rgb, JPEG_QUALITY))
         table = self.config.camera.position[2] - self.config.workspace.table_z  # the camera looks down
         shown = np.array([table - CAMERA_DEPTH_SPAN[0], table + CAMERA_DEPTH_SPAN[1]]) * DEPTH_UNITS_PER_METRE
         self.stream.log(bp.CAMERA_DEPTH, rr.DepthImage(
             _millimetres(frame.depth), meter=DEPTH_UNITS_PER_METRE, colormap="turbo", depth_range=shown))
         hm = event.heightmaps
-        self.stream.log(bp.HEIGHTMAP_COLOR, rr.Image(np.ascontiguousarray(hm.color)))
+        self.stream.log(bp.HEIGHTMAP_COLOR, _jpeg_image(hm.color, JPEG_QUALITY))
         self.stream.log(bp.HEIGHTMAP_DEPTH, rr.DepthImage(
             _millimetres(hm.depth), meter=DEPTH_UNITS_PER_METRE, colormap="turbo",
             depth_range=[0.0, HEIGHT_SHOWN * DEPTH_UNITS_PER_METRE]))
@@ -292,7 +293,7 @@ class RerunRecorder:
             tensor = rr.Tensor(quantised, dim_names=["rotation", "row", "col"], value_range=[0, 255])
             self.stream.log(bp.qmap_tensor_path(kind), tensor, rr.AnyValues(q_min=low, q_max=high))
             best = spread_sparse(max_over_rotations(maps))  # the exact values are in the tensor
-            self.stream.log(bp.qmap_max_path(kind), rr.Image(heat_rgb(best)))
+            self.stream.log(bp.qmap_max_path(kind), _jpeg_image(heat_rgb(best), HEAT_JPEG_QUALITY))
             if kind == primitive.kind:
                 self._log_chosen(f"{bp.qmap_max_path(kind)}/{bp.CHOSEN}", event)
             else:
@@ -384,14 +385,15 @@ def quantise_scores(maps: np.ndarray) -> tuple[np.ndarray, float, float]:
     return scaled.astype(np.uint8), low, high
 
 
-def _jpeg(rgb: np.ndarray) -> bytes:
-    """RGB uint8 -> JPEG bytes by OpenCV: half the CPU of rr.Image(...).compress(), which first
-    converts the raw image to Arrow and then to PIL."""
+def _jpeg_image(rgb: np.ndarray, quality: int) -> rr.EncodedImage:
+    """RGB uint8 -> a JPEG EncodedImage by OpenCV: half the CPU of rr.Image(...).compress() (which
+    converts the raw image to Arrow, then to PIL), and less than logging it raw (a tenth of the
+    bytes to batch and write)."""
     ok, encoded = cv2.imencode(".jpg", cv2.cvtColor(np.asarray(rgb, dtype=np.uint8), cv2.COLOR_RGB2BGR),
-                               [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+                               [cv2.IMWRITE_JPEG_QUALITY, quality])
     if not ok:
         raise TwinError(f"rerun recorder: could not JPEG-encode a {np.shape(rgb)} colour image")
-    return encoded.tobytes()
+    return rr.EncodedImage(contents=encoded.tobytes(), media_type="image/jpeg")
 
 
 def _millimetres(depth: np.ndarray) -> np.ndarray:
