@@ -103,3 +103,12 @@ def test_clear_rotations_agree_with_the_landing_height_the_cell_uses() -> None:
             landing = jaw_landing_height(depth, (row, col), 2 * np.pi * k / 16, RES)
             reaches = tcp_floor_height(landing) <= params.grasp_tcp_height(depth[row, col]) + 1e-9
             assert clear[k, row, col] == reaches, (row, col, k)
+
+
+def test_an_object_almost_as_wide_as_the_opening_raises_the_landing() -> None:
+    """31 mm across 33 mm open jaws leaves 1 mm a side, less than LANDING_INNER_MARGIN: a plate
+    would come down on its edge, so the landing is its top."""
+    depth = np.zeros(SHAPE, np.float32)
+    half = px(0.031 / 2)
+    depth[CENTRE[0] - half:CENTRE[0] + half + 1, CENTRE[1] - half:CENTRE[1] + half + 1] = 0.024
+    assert jaw_landing_height(depth, CENTRE, 0.0, RES) == pytest.approx(0.024)

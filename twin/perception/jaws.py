@@ -26,19 +26,23 @@ LANDING_MIN_PIXELS = 4
 # The plates are looked at this much larger than they are: a heightmap pixel is 1.34 mm, and an
 # object's edge seen by the camera can sit a pixel inside its true side.
 LANDING_MARGIN = 0.003
+# ... and this much into the gap: an object must leave 1.5 mm a side to close around (30 mm at most
+# across the jaws). A 24 mm cube turned 22.5 deg (31.4 mm) let a plate come down on its corner.
+LANDING_INNER_MARGIN = 0.0015
 LANDING_CLEARANCE = 0.003  # m between the open jaw tips and what they would land on
 
 
 def open_jaw_footprint(
-    shape: tuple[int, int], centre: tuple[int, int], phi: float, resolution: float, margin: float = 0.0
+    shape: tuple[int, int], centre: tuple[int, int], phi: float, resolution: float, margin: float = 0.0,
+    inner_margin: float = 0.0,
 ) -> np.ndarray:
     """bool mask of the two open jaw plates around `centre` (row, col) closing along phi (col ~ x,
-    row ~ y), each grown by `margin` metres outwards and sideways (never into the gap between them,
-    where the object to grasp is); the part beyond the heightmap is left out (it is bare table)."""
+    row ~ y), each grown by `margin` metres outwards and sideways and by `inner_margin` into the gap
+    between them; the part beyond the heightmap is left out (it is bare table)."""
     mask = np.zeros(shape, np.uint8)
     along = np.array([np.cos(phi), np.sin(phi)])
     across = np.array([-along[1], along[0]])
-    inner, outer = OPEN_GAP / 2, OPEN_GAP / 2 + JAW_PLATE_X + margin
+    inner, outer = OPEN_GAP / 2 - inner_margin, OPEN_GAP / 2 + JAW_PLATE_X + margin
     half_width = JAW_PLATE_Z / 2 + margin
     c = np.array([centre[1], centre[0]], dtype=float)
     for sign in (1.0, -1.0):
@@ -55,7 +59,8 @@ def _plate_kernel(phi: float, resolution: float) -> np.ndarray:
     radius = int(np.ceil(np.hypot(OPEN_GAP / 2 + JAW_PLATE_X, JAW_PLATE_Z / 2) / resolution
                          + LANDING_MARGIN * 2 / resolution)) + 1
     size = 2 * radius + 1
-    return open_jaw_footprint((size, size), (radius, radius), phi, resolution, LANDING_MARGIN)
+    return open_jaw_footprint((size, size), (radius, radius), phi, resolution, LANDING_MARGIN,
+                              LANDING_INNER_MARGIN)
 
 
 def _landing_heights(padded: np.ndarray, radius: int, pixels: np.ndarray, kernel: np.ndarray) -> np.ndarray:
