@@ -75,14 +75,15 @@ def run_one(work: Path, mask: str, objects: int, seed: int, max_steps: int, conf
 
 
 def record(results_dir: Path, config: LearningConfig, state: TrainState, objects: int, seed: int,
-           max_steps: int) -> int | None:
-    """Add this run's seed to its (mask, objects, max_steps, config) entry; redraw the curves."""
+           max_steps: int, commit: str | None) -> int | None:
+    """Add this run's seed (and the commit its code came from) to its (mask, objects, max_steps,
+    config) entry; redraw the curves."""
     with file_lock(results_dir / "learning_speed.json"):
-        return _record_locked(results_dir, config, state, objects, seed, max_steps)
+        return _record_locked(results_dir, config, state, objects, seed, max_steps, commit)
 
 
 def _record_locked(results_dir: Path, config: LearningConfig, state: TrainState, objects: int, seed: int,
-                   max_steps: int) -> int | None:
+                   max_steps: int, commit: str | None) -> int | None:
     mask = config.mask
     steps = steps_to_threshold(state.grasp_steps, state.grasp_successes)
     results_path = results_dir / "learning_speed.json"
@@ -91,14 +92,17 @@ def _record_locked(results_dir: Path, config: LearningConfig, state: TrainState,
     entry = next((e for e in entries if all(e.get(k) == v for k, v in key.items())
                   and e.get("config") == config.to_dict()), None)
     if entry is None:
-        entry = {**key, "seeds": [], "steps_to_80": [], "machine": provenance(), "commit": source_commit(),
+        entry = {**key, "seeds": [], "steps_to_80": [], "commits": [], "machine": provenance(),
                  "config": config.to_dict()}
         entries.append(entry)
+    entry.setdefault("commits", [None] * len(entry["seeds"]))
     if seed in entry["seeds"]:
         entry["steps_to_80"][entry["seeds"].index(seed)] = steps
+        entry["commits"][entry["seeds"].index(seed)] = commit
     else:
         entry["seeds"].append(seed)
         entry["steps_to_80"].append(steps)
+        entry["commits"].append(commit)
     reached = [s for s in entry["steps_to_80"] if s is not None]
     entry["mean"] = float(np.mean(reached)) if reached else None
     entry["std"] = float(np.std(reached)) if reached else None
@@ -136,13 +140,15 @@ def main() -> int:
     parser.add_argument("--quiet", action="store_true")
     parser.add_argument("--import-run", type=Path, metavar="RUN_DIR",
                         help="record a finished `twin train` run (random-N scenario) instead of training")
+    parser.add_argument("--commit", help="with --import-run: the commit the run was trained at")
     args = parser.parse_args()
+    commit = args.commit if args.import_run else source_commit()  # the code this process runs
     if args.import_run:
         payload = load_checkpoint(args.import_run / CHECKPOINT)
         settings, state = TrainSettings(**payload["settings"]), TrainState(**payload["state"])
         objects = int(settings.scenario.removeprefix("random-"))
         steps = record(args.results, LearningConfig.from_dict(payload["config"]), state, objects,
-                       settings.seed, settings.steps)
+                       settings.seed, settings.steps, commit)
         print(f"{args.import_run}: steps to 80 % = {steps} (ran {state.step} of max {settings.steps})")
         return 0
     torch.set_num_threads(args.threads)
@@ -164,7 +170,8 @@ def main() -> int:
                     print(f"{label} mask, {n} objects, seed {seed}: already in the results")
                     continue
                 trainer = run_one(args.work, mask, n, seed, args.max_steps, config, not args.quiet)
-                steps = record(args.results, trainer.policy.config, trainer.state, n, seed, args.max_steps)
+                steps = record(args.results, trainer.policy.config, trainer.state, n, seed, args.max_steps,
+                               commit)
                 print(f"{label} mask, {n} objects, seed {seed}: steps to 80 % = {steps} "
                       f"(ran {trainer.state.step} of max {args.max_steps})", flush=True)
     return 0
