@@ -136,8 +136,10 @@ def test_runner_ends_a_trial_that_never_finishes():
             outcome = Outcome(primitive, True, 0.5)
             return StepResult(outcome, _observation(), False, "")
 
-    trial = Runner(Hopeless(objects=3), _FixedPolicy(), max_actions_per_object=2).run("any", 1, 0)[0]
-    assert trial.actions == 6 and not trial.completed and "action limit" in trial.reason
+    trial = Runner(Hopeless(objects=3), _FixedPolicy()).run("any", 1, 0)[0]
+    assert trial.actions == 3 * 3 + 10 and not trial.completed and "action limit" in trial.reason
+    short = Runner(Hopeless(objects=3), _FixedPolicy(), max_actions=6).run("any", 1, 0)[0]
+    assert short.actions == 6 and "action limit (6)" in short.reason
 
 
 # -- metrics -------------------------------------------------------------------------------------------

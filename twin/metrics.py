@@ -20,6 +20,14 @@ import numpy as np
 
 from twin.types import Outcome
 
+ACTION_LIMIT_REASON = "action limit"
+
+
+def action_limit(n_objects: int) -> int:
+    """Actions after which a test trial that neither cleared nor failed 10 in a row ends, incomplete
+    (a guard VPG does not have: a greedy policy can shuffle objects for ever): 3 per object + 10."""
+    return 3 * max(1, n_objects) + 10
+
 
 @dataclass
 class TrialRecord:

@@ -19,10 +19,9 @@ from typing import Any
 from twin.env import CellEnv, StepResult
 from twin.errors import TwinError
 from twin.events import DecisionEvent, EpisodeEvent, EventBus, ObservationEvent, OutcomeEvent
-from twin.metrics import TrialRecord, summarize
+from twin.metrics import ACTION_LIMIT_REASON, TrialRecord, action_limit, summarize
 from twin.policies import Decision, Policy
 
-DEFAULT_MAX_ACTIONS_PER_OBJECT = 10  # a trial that neither clears nor fails 10 in a row ends here
 ROLLING_GRASPS = 200  # the learning curve's window (method notes)
 
 
@@ -115,14 +114,14 @@ class Runner:
         bus: EventBus | None = None,
         control: RunControl | None = None,
         progress: ProgressFn | None = None,
-        max_actions_per_object: int = DEFAULT_MAX_ACTIONS_PER_OBJECT,
+        max_actions: int | None = None,
     ) -> None:
         self.env = env
         self.policy = policy
         self.bus = bus if bus is not None else EventBus()
         self.control = control if control is not None else RunControl()
         self.progress = progress
-        self.max_actions_per_object = max_actions_per_object
+        self.max_actions = max_actions  # per trial; None: twin.metrics.action_limit of its objects
         self._grasp_results: deque[bool] = deque(maxlen=ROLLING_GRASPS)
 
     def run(self, scenario: Any, episodes: int, seed: int) -> list[TrialRecord]:
@@ -139,7 +138,7 @@ class Runner:
         observation = self.env.reset(scenario, seed)
         trial = TrialRecord(n_objects=self.env.n_objects)
         self._publish_observation(observation, episode)
-        max_actions = max(1, self.max_actions_per_object * max(1, trial.n_objects))
+        max_actions = self.max_actions or action_limit(trial.n_objects)
         while True:
             if not self.control.wait_turn():
                 trial.reason = "stopped"
@@ -163,7 +162,7 @@ class Runner:
                 trial.reason = result.done_reason
                 break
             if trial.actions >= max_actions:
-                trial.reason = f"action limit ({max_actions})"
+                trial.reason = f"{ACTION_LIMIT_REASON} ({max_actions})"
                 break
         self.bus.publish(EpisodeEvent(episode, trial.completed, trial.actions, trial.reason))
         return trial

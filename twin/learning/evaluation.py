@@ -1,8 +1,8 @@
 """Test trials of a policy on scenarios, scored with twin.metrics (VPG's definitions).
 
 A trial ends when the env says so (workspace empty, 10 consecutive failed actions, an object left
-the workspace) or, as a guard VPG does not have, after `max_actions` actions (default 3 per object
-plus 10; the trial is then incomplete).
+the workspace) or, as a guard VPG does not have, after `max_actions` actions (default
+twin.metrics.action_limit; the trial is then incomplete).
 """
 
 from __future__ import annotations
@@ -14,9 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from twin.metrics import Summary, TrialRecord, summarize
-
-ACTION_LIMIT_REASON = "action limit"
+from twin.metrics import ACTION_LIMIT_REASON, Summary, TrialRecord, action_limit, summarize
 
 
 @dataclass
@@ -42,7 +40,7 @@ def run_trial(env: Any, policy: Any, scenario: str, seed: int, max_actions: int 
               on_action: Callable[[int, Any], None] | None = None) -> TrialRecord:
     observation = env.reset(scenario, seed=seed)
     record = TrialRecord(n_objects=env.n_objects)
-    limit = max_actions or 3 * record.n_objects + 10
+    limit = max_actions or action_limit(record.n_objects)
     while True:
         decision = policy.decide(observation.heightmaps)
         result = env.step(decision.primitive)
@@ -56,7 +54,7 @@ def run_trial(env: Any, policy: Any, scenario: str, seed: int, max_actions: int 
             record.reason = result.done_reason
             return record
         if record.actions >= limit:
-            record.reason = ACTION_LIMIT_REASON
+            record.reason = f"{ACTION_LIMIT_REASON} ({limit})"
             return record
 
 
