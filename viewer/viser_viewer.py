@@ -259,7 +259,7 @@ class ViserViewer:
             self._observation = event
             heights = event.heightmaps.depth
             self._table_top = event.heightmaps.workspace.table_z + float(np.max(heights, initial=0.0))
-            self._pending.update(("observation", "qmap"))  # the heat map floats over the new heights
+            self._pending.update(("observation", "qmap_height"))  # the heat map floats over the new heights
         elif isinstance(event, DecisionEvent):
             self._decision, self._outcome = event, None
             self._pending.update(("decision", "qmap"))
@@ -289,6 +289,8 @@ class ViserViewer:
                 self._show_outcome(self._outcome)
             if "qmap" in pending:
                 self._draw_qmap()
+            elif "qmap_height" in pending:
+                self._lift_qmap()
             if "panel" in pending:
                 self._refresh_panel()
             if self.control is not None:
@@ -377,19 +379,23 @@ class ViserViewer:
         decision = self._decision
         if decision is None:
             return
-        ws = self.config.workspace
-        lift = self._table_top + QMAP_LIFT
         scores = select_scores(decision.q_maps, self.current_choice(), decision.primitive.kind)
         with self.server.atomic():
             if scores is not None:
                 self._qmap.image = heat_rgba(spread_sparse(scores), alpha=0.85, fade=0.8)
-                self._qmap.position = ((ws.x_min + ws.x_max) / 2, (ws.y_min + ws.y_max) / 2, lift)
             self._qmap.visible = scores is not None and self._show_qmap.value
             overlay = masks_rgba(decision.masks)
             if overlay is not None:
                 self._masks.image = overlay
-                self._masks.position = ((ws.x_min + ws.x_max) / 2, (ws.y_min + ws.y_max) / 2, lift + 0.001)
             self._masks.visible = overlay is not None and self._show_masks.value
+            self._lift_qmap()
+
+    def _lift_qmap(self) -> None:
+        """Float the heat map and masks just above the tallest thing on the table (no recolouring)."""
+        ws = self.config.workspace
+        lift = self._table_top + QMAP_LIFT
+        self._qmap.position = ((ws.x_min + ws.x_max) / 2, (ws.y_min + ws.y_max) / 2, lift)
+        self._masks.position = ((ws.x_min + ws.x_max) / 2, (ws.y_min + ws.y_max) / 2, lift + 0.001)
 
     def _refresh_panel(self) -> None:
         for label, text in self.state.panel_lines().items():
