@@ -90,7 +90,7 @@ class _FixedPolicy:
     def decide(self, heightmaps):
         return Decision(Primitive("grasp", (0.0, 0.42, -0.35), 0.0, (4, 4), 0), 0.7)
 
-    def observe_outcome(self, decision, outcome, next_heightmaps):
+    def observe_outcome(self, decision, outcome, next_heightmaps, terminal=False):
         self.told += 1
 
 

@@ -146,7 +146,8 @@ class Runner:
             decision = self.policy.decide(observation.heightmaps)
             self._publish_decision(decision, episode)
             result = self.env.step(decision.primitive)
-            self.policy.observe_outcome(decision, result.outcome, result.observation.heightmaps)
+            self.policy.observe_outcome(decision, result.outcome, result.observation.heightmaps,
+                                        terminal=result.done)
             trial.add(result.outcome)
             self.control.record_action()
             if result.outcome.primitive.kind == "grasp":

@@ -8,13 +8,12 @@ twin.metrics.action_limit; the trial is then incomplete).
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from twin.metrics import ACTION_LIMIT_REASON, Summary, TrialRecord, action_limit, summarize
+from twin.metrics import Summary, TrialRecord, summarize
 
 
 @dataclass
@@ -36,37 +35,18 @@ def trial_seed(seed: int, scenario: str, trial: int) -> int:
     return int(np.random.SeedSequence(key).generate_state(1)[0])
 
 
-def run_trial(env: Any, policy: Any, scenario: str, seed: int, max_actions: int | None = None,
-              on_action: Callable[[int, Any], None] | None = None) -> TrialRecord:
-    observation = env.reset(scenario, seed=seed)
-    record = TrialRecord(n_objects=env.n_objects)
-    limit = max_actions or action_limit(record.n_objects)
-    while True:
-        decision = policy.decide(observation.heightmaps)
-        result = env.step(decision.primitive)
-        record.add(result.outcome)
-        policy.observe_outcome(decision, result.outcome, result.observation.heightmaps, terminal=result.done)
-        if on_action is not None:
-            on_action(record.actions, result)
-        observation = result.observation
-        if result.done:
-            record.completed = result.completed
-            record.reason = result.done_reason
-            return record
-        if record.actions >= limit:
-            record.reason = f"{ACTION_LIMIT_REASON} ({limit})"
-            return record
-
-
 def evaluate(env: Any, policy: Any, scenario: str, trials: int, seed: int, max_actions: int | None,
              progress: bool = True) -> ScenarioResult:
     from tqdm import tqdm
 
     started = time.perf_counter()
+    from twin.runtime import Runner
+
+    runner = Runner(env, policy, max_actions=max_actions)  # the loop of `twin run`, without viewers
     records = []
     bar = tqdm(range(trials), desc=f"eval {scenario}", unit="trial", disable=not progress)
     for trial in bar:
-        records.append(run_trial(env, policy, scenario, trial_seed(seed, scenario, trial), max_actions))
+        records.append(runner.run_episode(scenario, trial_seed(seed, scenario, trial), trial))
         summary = summarize(records)
         bar.set_postfix(done=f"{summary.completion:.0%}", grasp=f"{summary.grasp_success:.0%}")
     return ScenarioResult(scenario, summarize(records), records, time.perf_counter() - started)

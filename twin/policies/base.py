@@ -27,6 +27,8 @@ class Policy(Protocol):
         """Choose the next primitive from the current heightmaps."""
         ...
 
-    def observe_outcome(self, decision: Decision, outcome: Outcome, next_heightmaps: Heightmaps) -> None:
-        """Told after each action (learning policies train here; others may ignore it)."""
+    def observe_outcome(self, decision: Decision, outcome: Outcome, next_heightmaps: Heightmaps,
+                        terminal: bool = False) -> None:
+        """Told after each action, `terminal` when it ended the episode (learning policies train
+        here; others may ignore it)."""
         ...

@@ -113,10 +113,12 @@ class HeuristicPolicy:
         primitive = Primitive("push", position, _bin_angle(k), pixel=pixel, rotation=k)
         return Decision(primitive, score, maps, masks)
 
-    def observe_outcome(self, decision: Decision, outcome: Outcome, next_heightmaps: Heightmaps) -> None:
-        """Scripted, nothing to learn; but remember pushes that changed nothing until something works."""
+    def observe_outcome(self, decision: Decision, outcome: Outcome, next_heightmaps: Heightmaps,
+                        terminal: bool = False) -> None:
+        """Scripted, nothing to learn; but remember pushes that changed nothing until something works
+        (or the episode ends)."""
         primitive = decision.primitive
-        if outcome.success:
+        if outcome.success or terminal:
             self._failed_pushes.clear()
         elif primitive.kind == "push" and primitive.pixel is not None and primitive.rotation is not None:
             self._failed_pushes.append((primitive.pixel, primitive.rotation))
