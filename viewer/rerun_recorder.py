@@ -1,7 +1,8 @@
 """The Rerun recording of a run: per step, on a `step` timeline, everything the policy saw and did.
 
-Logged per observation: the camera's RGB and depth (under its pinhole and pose, so the 3D view
-back-projects the point cloud), the colour and depth heightmaps. Per decision: the masks, the
+Logged per observation: the camera's RGB (JPEG) and depth (under its pinhole and pose, so the 3D
+view back-projects the point cloud; those two are logged again only when they change), the colour
+(JPEG) and depth heightmaps. Per decision: the masks, the
 Q-maps (all rotations as a tensor, the max as a colour-mapped image), the chosen pixel and
 rotation drawn on the heightmap and Q-map, the primitive in 3D, Q and epsilon. Per outcome: the
 reward, rolling grasp success, loss and a text line. Joint states move the twin's bodies (meshes
