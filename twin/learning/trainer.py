@@ -265,7 +265,8 @@ class Trainer:
         return float(rates[-1])
 
     def save_curve(self) -> None:
-        label = f"{self.policy.config.mask} mask, seed {self.settings.seed}"
+        config = self.policy.config
+        label = f"{config.mask} mask{' + clear jaws' if config.clear_jaws else ''}, seed {self.settings.seed}"
         curve = {label: (self.state.grasp_steps, self.state.grasp_successes)}
         save_learning_curve(self.run_dir / CURVE, curve,
                             title=f"{self.settings.scenario}, {self.policy.config.backbone} backbone")
