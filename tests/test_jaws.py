@@ -88,9 +88,7 @@ def test_clear_rotations_close_across_a_long_block_never_along_it() -> None:
     assert not rotations & {0, 1, 7, 8, 9, 15}  # along the 40 mm side a plate lands on the block
 
 
-def test_clear_rotations_never_forbid_a_grasp_the_cell_would_let_reach_its_depth() -> None:
-    """The filter is the floor's rule without its inner margin: everything the cell lets descend is
-    clear, and what is clear but raised by the cell is an object nearly as wide as the opening."""
+def test_clear_rotations_agree_with_the_landing_height_the_cell_uses() -> None:
     rng = np.random.default_rng(0)
     depth = np.zeros(SHAPE, np.float32)
     for _ in range(12):  # blocks of random size and height
@@ -100,20 +98,8 @@ def test_clear_rotations_never_forbid_a_grasp_the_cell_would_let_reach_its_depth
     allowed = depth > 0.01
     params = MotionParams()
     clear = clear_grasp_rotations(depth, allowed, 16, RES, params.grasp_tcp_height)
-    raised = 0
     for row, col in np.argwhere(allowed)[::37]:
         for k in range(16):
             landing = jaw_landing_height(depth, (row, col), 2 * np.pi * k / 16, RES)
             reaches = tcp_floor_height(landing) <= params.grasp_tcp_height(depth[row, col]) + 1e-9
-            assert clear[k, row, col] or not reaches, (row, col, k)
-            raised += bool(clear[k, row, col] and not reaches)
-    assert clear.any() and raised < clear.sum()
-
-
-def test_an_object_almost_as_wide_as_the_opening_raises_the_landing() -> None:
-    """31 mm across 33 mm open jaws leaves 1 mm a side, less than LANDING_INNER_MARGIN: a plate
-    would come down on its edge, so the landing is its top."""
-    depth = np.zeros(SHAPE, np.float32)
-    half = px(0.031 / 2)
-    depth[CENTRE[0] - half:CENTRE[0] + half + 1, CENTRE[1] - half:CENTRE[1] + half + 1] = 0.024
-    assert jaw_landing_height(depth, CENTRE, 0.0, RES) == pytest.approx(0.024)
+            assert clear[k, row, col] == reaches, (row, col, k)

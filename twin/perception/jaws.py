@@ -26,25 +26,19 @@ LANDING_MIN_PIXELS = 4
 # The plates are looked at this much larger than they are: a heightmap pixel is 1.34 mm, and an
 # object's edge seen by the camera can sit a pixel inside its true side.
 LANDING_MARGIN = 0.003
-# ... and, for the cell's grasp floor, this much into the gap: an object must leave 1.5 mm a side
-# (30 mm at most across the jaws), or the plate counts as landing on it. A 24 mm cube turned 22.5 deg
-# (31.4 mm) let a plate come down on its corner. The policy's clear-jaws filter (a prior for what to
-# try) leaves this safety margin to the floor: the policy proposes, the cell disposes.
-LANDING_INNER_MARGIN = 0.0015
 LANDING_CLEARANCE = 0.003  # m between the open jaw tips and what they would land on
 
 
 def open_jaw_footprint(
-    shape: tuple[int, int], centre: tuple[int, int], phi: float, resolution: float, margin: float = 0.0,
-    inner_margin: float = 0.0,
+    shape: tuple[int, int], centre: tuple[int, int], phi: float, resolution: float, margin: float = 0.0
 ) -> np.ndarray:
     """bool mask of the two open jaw plates around `centre` (row, col) closing along phi (col ~ x,
-    row ~ y), each grown by `margin` metres outwards and sideways and by `inner_margin` into the gap
-    between them; the part beyond the heightmap is left out (it is bare table)."""
+    row ~ y), each grown by `margin` metres outwards and sideways (never into the gap between them,
+    where the object to grasp is); the part beyond the heightmap is left out (it is bare table)."""
     mask = np.zeros(shape, np.uint8)
     along = np.array([np.cos(phi), np.sin(phi)])
     across = np.array([-along[1], along[0]])
-    inner, outer = OPEN_GAP / 2 - inner_margin, OPEN_GAP / 2 + JAW_PLATE_X + margin
+    inner, outer = OPEN_GAP / 2, OPEN_GAP / 2 + JAW_PLATE_X + margin
     half_width = JAW_PLATE_Z / 2 + margin
     c = np.array([centre[1], centre[0]], dtype=float)
     for sign in (1.0, -1.0):
@@ -54,14 +48,14 @@ def open_jaw_footprint(
     return mask.astype(bool)
 
 
-@functools.lru_cache(maxsize=128)
-def _plate_kernel(phi: float, resolution: float, inner_margin: float) -> np.ndarray:
-    """The plates' footprint, grown by LANDING_MARGIN (and `inner_margin` into the gap), on a small
-    square centred on the tcp pixel: the same for every pixel, so it is made once per angle."""
+@functools.lru_cache(maxsize=64)
+def _plate_kernel(phi: float, resolution: float) -> np.ndarray:
+    """The plates' footprint, grown by LANDING_MARGIN, on a small square centred on the tcp pixel:
+    the same for every pixel, so it is made once per angle."""
     radius = int(np.ceil(np.hypot(OPEN_GAP / 2 + JAW_PLATE_X, JAW_PLATE_Z / 2) / resolution
                          + LANDING_MARGIN * 2 / resolution)) + 1
     size = 2 * radius + 1
-    return open_jaw_footprint((size, size), (radius, radius), phi, resolution, LANDING_MARGIN, inner_margin)
+    return open_jaw_footprint((size, size), (radius, radius), phi, resolution, LANDING_MARGIN)
 
 
 def _landing_heights(padded: np.ndarray, radius: int, pixels: np.ndarray, kernel: np.ndarray) -> np.ndarray:
@@ -78,7 +72,7 @@ def jaw_landing_height(
     """Height (metres above the table, as the heightmap holds it) of the highest surface under the
     open plates of a grasp at `centre` along phi; 0.0 when both plates are over bare table or off
     the map."""
-    kernel = _plate_kernel(float(phi), float(resolution), LANDING_INNER_MARGIN)
+    kernel = _plate_kernel(float(phi), float(resolution))
     radius = kernel.shape[0] // 2
     padded = np.pad(depth_hm, radius)
     return float(_landing_heights(padded, radius, np.array([centre]), kernel)[0])
@@ -98,16 +92,15 @@ def clear_grasp_rotations(
     tcp_height: Callable[[np.ndarray], np.ndarray],
 ) -> np.ndarray:
     """(R, H, W) bool: the grasps at `allowed` pixels whose open jaws reach the depth the planner
-    would take them to, `tcp_height(surface height)` above the table, without landing on anything
-    (without the floor's LANDING_INNER_MARGIN). Exploration and the greedy choice then try only
-    grasps that can close around their object."""
+    would take them to, `tcp_height(surface height)` above the table, without landing on anything.
+    Exploration and the greedy choice then try only grasps that can close around their object."""
     clear = np.zeros((num_rotations, *depth_hm.shape), dtype=bool)
     pixels = np.argwhere(allowed)
     if not len(pixels):
         return clear
     reach = tcp_height(depth_hm[pixels[:, 0], pixels[:, 1]])
     for k in range(num_rotations):
-        kernel = _plate_kernel(2 * np.pi * k / num_rotations, float(resolution), 0.0)
+        kernel = _plate_kernel(2 * np.pi * k / num_rotations, float(resolution))
         radius = kernel.shape[0] // 2
         if k == 0:
             padded = np.pad(depth_hm, radius)
