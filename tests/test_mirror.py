@@ -22,11 +22,13 @@ class _Arm:
 
     def __init__(self):
         self.start, self.fail = time.monotonic(), False
+        self.last_read: np.ndarray | None = None
 
     def read(self) -> np.ndarray:
         if self.fail:
             raise ConnectionError("controller stopped answering")
-        return np.array([0.3 * np.sin(time.monotonic() - self.start), 0.1, 0.2, 0.0, -1.2, 0.0])
+        self.last_read = np.array([0.3 * np.sin(time.monotonic() - self.start), 0.1, 0.2, 0.0, -1.2, 0.0])
+        return self.last_read
 
 
 def _mirror(world, arm, faults, **kwargs):
@@ -51,14 +53,13 @@ def test_a_dead_link_faults_once_and_keeps_the_last_real_joints(world):
     arm, faults = _Arm(), []
     mirror = _mirror(world, arm, faults).start()
     time.sleep(0.1)
-    last = mirror.measured.copy()
-    arm.fail = True
+    arm.fail = True  # the mirror may still be applying the read it took just before
     deadline = time.monotonic() + 1.0
     while not faults and time.monotonic() < deadline:
         time.sleep(0.005)
     mirror.stop()
     assert len(faults) == 1 and "controller stopped answering" in faults[0]
-    np.testing.assert_allclose(world.data.qpos[world.arm_qpos_adr], last)
+    np.testing.assert_allclose(world.data.qpos[world.arm_qpos_adr], arm.last_read)
     assert np.any(world.data.qpos[world.arm_qpos_adr] != 0)
 
 
