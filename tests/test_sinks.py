@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import socket
 import threading
 import time
 
@@ -83,14 +82,6 @@ def test_a_failing_handler_warns_and_the_sink_keeps_going(caplog):
 
 def test_no_viewer_and_no_recording_start_nothing():
     assert start_sinks(_args(), EventBus(), control=None, world=None) == []
-
-
-@pytest.fixture
-def busy_port():
-    with socket.socket() as holder:
-        holder.bind(("127.0.0.1", 0))
-        holder.listen(1)
-        yield holder.getsockname()[1]
 
 
 def test_a_busy_port_is_a_one_line_error_naming_it(busy_port):

@@ -71,14 +71,6 @@ def _wait(condition, timeout: float, message: str) -> None:
         time.sleep(0.05)
 
 
-@pytest.fixture
-def busy_port():
-    with socket.socket() as holder:
-        holder.bind(("127.0.0.1", 0))
-        holder.listen(1)
-        yield holder.getsockname()[1]
-
-
 def test_a_port_taken_after_the_probe_is_still_a_one_line_error_from_the_child(busy_port, monkeypatch):
     """The parent's early port probe is skipped: the child's own bind fails and says so, in time."""
     monkeypatch.setattr(sinks_module, "_probe_live_viewer", lambda request: (request, []))
