@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 RING_BYTES = 64 * 1024 * 1024  # a few decisions' Q-maps and observations in flight
-INLINE_BYTES = 64 * 1024  # buffers smaller than this travel inside the pickle
+INLINE_BYTES = 8 * 1024  # smaller buffers travel inside the pickle (a 64 KB pipe holds few bigger)
 ALIGN = 64
 
 
@@ -37,7 +37,9 @@ class SharedRing:
     """Bytes in shared memory handed out as contiguous spans, freed in the order they were taken.
 
     The memory is an anonymous memfd: the child gets its descriptor (pass_fds), so there is no
-    name to clean up and nothing is left behind when either side is killed. Positions only grow;
+    name to clean up and nothing is left behind when either side is killed. Both sides map it
+    populated, so the first lap costs no page faults on the forwarder's or the child's time (they
+    were ~1 ms a megabyte). Positions only grow;
     a span that would cross the end of the memory starts at the next lap. The writer waits for
     room; `release(end)` (called when the reader is done up to `end`) makes it.
     """
@@ -45,7 +47,7 @@ class SharedRing:
     def __init__(self, fd: int) -> None:
         self._fd = fd
         self.size = os.fstat(fd).st_size
-        self._map = mmap.mmap(fd, self.size)
+        self._map = mmap.mmap(fd, self.size, flags=mmap.MAP_SHARED | mmap.MAP_POPULATE)
         self._buffer = memoryview(self._map)
         self._head = 0
         self._tail = 0

@@ -27,6 +27,7 @@ import numpy as np
 from twin.errors import TwinError
 from twin.events import DecisionEvent, Event, EventBus, ObservationEvent
 from viewer.channel import ChannelSender, ReceiverGone, SharedRing
+from viewer.joint_columns import pack_joint_states
 from viewer.sinks import Sink, SinkRequest
 
 log = logging.getLogger(__name__)
@@ -91,10 +92,10 @@ class _Forwarder(Sink):
         for event in batch:  # one image-sized event per message, so that every message fits the ring
             chunk.append(event)
             if isinstance(event, LARGE_EVENTS):
-                self._host.send(("events", chunk))
+                self._host.send(("events", pack_joint_states(chunk)))
                 chunk = []
         if chunk:
-            self._host.send(("events", chunk))
+            self._host.send(("events", pack_joint_states(chunk)))
 
     def _send_paused(self) -> None:
         if self._control is None:

@@ -370,20 +370,21 @@ def quantise_scores(maps: np.ndarray) -> tuple[np.ndarray, float, float]:
     """
     maps = np.ascontiguousarray(maps, dtype=np.float32)
     low, high = float(maps.min()), float(maps.max())  # NaN propagates, and an inf is the min or max
-    if math.isfinite(low) and math.isfinite(high):  # every score finite (a net's maps): OpenCV, one pass
-        rows = maps.reshape(-1, maps.shape[-1])  # OpenCV works on 2-D arrays
-        scale = 255.0 / (high - low) if high > low else 0.0
-        # saturate(round(|scale * q - scale * low|)); q >= low, so the absolute value changes nothing
-        return cv2.convertScaleAbs(rows, alpha=scale, beta=-low * scale).reshape(maps.shape), low, high
-    valid = np.isfinite(maps)
-    if not valid.any():
-        return np.zeros(maps.shape, np.uint8), 0.0, 0.0
-    finite = maps[valid]
-    low, high = float(finite.min()), float(finite.max())
-    scale = np.float32(255.0 / (high - low) if high > low else 0.0)
-    scaled = (maps - np.float32(low)) * scale + np.float32(0.5)
-    scaled[~valid] = 0.0
-    return scaled.astype(np.uint8), low, high
+    valid = None
+    if not (math.isfinite(low) and math.isfinite(high)):  # masked-out pixels (a heuristic's maps)
+        valid = np.isfinite(maps)
+        if not valid.any():
+            return np.zeros(maps.shape, np.uint8), 0.0, 0.0
+        finite = maps[valid]
+        low, high = float(finite.min()), float(finite.max())
+        maps = np.where(valid, maps, np.float32(low))
+    rows = maps.reshape(-1, maps.shape[-1])  # OpenCV works on 2-D arrays, in one pass
+    scale = 255.0 / (high - low) if high > low else 0.0
+    # saturate(round(|scale * q - scale * low|)); q >= low, so the absolute value changes nothing
+    quantised = cv2.convertScaleAbs(rows, alpha=scale, beta=-low * scale).reshape(maps.shape)
+    if valid is not None:
+        quantised[~valid] = 0
+    return quantised, low, high
 
 
 def _jpeg_image(rgb: np.ndarray, quality: int) -> rr.EncodedImage:

@@ -2,8 +2,9 @@
 
 Started as `python -m viewer.sink_child EVENTS REPLIES RING` (three inherited descriptors: the
 channel's pipe, the reply pipe, the ring's memory). The parent (viewer.process_host) sends
-("start", SinkRequest, (MjModel, qpos) or None, has_control) first, then ("events", [Event, ...]),
-("model", (MjModel, qpos)) when its SimWorld recompiled, ("paused", bool), ("sync", n, timeout)
+("start", SinkRequest, (MjModel, qpos) or None, has_control) first, then ("events", [Event, ...])
+with runs of joint states packed (viewer.joint_columns), ("model", (MjModel, qpos)) when its
+SimWorld recompiled, ("paused", bool), ("sync", n, timeout)
 and ("close",). Events go onto a local EventBus, so each sink keeps its own thread and bounded,
 drop-oldest queue exactly as it had in the run's process. Replies go back on the second pipe:
 ("ready", lines, sink count) or ("failed", one line) once at start, ("control", action) for the
@@ -30,6 +31,7 @@ import numpy as np
 from twin.errors import TwinError
 from twin.events import EventBus
 from viewer.channel import ChannelReceiver, SharedRing
+from viewer.joint_columns import unpack_joint_states
 from viewer.sinks import open_sinks
 
 PARENT_CHECK_S = 1.0  # how often the child looks whether its parent is still there
@@ -145,7 +147,7 @@ def _serve(channel: ChannelReceiver, bus: EventBus, sinks: list, world: Received
             return
         kind = message[0]
         if kind == "events":
-            for event in message[1]:
+            for event in unpack_joint_states(message[1]):
                 bus.publish(event)
         elif kind == "model" and world is not None and message[1] is not None:
             world.replace(*message[1])
