@@ -11,6 +11,11 @@ that ships events to the sinks' process), for the forwarder alone, and for the s
 process (viewer.process_host), read from /proc at each action. The stand-in browser
 (viewer.stand_in_browser, its own process) receives everything a page would but draws nothing: a
 real browser runs on the user's machine, and a headless one here would compete for the same cores.
+A fourth mode, burn, calibrates the machine: the viewer off, and beside the run a process that only
+burns, in pure Python, the share of a core the sinks' process used in that round's "on" run. On this
+project's 2-vCPU machine, whose two CPUs share one physical core, the loop slows down for any work
+on the other CPU, whatever that work is: burn is the part of the overhead that only less work in
+the sinks' process can remove.
 Writes bench/results/viewer_overhead.json with machine, load, versions and seeds.
 
     MUJOCO_GL=egl .venv/bin/python bench/bench_viewer_overhead.py [--repeats 3] [--scenario static-easy]
@@ -107,6 +112,28 @@ def _connect_stand_in_browser(port: int, started: list, timeout: float = 120.0) 
         time.sleep(0.1)
 
 
+BURNER = """
+import sys, time
+duty = float(sys.argv[1])
+while True:
+    start = time.perf_counter()
+    while time.perf_counter() - start < 0.02 * duty:
+        sum(range(500))
+    time.sleep(0.02 * (1.0 - duty))
+"""
+
+
+@contextlib.contextmanager
+def burning(duty: float):
+    """A process that keeps `duty` of one CPU busy with pure-Python work while the block runs."""
+    burner = subprocess.Popen([sys.executable, "-c", BURNER, f"{min(max(duty, 0.0), 1.0):.4f}"])
+    try:
+        yield
+    finally:
+        burner.kill()
+        burner.wait()
+
+
 def run_once(scenario: str, seed: int, watch: bool, record_dir: Path, episodes: int,
              browser: bool = False) -> dict:
     """One `twin run`; returns wall and CPU seconds per action between the first and last action."""
@@ -142,17 +169,23 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--scenario", default="static-medium")
-    parser.add_argument("--episodes", type=int, default=2, help="episodes per run")
+    parser.add_argument("--episodes", type=int, default=3, help="episodes per run")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
-    runs: dict[str, list[dict]] = {"off": [], "on": [], "watched": []}
+    runs: dict[str, list[dict]] = {"off": [], "on": [], "watched": [], "burn": []}
     load_before = os.getloadavg()
     with tempfile.TemporaryDirectory() as folder, tqdm(total=len(runs) * args.repeats, desc="runs") as bar:
         run_once(args.scenario, args.seed, True, Path(folder), 1)  # warm caches (GL, meshes, imports)
         for _ in range(args.repeats):
             for mode in runs:
-                runs[mode].append(run_once(args.scenario, args.seed, mode != "off", Path(folder),
-                                           args.episodes, browser=mode == "watched"))
+                last_on = runs["on"][-1] if runs["on"] else None
+                duty = last_on["child_cpu_per_action_s"] / last_on["wall_per_action_s"] if last_on else 0.0
+                with burning(duty) if mode == "burn" else contextlib.nullcontext():
+                    result = run_once(args.scenario, args.seed, mode in ("on", "watched"), Path(folder),
+                                      args.episodes, browser=mode == "watched")
+                if mode == "burn":
+                    result["burn_duty"] = duty
+                runs[mode].append(result)
                 bar.update()
     medians = {mode: {key: statistics.median(r[key] for r in results)
                       for key in ("wall_per_action_s", "cpu_per_action_s", "loop_cpu_per_action_s",
@@ -162,6 +195,7 @@ def main() -> int:
     cpu_overhead = medians["on"]["cpu_per_action_s"] / medians["off"]["cpu_per_action_s"] - 1.0
     loop_overhead = medians["on"]["loop_cpu_per_action_s"] / medians["off"]["loop_cpu_per_action_s"] - 1.0
     watched_overhead = medians["watched"]["wall_per_action_s"] / medians["off"]["wall_per_action_s"] - 1.0
+    burn_overhead = medians["burn"]["wall_per_action_s"] / medians["off"]["wall_per_action_s"] - 1.0
     result = {
         "benchmark": "viewer_overhead",
         "target": "viewer + recorder overhead < 5 % of step time (wall per action)",
@@ -170,6 +204,7 @@ def main() -> int:
         "measured": "from the first to the last action of each run (start-up and shut-down excluded)",
         "medians": medians, "wall_overhead": wall_overhead, "loop_thread_cpu_overhead": loop_overhead,
         "process_cpu_overhead": cpu_overhead, "watched_wall_overhead": watched_overhead,
+        "burn_wall_overhead": burn_overhead,
         "meets_target": wall_overhead < 0.05, "runs": runs,
         "machine": {"platform": platform.platform(), "processor": platform.processor(),
                     "cpus": os.cpu_count(), "load_average_before": load_before,
@@ -183,7 +218,11 @@ def main() -> int:
                  " load_average_before / load_average): wall time per action varies by +-20 % between"
                  " identical runs, so loop_thread_cpu_overhead (work added to the loop's own thread) is"
                  " the steadier figure; process_cpu_overhead is the run's process (loop + forwarder);"
-                 " child_cpu_per_action_s is the sinks' process, which competes for the other core.",
+                 " child_cpu_per_action_s is the sinks' process, which competes for the other core."
+                 " burn: the viewer off, and a pure-Python process burning the sinks' process's share"
+                 " of a CPU (from the same round's on run) beside it: the two vCPUs share a physical"
+                 " core, so this much of the overhead comes from the CPU the sinks use at all, not from"
+                 " how the run talks to them.",
     }
     write_json_atomic(RESULTS, result)
     off, on = medians["off"]["wall_per_action_s"], medians["on"]["wall_per_action_s"]
@@ -197,6 +236,8 @@ def main() -> int:
           f"sinks' process {child * 1000:.0f} ms CPU/action; target < 5 %: {verdict}")
     print(f"watched by a (stand-in) browser: wall overhead {100 * watched_overhead:+.1f} %, sinks' process "
           f"{watched_child * 1000:.0f} ms CPU/action")
+    print(f"a pure-Python process burning the sinks' share of a CPU beside the run (viewer off): "
+          f"wall overhead {100 * burn_overhead:+.1f} %")
     print(f"wrote {RESULTS}")
     return 0
 

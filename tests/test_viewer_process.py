@@ -142,7 +142,7 @@ def test_a_stalled_child_neither_blocks_publishing_nor_hangs_close():
         maps = [np.full((16, 224, 224), i, np.float32) for i in range(12)]  # 12 x 3.2 MB
         primitive = Primitive("grasp", (0.0, 0.4, -0.36), 0.0)
         publish_s = 0.0
-        for step in range(400):  # ~2.5 GB through a 64 MB ring, and more events than the queue holds
+        for step in range(800):  # ~5 GB through a 64 MB ring, more events than the queue and a batch hold
             started = time.perf_counter()
             q_maps = {"grasp": maps[step % 12], "push": maps[(step + 1) % 12]}
             bus.publish(DecisionEvent(step, 0, primitive, 0.5, q_maps=q_maps))
@@ -219,6 +219,41 @@ def test_twin_run_goes_on_when_its_viewer_process_is_killed():
 
 
 @pytest.mark.browser
+def _sends_in_a_second_of_joint_states(host, bus) -> int:
+    """How many event messages the forwarder sends while joint states come at 100 Hz for 1 s."""
+    sent = []
+    original = host.send
+    host.send = lambda message, wait_s=-1: (sent.append(message[0]), original(message, wait_s))
+    try:
+        for i in range(100):
+            bus.publish(JointStateEvent(time=i / 100, measured=np.full(6, i / 1000)))
+            time.sleep(0.01)
+        assert host.wait_idle()
+    finally:
+        host.send = original
+    return sent.count("events")
+
+
+def test_events_go_four_times_a_second_until_a_browser_watches_then_forty():
+    """Each send wakes a thread in the run's process and costs the loop: a recording alone takes its
+    events in batches; a browser on the page makes them prompt, and leaving makes them batched again."""
+    from viewer.stand_in_browser import StandInBrowser
+
+    bus = EventBus()
+    args = _args(viewer="viser")
+    (host,) = start_sinks(args, bus, RunControl(), None)
+    try:
+        assert not host.watched
+        assert _sends_in_a_second_of_joint_states(host, bus) <= 8
+        client = StandInBrowser(args.viewer_port)
+        _wait(lambda: host.watched, 10, "the parent never heard that a browser connected")
+        assert _sends_in_a_second_of_joint_states(host, bus) >= 25
+        client.close()
+        _wait(lambda: not host.watched, 10, "the parent never heard that the browser left")
+    finally:
+        host.close()
+
+
 def test_the_page_served_by_the_child_follows_the_arm_and_its_buttons_reach_the_run(browser):
     config = load_cell_config()
     world = SimWorld(config, seed=1)

@@ -35,7 +35,8 @@ log = logging.getLogger(__name__)
 START_TIMEOUT_S = 120.0  # the child imports viser, rerun and mujoco on a busy 2-core machine
 DRAIN_TIMEOUT_S = 2.0  # for the forwarder to hand over what is queued at close
 CLOSE_TIMEOUT_S = 30.0  # for the child to drain its queues and finish the .rrd
-BATCH_HZ = 40.0  # forwarder sends per second at most (the viewer redraws the arm at 40 Hz)
+BATCH_HZ = 40.0  # forwarder sends per second at most while watched (the viewer redraws the arm at 40 Hz)
+UNWATCHED_BATCH_HZ = 4.0  # ... while nobody watches live (only a recording): each send costs the loop
 PAUSED_POLL_S = 0.1  # how soon the page shows that the run was paused, when nothing else happens
 LARGE_EVENTS = (ObservationEvent, DecisionEvent)  # megabytes each: camera frames, Q-maps
 CONTROL_ACTIONS = frozenset({"pause", "resume", "single_step", "request_stop"})
@@ -53,15 +54,24 @@ def model_message(world: Any) -> tuple[Any, np.ndarray | None] | None:
 
 class _Forwarder(Sink):
     """Bus -> channel on its own thread, in batches: whatever queued up since the last send goes in
-    one message, at most BATCH_HZ times a second. Each wake-up of this thread wants the GIL and a
-    core the loop may be using, so it wakes ~40 times a second instead of once per event plus 60
-    ticks. The model and the paused flag go along when they change."""
+    one message, BATCH_HZ times a second while someone may watch live, UNWATCHED_BATCH_HZ times
+    otherwise. Each wake-up of this thread takes the GIL from the loop and moves the loop between
+    CPUs: at 40 wake-ups a second that alone cost the loop ~7 % of its time on 2 cores, at 4 about
+    nothing. The model and the paused flag go along when they change."""
 
     queue_size = 256
-    tick_interval = 1.0 / BATCH_HZ
+
+    @property
+    def watched(self) -> bool:
+        return self._watched
+
+    def set_watched(self, watched: bool) -> None:
+        self._watched = watched
+        self.tick_interval = 1.0 / (BATCH_HZ if watched else UNWATCHED_BATCH_HZ)
 
     def __init__(self, host: SinkProcess, bus: EventBus, world: Any, control: Any) -> None:
         super().__init__(bus, name="viewer-forwarder")
+        self.set_watched(False)  # until the child says someone may be watching
         self._host = host
         self._world = world
         self._control = control
@@ -74,7 +84,9 @@ class _Forwarder(Sink):
             first = self._subscription.get(timeout=PAUSED_POLL_S)
             if first is not None:
                 batch = [first]
-                while (event := self._subscription.get(timeout=0)) is not None:
+                while len(batch) < self.queue_size:  # a batch holds at most what the queue does
+                    if (event := self._subscription.get(timeout=0)) is None:
+                        break
                     batch.append(event)
                 self._guarded(self._forward, batch)
             self._guarded(self._send_paused)
@@ -156,9 +168,9 @@ class SinkProcess:
             self._stop_child(timeout=5.0)
             self._replies.close()
             raise
+        self._forwarder = _Forwarder(self, bus, world, control)  # before the listener: it sets its rate
         self._listener = threading.Thread(target=self._listen, name="viewer-listener", daemon=True)
         self._listener.start()
-        self._forwarder = _Forwarder(self, bus, world, control)
         self._forwarder.start()
 
     @property
@@ -168,6 +180,12 @@ class SinkProcess:
     @property
     def alive(self) -> bool:
         return not self._gone.is_set() and self._process.poll() is None
+
+    @property
+    def watched(self) -> bool:
+        """The child's last word on whether anyone may be watching live (a browser on the Viser
+        page, or a live Rerun viewer): events then go 40 times a second instead of 4."""
+        return self._forwarder.watched
 
     @property
     def dropped(self) -> int:
@@ -218,6 +236,8 @@ class SinkProcess:
             kind = reply[0]
             if kind == "freed":
                 self._ring.release(reply[1])
+            elif kind == "watched":
+                self._forwarder.set_watched(reply[1])
             elif kind == "control" and reply[1] in CONTROL_ACTIONS and self._control is not None:
                 getattr(self._control, reply[1])()
             elif kind == "synced":

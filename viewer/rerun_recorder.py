@@ -445,5 +445,9 @@ class RerunSink(Sink):
             self.recorder.set_model(model, qpos)
         self.recorder.log(event)
 
+    @property
+    def watched(self) -> bool:
+        return self.recorder.server is not None  # a live web viewer: we cannot tell whether anyone looks
+
     def shutdown(self) -> None:
         self.recorder.close()

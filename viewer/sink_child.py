@@ -8,7 +8,9 @@ SimWorld recompiled, ("paused", bool), ("sync", n, timeout)
 and ("close",). Events go onto a local EventBus, so each sink keeps its own thread and bounded,
 drop-oldest queue exactly as it had in the run's process. Replies go back on the second pipe:
 ("ready", lines, sink count) or ("failed", one line) once at start, ("control", action) for the
-page's buttons, ("freed", position) for the channel's ring, ("synced", n) and ("closed", CPU s).
+page's buttons, ("freed", position) for the channel's ring, ("watched", bool) whenever whether
+anyone may be watching live changes (the parent then forwards 40 or 4 times a second), ("synced", n)
+and ("closed", CPU s).
 
 Once started, the child runs at a lower priority (nice +10), so on busy cores the scheduler
 favours the run; it ignores Ctrl-C (the parent closes it in order, so the .rrd is finished) and exits when the
@@ -34,7 +36,7 @@ from viewer.channel import ChannelReceiver, SharedRing
 from viewer.joint_columns import unpack_joint_states
 from viewer.sinks import open_sinks
 
-PARENT_CHECK_S = 1.0  # how often the child looks whether its parent is still there
+CHECK_S = 0.25  # how often the child looks whether its parent is still there and a browser came or went
 NICENESS = 10  # added once started: on busy cores the run goes first, the viewer lags and drops frames
 
 
@@ -136,8 +138,16 @@ def main(events_fd: int, replies_fd: int, ring_fd: int) -> None:
 def _serve(channel: ChannelReceiver, bus: EventBus, sinks: list, world: ReceivedWorld | None,
            control: ControlRelay | None, replies: Replies, parent: int) -> None:
     """Hand the parent's messages to the sinks until it says close, or goes away."""
+    watched: bool | None = None
+    next_look = 0.0
     while True:
-        if not channel.poll(PARENT_CHECK_S):
+        if time.monotonic() >= next_look:
+            next_look = time.monotonic() + CHECK_S
+            now_watched = any(sink.watched for sink in sinks)
+            if now_watched != watched:
+                watched = now_watched
+                replies.send("watched", watched)
+        if not channel.poll(CHECK_S):
             if os.getppid() != parent:
                 return
             continue

@@ -48,6 +48,12 @@ class Sink:
         return self._thread.is_alive()
 
     @property
+    def watched(self) -> bool:
+        """Someone may be looking at this sink live, so its events should reach it promptly
+        (a recording alone can take them in batches)."""
+        return False
+
+    @property
     def dropped(self) -> int:
         """Events lost to a full queue (the sink fell behind)."""
         return self._subscription.dropped

@@ -450,6 +450,10 @@ class ViserSink(Sink):
     def tick(self) -> None:
         self.viewer.tick()
 
+    @property
+    def watched(self) -> bool:
+        return self.viewer.watched
+
     def shutdown(self) -> None:
         _stop_quietly(self.server)
 
