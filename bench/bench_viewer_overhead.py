@@ -196,6 +196,9 @@ def main() -> int:
     loop_overhead = medians["on"]["loop_cpu_per_action_s"] / medians["off"]["loop_cpu_per_action_s"] - 1.0
     watched_overhead = medians["watched"]["wall_per_action_s"] / medians["off"]["wall_per_action_s"] - 1.0
     burn_overhead = medians["burn"]["wall_per_action_s"] / medians["off"]["wall_per_action_s"] - 1.0
+    paired = {mode: sorted(r["wall_per_action_s"] / o["wall_per_action_s"] - 1.0
+                           for r, o in zip(runs[mode], runs["off"], strict=True))
+              for mode in ("on", "watched", "burn")}  # each run against the off run of its own round
     result = {
         "benchmark": "viewer_overhead",
         "target": "viewer + recorder overhead < 5 % of step time (wall per action)",
@@ -205,6 +208,8 @@ def main() -> int:
         "medians": medians, "wall_overhead": wall_overhead, "loop_thread_cpu_overhead": loop_overhead,
         "process_cpu_overhead": cpu_overhead, "watched_wall_overhead": watched_overhead,
         "burn_wall_overhead": burn_overhead,
+        "paired_wall_overhead": {mode: {"median": statistics.median(values), "min": values[0],
+                                        "max": values[-1]} for mode, values in paired.items()},
         "meets_target": wall_overhead < 0.05, "runs": runs,
         "machine": {"platform": platform.platform(), "processor": platform.processor(),
                     "cpus": os.cpu_count(), "load_average_before": load_before,
@@ -234,6 +239,8 @@ def main() -> int:
           f"{100 * wall_overhead:+.1f} %; loop-thread CPU {100 * loop_overhead:+.1f} %, "
           f"process CPU {100 * cpu_overhead:+.1f} % (forwarder {forwarder * 1000:.1f} ms/action); "
           f"sinks' process {child * 1000:.0f} ms CPU/action; target < 5 %: {verdict}")
+    print(f"on against the off run of the same round: median {100 * statistics.median(paired['on']):+.1f} % "
+          f"({100 * paired['on'][0]:+.1f} .. {100 * paired['on'][-1]:+.1f} %)")
     print(f"watched by a (stand-in) browser: wall overhead {100 * watched_overhead:+.1f} %, sinks' process "
           f"{watched_child * 1000:.0f} ms CPU/action")
     print(f"a pure-Python process burning the sinks' share of a CPU beside the run (viewer off): "
