@@ -222,3 +222,24 @@ def test_push_towards_the_edge_is_shortened_along_its_direction():
     start, end = (kinematics.fk(q, frame="tcp")[:3, 3] for q in push.q[[0, -1]])
     assert end[0] == pytest.approx(ws.x_max, abs=1e-4)
     assert np.arctan2(end[1] - start[1], end[0] - start[0]) == pytest.approx(phi, abs=1e-3)
+
+
+def test_the_no_slip_solver_runs_only_while_the_jaws_hold_something(cell, tmp_path):
+    """It keeps a held block from creeping out of the pads (and then shooting off at the carry's
+    start), and costs as much as the rest of a physics step: on while holding, off otherwise."""
+    env, world = cell
+    env.reset(write_scene(tmp_path, [{"shape": "cube", "size": [0.025] * 3, "pose": [0.0, 0.42, 0.0]}]), 0)
+    table = env.config.workspace.table_z
+    plan = env.planner.plan_grasp(0.0, 0.42, table + 0.025, 0.0, env.robot.joint_positions())
+    names = [segment.name for segment in plan.segments]
+    close, release = names.index("close"), names.index("release")
+    env.execute(plan, stop=close)
+    assert world.model.opt.noslip_iterations == 0  # approaching: nothing held
+    env.execute(plan, start=close, stop=release)
+    assert world.model.opt.noslip_iterations > 0  # lifted, carried and lowered in the jaws
+    env.execute(plan, start=release)
+    assert world.model.opt.noslip_iterations == 0
+    assert world.objects_in_bin() == ["obj_00"]
+    empty = env.planner.plan_grasp(-0.05, 0.35, table, 0.0, env.robot.joint_positions())
+    env.execute(empty, stop=[segment.name for segment in empty.segments].index("lift"))
+    assert world.model.opt.noslip_iterations == 0  # closed on nothing

@@ -46,9 +46,9 @@ class MotionParams:
     carry_height: float = 0.15  # tcp above the table while carrying to the bin
     release_height: float = 0.10  # tcp above the table when the jaws open inside the bin's walls
     linear_speed: float = 0.50  # peak tool speed on free straight lines (m/s)
-    # peak tool speed while an object is in the jaws (lift, carry, lower): at 0.5 m/s the twin's
-    # contacts let a held block slip out during the carry's acceleration (3 of 40 evaluation trials)
-    carry_speed: float = 0.25
+    # peak tool speed while an object is in the jaws (lift, carry, lower); held blocks no longer slip
+    # out at this speed since the sim arm runs MuJoCo's no-slip solver while holding (twin.sim.arm)
+    carry_speed: float = 0.50
     contact_speed: float = 0.25  # peak tool speed on descents and pushes (m/s)
     joint_speed_fraction: float = 0.6  # of the safety speed caps
     waypoint_spacing: float = 0.008  # m between IK waypoints on straight lines

@@ -7,6 +7,11 @@ the force level) and stop on whatever they hold, so the measured gap is the gras
 real XEG-32. While anything moves, `on_state` receives a JointStateEvent at `state_rate_hz` of
 simulated time and at most `max_state_wall_hz` of wall-clock time (measured and commanded joints,
 jaw gap, object poses) so viewers can animate it.
+
+While the jaws hold something, MuJoCo's no-slip solver runs (HOLD_NOSLIP_ITERATIONS): with soft
+contacts alone a held block crept between the pads and, at the start of the carry, shot out of them
+at metres a second (most of the evaluation trials that ended "an object left the workspace"). It
+runs only then because it doubles the cost of every physics step.
 """
 
 from __future__ import annotations
@@ -22,6 +27,9 @@ import numpy as np
 from twin.description import JAW_JOINTS, jaw_gap
 from twin.errors import TwinError
 from twin.events import JointStateEvent
+
+HOLD_NOSLIP_ITERATIONS = 3
+HELD_GAP_M = 1e-3  # jaws stopped at least this much short of closed: something is between them
 
 
 class _ModelIndex:
@@ -105,6 +113,7 @@ class SimArm:
     def gripper_open(self) -> None:
         ids = self._ids
         self.world.model.actuator_forcerange[ids.gripper_actuator] = ids.gripper_forcerange
+        self.world.model.opt.noslip_iterations = 0
         self._drive_jaws(ids.gripper_open_ctrl)
 
     def gripper_close(self, force: float = 1.0) -> float:
@@ -113,7 +122,10 @@ class SimArm:
         ids = self._ids
         self.world.model.actuator_forcerange[ids.gripper_actuator] = ids.gripper_forcerange * force
         self._drive_jaws(ids.gripper_closed_ctrl)
-        return self.gripper_width()
+        width = self.gripper_width()
+        holding = width > jaw_gap(ids.gripper_closed_ctrl) + HELD_GAP_M
+        self.world.model.opt.noslip_iterations = HOLD_NOSLIP_ITERATIONS if holding else 0
+        return width
 
     def gripper_width(self) -> float:
         ids = self._ids
