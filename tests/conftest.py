@@ -2,10 +2,26 @@
 
 from __future__ import annotations
 
+import gc
 import socket
 from collections.abc import Iterator
 
 import pytest
+
+
+@pytest.fixture(scope="module", autouse=True)
+def frozen_gc() -> Iterator[None]:
+    """What earlier test files left alive is not scanned by the garbage collector during this one.
+
+    One full collection stalls every thread of the process: ~85 ms over the ~240k objects of a
+    `twin run --mode real` start-up on 2 cores, and the suite's process holds far more by its last
+    files. There the in-process controller emulator once answered late enough that the driver's
+    joint reading was 0.256 s old against its 0.25 s limit. `twin run --mode real` freezes its
+    start-up objects the same way.
+    """
+    gc.freeze()
+    yield
+    gc.unfreeze()
 
 
 @pytest.fixture

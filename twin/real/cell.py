@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import gc
 import os
 import threading
 import time
@@ -268,6 +269,11 @@ def run_real(args: argparse.Namespace) -> int:
             if online is not None:
                 online.after_action(episode, result.outcome)
 
+        # Start-up's ~240k objects (torch, MuJoCo, the policy) live as long as the run: a full
+        # garbage collection over them stalls every thread, the joint poller included, for ~50-100 ms
+        # on 2 cores (more in a bigger process), a good part of the 0.25 s the driver allows a joint
+        # reading to age. Frozen, they are never scanned again.
+        gc.freeze()
         runner = Runner(env, policy, bus, control, progress=progress)
         trials = runner.run(None, args.episodes, args.seed)
         stop.raise_if_tripped()
