@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
 from pathlib import Path
 
@@ -26,7 +25,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
-from benchlib import file_lock, provenance  # noqa: E402
+from benchlib import file_lock, provenance, source_commit  # noqa: E402
 
 from twin.atomic import write_json_atomic  # noqa: E402
 from twin.learning.checkpoint import load_checkpoint  # noqa: E402
@@ -38,15 +37,6 @@ from twin.learning.trainer import CHECKPOINT, Trainer, TrainSettings, TrainState
 RESULTS_DIR = Path(__file__).resolve().parent / "results"
 PROFILES = {"quick": {"objects": [10], "seeds": [0, 1, 2]},
             "full": {"objects": [8, 10, 12, 16], "seeds": [0, 1, 2]}}
-
-
-def source_commit() -> str | None:
-    """The commit the runs were made with: the simulation's behaviour is part of what is measured."""
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                              cwd=Path(__file__).parent, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return None
 
 
 def _load(path: Path, default):

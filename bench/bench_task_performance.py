@@ -23,7 +23,7 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import torch  # noqa: E402
-from benchlib import file_lock, provenance  # noqa: E402
+from benchlib import file_lock, provenance, source_commit  # noqa: E402
 
 from twin.atomic import write_json_atomic  # noqa: E402
 from twin.learning.agent import DEFAULT_MODEL, load_policy  # noqa: E402
@@ -58,6 +58,7 @@ def main() -> int:
     results = json.loads(args.out.read_text()) if args.out.exists() else \
         {"bench": "task_performance", "machine": provenance(), "results": []}
     env = SimTrainingEnv(seed=args.seed)
+    commit = source_commit()  # the twin's behaviour is part of what is measured
     for label, path in checkpoints.items():
         checkpoint = Path(path) / "checkpoint.pt" if Path(path).is_dir() else Path(path)
         policy = load_policy(checkpoint, seed=args.seed)
@@ -72,7 +73,7 @@ def main() -> int:
             options = {"epsilon": policy.epsilon, "avoid_repeats": policy.avoid_repeats,
                        "max_pushes": policy.max_pushes, "keep_in": policy.keep_in}
             row = {"label": label, "checkpoint": str(checkpoint), "mask": policy.config.mask,
-                   "policy_options": options,
+                   "policy_options": options, "commit": commit,
                    "seed": args.seed, **result.as_dict(), "wall_s": round(time.perf_counter() - started, 1)}
             with file_lock(args.out):  # other processes may have added rows meanwhile
                 results = json.loads(args.out.read_text()) if args.out.exists() else results

@@ -8,6 +8,7 @@ import fcntl
 import importlib
 import os
 import platform
+import subprocess
 import sys
 import time
 from collections.abc import Iterator
@@ -42,6 +43,16 @@ def versions(*names: str) -> dict[str, str]:
             continue
         found[name] = str(getattr(module, "__version__", "unknown"))
     return found
+
+
+def source_commit() -> str | None:
+    """The commit the benchmark's code came from: the simulation's behaviour is part of what is
+    measured, so figures from different commits are not one table."""
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              cwd=Path(__file__).parent, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
 
 
 def provenance() -> dict[str, Any]:
