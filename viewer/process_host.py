@@ -55,19 +55,11 @@ def model_message(world: Any) -> tuple[Any, np.ndarray | None] | None:
 class _Forwarder(Sink):
     """Bus -> channel on its own thread, in batches: whatever queued up since the last send goes in
     one message, BATCH_HZ times a second while someone may watch live, UNWATCHED_BATCH_HZ times
-    otherwise. Each wake-up of this thread takes the GIL from the loop and moves the loop between
-    CPUs: at 40 wake-ups a second that alone cost the loop ~7 % of its time on 2 cores, at 4 about
-    nothing. The model and the paused flag go along when they change."""
+    otherwise. Each wake-up of this thread takes the GIL, and the core, from the loop: with the
+    same events, sending 40 times a second made the loop's actions ~7 % slower on 2 cores than
+    sending 4 times a second. The model and the paused flag go along when they change."""
 
     queue_size = 256
-
-    @property
-    def watched(self) -> bool:
-        return self._watched
-
-    def set_watched(self, watched: bool) -> None:
-        self._watched = watched
-        self.tick_interval = 1.0 / (BATCH_HZ if watched else UNWATCHED_BATCH_HZ)
 
     def __init__(self, host: SinkProcess, bus: EventBus, world: Any, control: Any) -> None:
         super().__init__(bus, name="viewer-forwarder")
@@ -77,6 +69,14 @@ class _Forwarder(Sink):
         self._control = control
         self._sent_model = None if world is None else world.model
         self._sent_paused: bool | None = None
+
+    @property
+    def watched(self) -> bool:
+        return self._watched
+
+    def set_watched(self, watched: bool) -> None:
+        self._watched = watched
+        self.tick_interval = 1.0 / (BATCH_HZ if watched else UNWATCHED_BATCH_HZ)
 
     def _loop(self) -> None:
         while not self._stop.is_set():
