@@ -23,8 +23,9 @@ from rerun.chunk import RrdReader
 
 from twin.config import load_cell_config
 from twin.errors import TwinError
-from twin.events import EventBus
+from twin.events import EventBus, OutcomeEvent
 from twin.sim.world import SimWorld
+from twin.types import Outcome, Primitive
 from viewer.rerun_recorder import RerunSink
 from viewer.rerun_server import RERUN_BINARY
 from viewer.sinks import free_port
@@ -176,3 +177,23 @@ def test_a_recording_into_a_missing_folder_is_a_clear_error(tmp_path):
     with pytest.raises(TwinError, match="expected a file name ending in .rrd"):
         RerunSink(EventBus(), load_cell_config(), None, path=tmp_path / "run.txt", announce=False)
     assert np.all([not p.name.endswith(".partial") for p in tmp_path.iterdir()])
+
+
+def test_a_new_scene_logs_its_objects_meshes_and_not_the_robots_again(tmp_path):
+    from viewer.rerun_recorder import RerunRecorder
+
+    config = load_cell_config()
+    world = SimWorld(config, seed=3)
+    world.reset("static-easy", seed=3)
+    path = tmp_path / "scenes.rrd"
+    recorder = RerunRecorder(config, world.model, path=path)
+    world.reset("static-hard", seed=4)  # recompiles: more objects
+    grasp = Primitive("grasp", (0.0, 0.42, -0.35), 0.0)
+    recorder.log(OutcomeEvent(5, 0, Outcome(grasp, success=True, reward=1.0)))  # now at step 5
+    recorder.set_model(world.model, np.array(world.data.qpos))
+    recorder.close()
+    index = _index(path)
+    for name in world.object_names:  # each object of the second scene, logged at its step
+        assert 5 in index[f"/world/twin/objects/{name}/mesh"]["steps"], name
+    for link in ROBOT_LINKS:  # the robot's meshes were logged once, static
+        assert not index[f"{link}/mesh"]["steps"], link

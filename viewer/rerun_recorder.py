@@ -140,15 +140,15 @@ class RerunRecorder:
         self._pose = ModelPose(model, qpos)
         self._tracked = sorted(self._pose.robot_bodies | set(self._pose.free_bodies))
         self._logged.clear()
-        meshes = merged_body_meshes(model)
+        # the robot and the cell's fixed parts do not change between scenes: only the objects'
+        # meshes are made again (making them all took a tenth of the recorder's time)
+        meshes = merged_body_meshes(model, None if first else set(self._pose.free_bodies))
         moving = self._pose.robot_bodies | set(self._pose.free_bodies)
         if not first:
             self.stream.log(f"{bp.TWIN}/objects", rr.Clear(recursive=True))
         for body, mesh in meshes.items():
             entity = self._body_entity(body)
             is_static = first and body not in self._pose.free_bodies
-            if body in self._pose.robot_bodies and not first:
-                continue  # the robot does not change between scenes
             self.stream.log(
                 f"{entity}/mesh",
                 rr.Mesh3D(vertex_positions=mesh.vertices, triangle_indices=mesh.faces,
