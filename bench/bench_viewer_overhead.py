@@ -11,11 +11,11 @@ that ships events to the sinks' process), for the forwarder alone, and for the s
 process (viewer.process_host), read from /proc at each action. The stand-in browser
 (viewer.stand_in_browser, its own process) receives everything a page would but draws nothing: a
 real browser runs on the user's machine, and a headless one here would compete for the same cores.
-A fourth mode, burn, calibrates the machine: the viewer off, and beside the run a process that only
-burns, in pure Python, the share of a core the sinks' process used in that round's "on" run. On this
-project's 2-vCPU machine, whose two CPUs share one physical core, the loop slows down for any work
-on the other CPU, whatever that work is: burn is the part of the overhead that only less work in
-the sinks' process can remove.
+A fourth mode, burn, separates two causes: the viewer off, and beside the run a process that only
+burns, in pure Python, the share of a CPU the sinks' process used in that round's "on" run. If the
+two CPUs of this virtual machine competed (shared caches, sibling hardware threads on the host), the
+loop would slow down for that alone; what "on" costs beyond "burn" comes from how the run talks to
+the sinks.
 Writes bench/results/viewer_overhead.json with machine, load, versions and seeds.
 
     MUJOCO_GL=egl .venv/bin/python bench/bench_viewer_overhead.py [--repeats 3] [--scenario static-easy]
@@ -225,9 +225,9 @@ def main() -> int:
                  " the steadier figure; process_cpu_overhead is the run's process (loop + forwarder);"
                  " child_cpu_per_action_s is the sinks' process, which competes for the other core."
                  " burn: the viewer off, and a pure-Python process burning the sinks' process's share"
-                 " of a CPU (from the same round's on run) beside it: the two vCPUs share a physical"
-                 " core, so this much of the overhead comes from the CPU the sinks use at all, not from"
-                 " how the run talks to them.",
+                 " of a CPU (from the same round's on run) beside it: what the sinks' CPU use alone"
+                 " would cost the loop if the two CPUs competed; on minus burn is the cost of talking"
+                 " to the sinks.",
     }
     write_json_atomic(RESULTS, result)
     off, on = medians["off"]["wall_per_action_s"], medians["on"]["wall_per_action_s"]
