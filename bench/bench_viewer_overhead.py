@@ -178,12 +178,13 @@ def main() -> int:
         run_once(args.scenario, args.seed, True, Path(folder), 1)  # warm caches (GL, meshes, imports)
         for _ in range(args.repeats):
             for mode in runs:
-                last_on = runs["on"][-1] if runs["on"] else None
-                duty = last_on["child_cpu_per_action_s"] / last_on["wall_per_action_s"] if last_on else 0.0
-                with burning(duty) if mode == "burn" else contextlib.nullcontext():
+                duty = None
+                if mode == "burn":  # the share of a CPU the sinks' process used in this round's on run
+                    duty = runs["on"][-1]["child_cpu_per_action_s"] / runs["on"][-1]["wall_per_action_s"]
+                with burning(duty) if duty is not None else contextlib.nullcontext():
                     result = run_once(args.scenario, args.seed, mode in ("on", "watched"), Path(folder),
                                       args.episodes, browser=mode == "watched")
-                if mode == "burn":
+                if duty is not None:
                     result["burn_duty"] = duty
                 runs[mode].append(result)
                 bar.update()

@@ -39,9 +39,9 @@ def evaluate(env: Any, policy: Any, scenario: str, trials: int, seed: int, max_a
              progress: bool = True) -> ScenarioResult:
     from tqdm import tqdm
 
-    started = time.perf_counter()
     from twin.runtime import Runner
 
+    started = time.perf_counter()
     runner = Runner(env, policy, max_actions=max_actions)  # the loop of `twin run`, without viewers
     records = []
     bar = tqdm(range(trials), desc=f"eval {scenario}", unit="trial", disable=not progress)
