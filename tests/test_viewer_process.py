@@ -26,10 +26,10 @@ from rerun.chunk import RrdReader
 
 from twin.config import load_cell_config
 from twin.errors import TwinError
-from twin.events import DecisionEvent, EventBus, JointStateEvent
+from twin.events import DecisionEvent, EventBus, JointStateEvent, OutcomeEvent
 from twin.runtime import RunControl
 from twin.sim.world import SimWorld
-from twin.types import Primitive
+from twin.types import Outcome, Primitive
 from viewer import sinks as sinks_module
 from viewer.sinks import free_port, start_sinks
 
@@ -218,42 +218,52 @@ def test_twin_run_goes_on_when_its_viewer_process_is_killed():
     assert "completion" in output  # the run's summary
 
 
-@pytest.mark.browser
-def _sends_in_a_second_of_joint_states(host, bus) -> int:
-    """How many event messages the forwarder sends while joint states come at 100 Hz for 1 s."""
-    sent = []
-    original = host.send
-    host.send = lambda message, wait_s=-1: (sent.append(message[0]), original(message, wait_s))
-    try:
-        for i in range(100):
-            bus.publish(JointStateEvent(time=i / 100, measured=np.full(6, i / 1000)))
-            time.sleep(0.01)
-        assert host.wait_idle()
-    finally:
-        host.send = original
-    return sent.count("events")
-
-
-def test_events_go_four_times_a_second_until_a_browser_watches_then_forty():
-    """Each send wakes a thread in the run's process and costs the loop: a recording alone takes its
-    events in batches; a browser on the page makes them prompt, and leaving makes them batched again."""
+def test_joint_states_skip_the_forwarder_and_keep_their_place_among_the_steps(tmp_path):
+    """Joint states at 100 Hz for 0.6 s with a browser on the page: the forwarder sends none of them
+    (each send wakes a thread of the run's process, and the loop pays), the child still gets every
+    one through shared memory, and the recording puts each on the step of the step-level event
+    published before it."""
+    from viewer.rerun_recorder import JOINT_RATE_HZ
     from viewer.stand_in_browser import StandInBrowser
 
+    config = load_cell_config()
+    world = SimWorld(config, seed=1)
+    world.reset("static-easy", seed=1)
+    record = tmp_path / "run.rrd"
+    args = _args(viewer="viser", record=str(record))
     bus = EventBus()
-    args = _args(viewer="viser")
-    (host,) = start_sinks(args, bus, RunControl(), None)
+    (host,) = start_sinks(args, bus, RunControl(), world)
+    park = np.radians(config.robot.park_deg)
+    primitive = Primitive("grasp", (0.0, 0.4, -0.36), 0.0)
+    sent: list[str] = []
     try:
-        assert not host.watched
-        assert _sends_in_a_second_of_joint_states(host, bus) <= 8
         client = StandInBrowser(args.viewer_port)
         _wait(lambda: host.watched, 10, "the parent never heard that a browser connected")
-        assert _sends_in_a_second_of_joint_states(host, bus) >= 25
+        original = host.send
+        host.send = lambda message, wait_s=-1: (sent.append(message[0]), original(message, wait_s))
+        for i in range(60):
+            if i == 30:
+                bus.publish(OutcomeEvent(step=7, episode=0, outcome=Outcome(primitive, True, 1.0)))
+            bus.publish(JointStateEvent(time=2 * i / JOINT_RATE_HZ, measured=park + 0.001 * i,
+                                        commanded=park, object_poses=world.object_poses()))
+            time.sleep(0.01)
+        assert host.wait_idle()
+        host.send = original
         client.close()
-        _wait(lambda: not host.watched, 10, "the parent never heard that the browser left")
     finally:
         host.close()
+    assert sent.count("events") == 1, sent  # the outcome's
+    rows = []
+    for chunk in RrdReader(record).stream():
+        if chunk.entity_path == "/joints/measured_deg":
+            batch = chunk.to_record_batch()
+            times = batch.column("sim_time").cast("int64").to_pylist()  # nanoseconds
+            rows.extend(zip(times, batch.column("step").to_pylist(), strict=True))
+    steps = [step for _, step in sorted(rows)]
+    assert steps == [0] * 30 + [7] * 30, steps
 
 
+@pytest.mark.browser
 def test_the_page_served_by_the_child_follows_the_arm_and_its_buttons_reach_the_run(browser):
     config = load_cell_config()
     world = SimWorld(config, seed=1)

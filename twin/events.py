@@ -100,7 +100,10 @@ class EventBus:
         self._lock = threading.Lock()
 
     def subscribe(self, maxsize: int = 64) -> Subscription:
-        subscription = Subscription(maxsize)
+        return self.attach(Subscription(maxsize))
+
+    def attach(self, subscription: Subscription) -> Subscription:
+        """Subscribe `subscription` (a Subscription whose `offer` does more than queue)."""
         with self._lock:
             self._subscriptions.append(subscription)
         return subscription

@@ -5,9 +5,12 @@ for the GIL behind them (+25 % wall per action). In a child process they only co
 other core. Here a forwarder thread drains a bounded, drop-oldest bus subscription (the loop only
 publishes, as before) and ships each event through a viewer.channel (big arrays by shared memory);
 the SimWorld's compiled model goes along whenever reset recompiled it, and RunControl's paused flag
-whenever it changes. A listener thread applies the page's Pause / Resume / Single step / Stop to
-the RunControl and frees the channel's ring. A child that dies never stops or slows the run: one
-warning, and events are dropped from then on. The child (viewer.sink_child) exits when we do.
+whenever it changes. Joint states, the one stream that comes many times a second, skip the
+forwarder: the publishing thread writes them into a viewer.joint_ring (each queued event carries
+the ring's count, so that the child replays the two streams in the order they were published).
+A listener thread applies the page's Pause / Resume / Single step / Stop to the RunControl and
+frees the channel's ring. A child that dies never stops or slows the run: one warning, and events
+are dropped from then on. The child (viewer.sink_child) exits when we do.
 """
 
 from __future__ import annotations
@@ -25,9 +28,10 @@ from typing import Any
 import numpy as np
 
 from twin.errors import TwinError
-from twin.events import DecisionEvent, Event, EventBus, ObservationEvent
+from twin.events import DecisionEvent, Event, EventBus, JointStateEvent, ObservationEvent, Subscription
 from viewer.channel import ChannelSender, ReceiverGone, SharedRing
-from viewer.joint_columns import pack_joint_states
+from viewer.joint_columns import JointStateColumns, pack_joint_states
+from viewer.joint_ring import JointStateRing
 from viewer.sinks import Sink, SinkRequest
 
 log = logging.getLogger(__name__)
@@ -35,7 +39,7 @@ log = logging.getLogger(__name__)
 START_TIMEOUT_S = 120.0  # the child imports viser, rerun and mujoco on a busy 2-core machine
 DRAIN_TIMEOUT_S = 2.0  # for the forwarder to hand over what is queued at close
 CLOSE_TIMEOUT_S = 30.0  # for the child to drain its queues and finish the .rrd
-BATCH_HZ = 40.0  # forwarder sends per second at most while watched (the viewer redraws the arm at 40 Hz)
+BATCH_HZ = 40.0  # forwarder sends per second at most while watched (the viewer redraws at 40 Hz)
 UNWATCHED_BATCH_HZ = 4.0  # ... while nobody watches live (only a recording): each send costs the loop
 PAUSED_POLL_S = 0.1  # how soon the page shows that the run was paused, when nothing else happens
 LARGE_EVENTS = (ObservationEvent, DecisionEvent)  # megabytes each: camera frames, Q-maps
@@ -52,23 +56,52 @@ def model_message(world: Any) -> tuple[Any, np.ndarray | None] | None:
     return model, qpos
 
 
+class _JointStateDivert(Subscription):
+    """The forwarder's subscription. A joint state goes straight into the ring, in the publishing
+    thread, once the child has the model of the scene it shows; anything else (and a joint state of
+    a scene whose model is not sent yet, which wakes the forwarder to send it) queues as
+    (ring count now, event)."""
+
+    def __init__(self, maxsize: int, forwarder: _Forwarder) -> None:
+        super().__init__(maxsize)
+        self._forwarder = forwarder
+
+    def offer(self, event: Event) -> None:
+        forwarder = self._forwarder
+        if (isinstance(event, JointStateEvent) and forwarder.scene_sent()
+                and forwarder.ring.write(event, stamp=forwarder.models_sent)):
+            return
+        super().offer((forwarder.ring.written, event))  # type: ignore[arg-type]
+
+
 class _Forwarder(Sink):
     """Bus -> channel on its own thread, in batches: whatever queued up since the last send goes in
     one message, BATCH_HZ times a second while someone may watch live, UNWATCHED_BATCH_HZ times
     otherwise. Each wake-up of this thread takes the GIL, and the core, from the loop: with the
     same events, sending 40 times a second made the loop's actions ~7 % slower on 2 cores than
-    sending 4 times a second. The model and the paused flag go along when they change."""
+    sending 4 times a second (hence also the joint states' ring). The model and the paused flag go
+    along when they change; `models_sent` counts the models sent after the start."""
 
     queue_size = 256
 
-    def __init__(self, host: SinkProcess, bus: EventBus, world: Any, control: Any) -> None:
-        super().__init__(bus, name="viewer-forwarder")
-        self.set_watched(False)  # until the child says someone may be watching
-        self._host = host
+    def __init__(self, host: SinkProcess, bus: EventBus, world: Any, control: Any,
+                 ring: JointStateRing) -> None:
+        self._host = host  # all set before subscribing: the bus may offer at once, from any thread
         self._world = world
         self._control = control
+        self.ring = ring
         self._sent_model = None if world is None else world.model
+        self.models_sent = 0
         self._sent_paused: bool | None = None
+        super().__init__(bus, name="viewer-forwarder")
+        self.set_watched(False)  # until the child says someone may be watching
+
+    def _subscribe(self, bus: EventBus) -> Subscription:
+        return bus.attach(_JointStateDivert(self.queue_size, self))
+
+    def scene_sent(self) -> bool:
+        """The child has the model of the world as it is now."""
+        return self._world is None or self._world.model is self._sent_model
 
     @property
     def watched(self) -> bool:
@@ -95,19 +128,30 @@ class _Forwarder(Sink):
             if first is not None:  # let the next batch gather
                 time.sleep(max(0.0, self.tick_interval - (time.monotonic() - started)))
 
-    def _forward(self, batch: list[Event]) -> None:
-        world = self._world
-        if world is not None and world.model is not self._sent_model:
-            self._sent_model = world.model
-            self._host.send(("model", model_message(world)))
-        chunk: list[Event] = []
-        for event in batch:  # one image-sized event per message, so that every message fits the ring
-            chunk.append(event)
-            if isinstance(event, LARGE_EVENTS):
-                self._host.send(("events", pack_joint_states(chunk)))
+    def _forward(self, batch: list[tuple[int, Event]]) -> None:
+        if not self.scene_sent():
+            message = model_message(self._world)
+            self._host.send(("model", message))
+            self.models_sent += 1  # before the divert sees the model as sent: its stamps match
+            self._sent_model = message[0]
+        chunk: list[tuple[int, Event]] = []
+        for marked in batch:  # one image-sized event per message, so that every message fits the ring
+            chunk.append(marked)
+            if isinstance(marked[1], LARGE_EVENTS):
+                self._send_events(chunk)
                 chunk = []
         if chunk:
-            self._host.send(("events", pack_joint_states(chunk)))
+            self._send_events(chunk)
+
+    def _send_events(self, chunk: list[tuple[int, Event]]) -> None:
+        """("events", items, marks): runs of joint states packed, and for each item the ring's count
+        when its (first) event was published."""
+        items = pack_joint_states(event for _, event in chunk)
+        marks, index = [], 0
+        for item in items:
+            marks.append(chunk[index][0])
+            index += len(item.times) if isinstance(item, JointStateColumns) else 1
+        self._host.send(("events", items, marks))
 
     def _send_paused(self) -> None:
         if self._control is None:
@@ -141,19 +185,20 @@ class SinkProcess:
         self._sync_asked = 0
         self.child_cpu_seconds: float | None = None  # the child's own CPU time, known after close
         self._ring = SharedRing.create()
+        self._joint_ring = JointStateRing.create()
         events_out, events_in = os.pipe()
         replies_out, replies_in = os.pipe()
         # A fresh interpreter, not a fork (the parent has MuJoCo / EGL / torch state) and not
         # multiprocessing's spawn (which would re-run the caller's main script in the child).
-        command = [sys.executable, "-m", "viewer.sink_child", str(events_out), str(replies_in),
-                   str(self._ring.fileno)]
+        fds = (events_out, replies_in, self._ring.fileno, self._joint_ring.fileno)
+        command = [sys.executable, "-m", "viewer.sink_child", *(str(fd) for fd in fds)]
         try:
-            self._process = subprocess.Popen(command, stdin=subprocess.DEVNULL,
-                                             pass_fds=(events_out, replies_in, self._ring.fileno))
+            self._process = subprocess.Popen(command, stdin=subprocess.DEVNULL, pass_fds=fds)
         except OSError as error:
             for fd in (events_in, replies_out):
                 os.close(fd)
             self._ring.close()
+            self._joint_ring.close()
             raise TwinError(f"viewer process could not start: {error}") from None
         finally:
             os.close(events_out)  # the child holds these ends now: its death closes them (EOF here)
@@ -168,7 +213,8 @@ class SinkProcess:
             self._stop_child(timeout=5.0)
             self._replies.close()
             raise
-        self._forwarder = _Forwarder(self, bus, world, control)  # before the listener: it sets its rate
+        self._forwarder = _Forwarder(self, bus, world, control, self._joint_ring)  # before the listener:
+        # it sets the forwarder's rate
         self._listener = threading.Thread(target=self._listen, name="viewer-listener", daemon=True)
         self._listener.start()
         self._forwarder.start()
@@ -314,3 +360,4 @@ class SinkProcess:
         with contextlib.suppress(OSError):
             self._events.close()
         self._ring.close()
+        self._joint_ring.close()

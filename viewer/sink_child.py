@@ -1,12 +1,15 @@
 """The viewer sinks' own process: the existing ViserSink / RerunSink, fed from the parent's channel.
 
-Started as `python -m viewer.sink_child EVENTS REPLIES RING` (three inherited descriptors: the
-channel's pipe, the reply pipe, the ring's memory). The parent (viewer.process_host) sends
-("start", SinkRequest, (MjModel, qpos) or None, has_control) first, then ("events", [Event, ...])
-with runs of joint states packed (viewer.joint_columns), ("model", (MjModel, qpos)) when its
-SimWorld recompiled, ("paused", bool), ("sync", n, timeout)
-and ("close",). Events go onto a local EventBus, so each sink keeps its own thread and bounded,
-drop-oldest queue exactly as it had in the run's process. Replies go back on the second pipe:
+Started as `python -m viewer.sink_child EVENTS REPLIES RING JOINTS` (four inherited descriptors:
+the channel's pipe, the reply pipe, the channel's ring and the joint states' ring). The parent
+(viewer.process_host) sends ("start", SinkRequest, (MjModel, qpos) or None, has_control) first, then
+("events", [Event, ...], marks) with runs of joint states packed (viewer.joint_columns),
+("model", (MjModel, qpos)) when its SimWorld recompiled, ("paused", bool), ("sync", n, timeout) and
+("close",). Most joint states come by the viewer.joint_ring instead: before each item of an
+"events" message the states published before it (its mark) are read from the ring, the rest when
+the pipe is empty; a state stamped with more models than have arrived waits for its model. Events
+go onto a local EventBus, so each sink keeps its own thread and bounded, drop-oldest queue exactly
+as it had in the run's process. Replies go back on the second pipe:
 ("ready", lines, sink count) or ("failed", one line) once at start, ("control", action) for the
 page's buttons, ("freed", position) for the channel's ring, ("watched", bool) whenever whether
 anyone may be watching live changes (the parent then forwards 40 or 4 times a second), ("synced", n)
@@ -34,9 +37,11 @@ from twin.errors import TwinError
 from twin.events import EventBus
 from viewer.channel import ChannelReceiver, SharedRing
 from viewer.joint_columns import unpack_joint_states
+from viewer.joint_ring import JointStateReader, JointStateRing
 from viewer.sinks import open_sinks
 
 CHECK_S = 0.25  # how often the child looks whether its parent is still there and a browser came or went
+WATCHED_POLL_S = 1 / 40  # how often it reads the joint states' ring while someone watches live
 NICENESS = 10  # added once started: on busy cores the run goes first, the viewer lags and drops frames
 
 
@@ -100,8 +105,21 @@ def lower_priority(increment: int) -> None:
             os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + increment))
 
 
-def main(events_fd: int, replies_fd: int, ring_fd: int) -> None:
-    """Entry point of the child (`python -m viewer.sink_child EVENTS REPLIES RING`, descriptors)."""
+class JointStates:
+    """The joint states' ring as the child replays it onto its bus."""
+
+    def __init__(self, ring: JointStateRing, bus: EventBus) -> None:
+        self._reader = JointStateReader(ring)
+        self._bus = bus
+        self.models = 0  # models received after the start one: states stamped with more wait
+
+    def publish(self, up_to: int | None = None) -> None:
+        for state in self._reader.read(up_to, max_stamp=self.models):
+            self._bus.publish(state)
+
+
+def main(events_fd: int, replies_fd: int, ring_fd: int, joints_fd: int) -> None:
+    """Entry point of the child (`python -m viewer.sink_child EVENTS REPLIES RING JOINTS`)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     parent = os.getppid()
     replies = Replies(Connection(replies_fd, readable=False))
@@ -125,20 +143,22 @@ def main(events_fd: int, replies_fd: int, ring_fd: int) -> None:
         return
     replies.send("ready", lines, len(sinks))
     lower_priority(NICENESS)
+    joint_ring = JointStateRing(joints_fd)
     try:
-        _serve(channel, bus, sinks, world, control, replies, parent)
+        _serve(channel, JointStates(joint_ring, bus), bus, sinks, world, control, replies, parent)
     finally:
         for sink in sinks:
             with contextlib.suppress(Exception):
                 sink.close()
         replies.send("closed", time.process_time())
         ring.close()
+        joint_ring.close()
 
 
-def _serve(channel: ChannelReceiver, bus: EventBus, sinks: list, world: ReceivedWorld | None,
-           control: ControlRelay | None, replies: Replies, parent: int) -> None:
-    """Hand the parent's messages to the sinks until it says close, or goes away."""
-    watched: bool | None = None
+def _serve(channel: ChannelReceiver, states: JointStates, bus: EventBus, sinks: list,
+           world: ReceivedWorld | None, control: ControlRelay | None, replies: Replies, parent: int) -> None:
+    """Hand the parent's messages and joint states to the sinks until it says close, or goes away."""
+    watched: bool | None = None  # unknown: the first look tells the parent either way
     next_look = 0.0
     while True:
         if time.monotonic() >= next_look:
@@ -147,7 +167,8 @@ def _serve(channel: ChannelReceiver, bus: EventBus, sinks: list, world: Received
             if now_watched != watched:
                 watched = now_watched
                 replies.send("watched", watched)
-        if not channel.poll(CHECK_S):
+        if not channel.poll(WATCHED_POLL_S if watched else CHECK_S):
+            states.publish()
             if os.getppid() != parent:
                 return
             continue
@@ -157,21 +178,30 @@ def _serve(channel: ChannelReceiver, bus: EventBus, sinks: list, world: Received
             return
         kind = message[0]
         if kind == "events":
-            for event in unpack_joint_states(message[1]):
-                bus.publish(event)
-        elif kind == "model" and world is not None and message[1] is not None:
-            world.replace(*message[1])
+            _, items, marks = message
+            for item, mark in zip(items, marks, strict=True):
+                states.publish(up_to=mark)
+                for event in unpack_joint_states([item]):
+                    bus.publish(event)
+        elif kind == "model":
+            states.models += 1
+            if world is not None and message[1] is not None:
+                world.replace(*message[1])
         elif kind == "paused" and control is not None:
             control.is_paused = message[1]
         elif kind == "sync":
             _, asked, timeout = message
+            states.publish()
             deadline = time.monotonic() + timeout
             for sink in sinks:
                 sink.wait_idle(timeout=max(0.0, deadline - time.monotonic()))
             replies.send("synced", asked)
         elif kind == "close":
+            states.publish()
             return
+        if not channel.poll(0):
+            states.publish()
 
 
 if __name__ == "__main__":
-    main(*(int(fd) for fd in sys.argv[1:4]))
+    main(*(int(fd) for fd in sys.argv[1:5]))

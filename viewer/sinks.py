@@ -33,12 +33,15 @@ class Sink:
 
     def __init__(self, bus: EventBus, name: str) -> None:
         self._bus = bus
-        self._subscription: Subscription = bus.subscribe(self.queue_size)
+        self._subscription: Subscription = self._subscribe(bus)
         self._stop = threading.Event()
         self._idle = threading.Event()
         self._failed_once = False
         self.cpu_seconds = 0.0  # CPU time of the sink's own thread, known once it has stopped
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+
+    def _subscribe(self, bus: EventBus) -> Subscription:
+        return bus.subscribe(self.queue_size)
 
     def start(self) -> None:
         self._thread.start()

@@ -1,0 +1,69 @@
+"""The joint states' shared-memory ring (viewer.joint_ring): what the run's side writes, the sinks'
+side reads back whole and in order; a reader a lap behind loses the oldest, never sees a torn slot;
+a state stamped with a model the reader does not have yet waits for it."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from twin.events import JointStateEvent
+from viewer.joint_ring import MAX_OBJECTS, SLOTS, JointStateReader, JointStateRing
+
+
+def _state(i: int, objects: int = 3, ghost: bool = True) -> JointStateEvent:
+    poses = {f"obj_{k:02d}": np.eye(4) + i + k for k in range(objects)}
+    return JointStateEvent(time=i / 50, measured=np.full(6, i, float),
+                           commanded=np.full(6, -i, float) if ghost else None,
+                           gripper_width=0.001 * i if ghost else None, object_poses=poses)
+
+
+def _pair() -> tuple[JointStateRing, JointStateReader]:
+    ring = JointStateRing.create()
+    return ring, JointStateReader(JointStateRing(ring.fileno))  # a second mapping, as in the child
+
+
+def test_states_come_back_whole_and_in_order_across_scenes_and_fields() -> None:
+    ring, reader = _pair()
+    written = [_state(0), _state(1), _state(2, objects=5), _state(3, objects=0, ghost=False), _state(4)]
+    for state in written:
+        assert ring.write(state, stamp=0)
+    read = reader.read()
+    assert [s.time for s in read] == [s.time for s in written]
+    for got, sent in zip(read, written, strict=True):
+        np.testing.assert_array_equal(got.measured, sent.measured)
+        assert (got.commanded is None) == (sent.commanded is None)
+        if sent.commanded is not None:
+            np.testing.assert_array_equal(got.commanded, sent.commanded)
+            assert got.gripper_width == sent.gripper_width
+        assert list(got.object_poses) == list(sent.object_poses)
+        for name, pose in sent.object_poses.items():
+            np.testing.assert_array_equal(got.object_poses[name], pose)
+    assert reader.read() == [] and reader.lost == 0
+
+
+def test_a_reader_a_lap_behind_loses_the_oldest_states_only() -> None:
+    ring, reader = _pair()
+    for i in range(SLOTS + 100):
+        ring.write(_state(i), stamp=0)
+    read = reader.read()
+    assert reader.lost >= 100 and len(read) + reader.lost == SLOTS + 100
+    assert [s.time for s in read] == [i / 50 for i in range(SLOTS + 100 - len(read), SLOTS + 100)]
+
+
+def test_reading_up_to_a_mark_and_holding_states_of_a_model_not_yet_received() -> None:
+    ring, reader = _pair()
+    for i in range(4):
+        ring.write(_state(i), stamp=0)
+    assert [s.time for s in reader.read(up_to=2)] == [0.0, 0.02]
+    ring.write(_state(4), stamp=1)  # after the first model sent since the start
+    assert [s.time for s in reader.read(max_stamp=0)] == [0.04, 0.06]
+    assert reader.read(max_stamp=0) == []
+    assert [s.time for s in reader.read(max_stamp=1)] == [0.08]
+
+
+def test_a_state_that_does_not_fit_a_slot_is_refused_and_a_closed_ring_takes_writes_quietly() -> None:
+    ring, reader = _pair()
+    assert not ring.write(_state(0, objects=MAX_OBJECTS + 1), stamp=0)
+    assert ring.written == 0
+    ring.close()
+    assert ring.write(_state(1), stamp=0)  # a publisher racing with the viewer's close
