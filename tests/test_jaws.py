@@ -103,3 +103,30 @@ def test_clear_rotations_agree_with_the_landing_height_the_cell_uses() -> None:
             landing = jaw_landing_height(depth, (row, col), 2 * np.pi * k / 16, RES)
             reaches = tcp_floor_height(landing) <= params.grasp_tcp_height(depth[row, col]) + 1e-9
             assert clear[k, row, col] == reaches, (row, col, k)
+
+
+def test_at_an_object_cut_by_the_maps_border_rotations_along_the_border_come_first() -> None:
+    """A 40 x 20 mm block whose outer half lies past the right border: the map shows only the 20 mm
+    inside. A plate past the border may come down on the unseen half, so closing across the border
+    is left out while closing along it (across the block's 20 mm) is clear; a square block as wide
+    as the opening leaves no such rotation, and then the outside counts as bare table again."""
+    depth = np.zeros(SHAPE, np.float32)
+    half_short = px(0.020 / 2)
+    row, inside = CENTRE[0], px(0.020)
+    depth[row - half_short:row + half_short, SHAPE[1] - inside:] = 0.02
+    centre = (row, SHAPE[1] - inside // 2)  # the visible part's centre, as the centre mask finds it
+    allowed = np.zeros(SHAPE, bool)
+    allowed[centre] = True
+
+    def clear_at_centre(depth_hm: np.ndarray) -> set[int]:
+        clear = clear_grasp_rotations(depth_hm, allowed, 16, RES, MotionParams().grasp_tcp_height)
+        return set(np.flatnonzero(clear[:, centre[0], centre[1]]))
+
+    rotations = clear_at_centre(depth)
+    assert {4, 12} <= rotations and not rotations & {0, 8}
+    assert jaw_landing_height(depth, centre, 0.0, RES) == 0.0  # the planner: bare table past the border
+    wide = np.zeros(SHAPE, np.float32)
+    half = px(0.034 / 2)
+    wide[row - half:row + half, SHAPE[1] - inside:] = 0.02  # 34 mm across: too wide along the border
+    fallback = clear_at_centre(wide)
+    assert fallback and fallback <= {0, 1, 7, 8, 9, 15}

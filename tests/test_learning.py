@@ -205,6 +205,31 @@ def test_greedy_policy_with_avoid_repeats_never_repeats_a_failed_action(object_p
     assert plain.decide(observation.heightmaps).primitive == first
 
 
+def test_avoid_repeats_gives_up_grasping_a_spot_after_three_failures(object_pixel_masks, monkeypatch):
+    from twin.learning.agent import GIVE_UP_AFTER, LearnedPolicy
+    from twin.learning.network import PushGraspNet
+
+    env = BarEnv()
+    observation = env.reset("bar", 2)
+    row, col = env.centre
+    q_grasp = np.zeros((16, SIZE, SIZE))
+    q_grasp[:, row, col] = 1.0 + 0.01 * np.arange(16)  # every rotation at the bar's centre looks best
+    q_maps = {"grasp": q_grasp, "push": np.full((16, SIZE, SIZE), 0.5)}
+    policy = LearnedPolicy(PushGraspNet(), LearningConfig(precision="fp32"), np.random.default_rng(0),
+                           epsilon=0.0, avoid_repeats=True)
+    monkeypatch.setattr(policy, "q_maps", lambda heightmaps: q_maps)
+    kinds = []
+    for _ in range(GIVE_UP_AFTER + 1):
+        decision = policy.decide(observation.heightmaps)
+        kinds.append((decision.primitive.kind, decision.primitive.pixel))
+        policy.observe_outcome(decision, Outcome(decision.primitive, False, 0.0), observation.heightmaps)
+    assert kinds[:GIVE_UP_AFTER] == [("grasp", (row, col))] * GIVE_UP_AFTER  # other rotations first
+    assert kinds[GIVE_UP_AFTER][0] == "push"  # then the spot is given up: 10 rotations were left
+    moved = policy.decide(observation.heightmaps)
+    policy.observe_outcome(moved, Outcome(moved.primitive, True, 0.5), observation.heightmaps)
+    assert policy.decide(observation.heightmaps).primitive.pixel == (row, col)  # a success: try again
+
+
 def test_max_pushes_forces_a_grasp_after_that_many_pushes(object_pixel_masks, monkeypatch):
     from twin.learning.agent import LearnedPolicy
     from twin.learning.network import PushGraspNet

@@ -9,7 +9,10 @@ loop and `twin run --train`).
 `avoid_repeats` (an improvement, off in training so the paper's loop is unchanged): a greedy policy
 that does not learn would repeat a failed action forever on an unchanged scene; with this option an
 action that failed is excluded (its rotation and, for grasps, the symmetric one, within
-REPEAT_RADIUS_PX of its pixel) until an action succeeds. `max_pushes` (also an improvement for
+REPEAT_RADIUS_PX of its pixel) until an action succeeds; after GIVE_UP_AFTER failed grasps there, no
+rotation is tried there (a neighbour blocking the one rotation that would work kept a replayed
+evaluation trial grasping the same lying cylinder until it ended; a push changes the scene).
+`max_pushes` (also an improvement for
 greedy use): a push that moves something earns 0.5 + gamma * V(s') ~ the value of the grasp it
 makes possible, so a greedy policy can shuffle an object back and forth for ever; after this many
 pushes in a row the next action is a grasp. `keep_in` (same spirit): no push whose reach (the
@@ -41,6 +44,7 @@ from twin.types import Heightmaps, Outcome, Primitive
 
 DEFAULT_MODEL = DATA_DIR / "models" / "default" / "checkpoint.pt"
 REPEAT_RADIUS_PX = 3
+GIVE_UP_AFTER = 3  # failed grasps within REPEAT_RADIUS_PX of a pixel before it is given up
 PUSH_OBJECT_MARGIN = 0.07  # m beyond the stroke: ring offset (3.2 cm) + object (<= 4 cm) - slack
 
 
@@ -165,9 +169,16 @@ class LearnedPolicy:
         q_maps = {kind: q.copy() for kind, q in q_maps.items()}
         r = REPEAT_RADIUS_PX
         for kind, rotation, row, col in self.failed:
-            rotations = executed_rotations(kind, rotation, self.config.num_rotations)
+            rotations: list[int] | slice = executed_rotations(kind, rotation, self.config.num_rotations)
+            if kind == "grasp" and self._failed_grasps_near(row, col) >= GIVE_UP_AFTER:
+                rotations = slice(None)
             q_maps[kind][rotations, max(0, row - r):row + r + 1, max(0, col - r):col + r + 1] = -np.inf
         return q_maps
+
+    def _failed_grasps_near(self, row: int, col: int) -> int:
+        r = REPEAT_RADIUS_PX
+        return sum(kind == "grasp" and abs(row - row_) <= r and abs(col - col_) <= r
+                   for kind, _, row_, col_ in self.failed)
 
     def observe_outcome(self, decision: Decision, outcome: Outcome, next_heightmaps: Heightmaps,
                         terminal: bool = False) -> None:

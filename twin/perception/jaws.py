@@ -6,6 +6,14 @@ plate into it; the twin's contacts would squeeze the object into the table and f
 grasp's depth is limited before anything moves: the jaw tips stop above the highest surface the
 camera sees under either plate (`jaw_landing_height`), and the grasp then closes on whatever lies
 between the plates at that height, or on air.
+
+Past the heightmap's border the camera sees nothing, and the twin's table goes on. An object
+straddling the workspace's edge shows only its inner part: a plate beyond the border may come down
+on the unseen rest and push it out of the workspace (replayed evaluation trials). So the choice of
+rotations (`clear_grasp_rotations`) prefers, per pixel, those still clear when what lies on the
+border is taken to go on past it; only where none is, it falls back to a bare table past the border
+(reading the outside as blocked everywhere had forbidden every grasp near the edge, and lowered
+completion). The planner's landing height reads the outside as bare table.
 """
 
 from __future__ import annotations
@@ -93,17 +101,20 @@ def clear_grasp_rotations(
 ) -> np.ndarray:
     """(R, H, W) bool: the grasps at `allowed` pixels whose open jaws reach the depth the planner
     would take them to, `tcp_height(surface height)` above the table, without landing on anything.
-    Exploration and the greedy choice then try only grasps that can close around their object."""
+    Exploration and the greedy choice then try only grasps that can close around their object; at a
+    pixel near the border, only those whose plates stay clear of what the border cuts, if any is."""
     clear = np.zeros((num_rotations, *depth_hm.shape), dtype=bool)
     pixels = np.argwhere(allowed)
     if not len(pixels):
         return clear
     reach = tcp_height(depth_hm[pixels[:, 0], pixels[:, 1]])
+    radius = _plate_kernel(0.0, float(resolution)).shape[0] // 2  # the same for every angle
+    bare_past_border, cut_goes_on = np.pad(depth_hm, radius), np.pad(depth_hm, radius, mode="edge")
+    loose = np.zeros((num_rotations, len(pixels)), dtype=bool)
+    strict = np.zeros_like(loose)
     for k in range(num_rotations):
         kernel = _plate_kernel(2 * np.pi * k / num_rotations, float(resolution))
-        radius = kernel.shape[0] // 2
-        if k == 0:
-            padded = np.pad(depth_hm, radius)
-        floors = tcp_floor_height(_landing_heights(padded, radius, pixels, kernel))
-        clear[k, pixels[:, 0], pixels[:, 1]] = floors <= reach + 1e-9
+        for tier, padded in ((loose, bare_past_border), (strict, cut_goes_on)):
+            tier[k] = tcp_floor_height(_landing_heights(padded, radius, pixels, kernel)) <= reach + 1e-9
+    clear[:, pixels[:, 0], pixels[:, 1]] = np.where(strict.any(axis=0), strict, loose)
     return clear
