@@ -213,8 +213,8 @@ class SinkProcess:
             self._stop_child(timeout=5.0)
             self._replies.close()
             raise
-        self._forwarder = _Forwarder(self, bus, world, control, self._joint_ring)  # before the listener:
-        # it sets the forwarder's rate
+        # The forwarder before the listener: the listener sets its rate.
+        self._forwarder = _Forwarder(self, bus, world, control, self._joint_ring)
         self._listener = threading.Thread(target=self._listen, name="viewer-listener", daemon=True)
         self._listener.start()
         self._forwarder.start()
