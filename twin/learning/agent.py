@@ -12,10 +12,9 @@ action that failed is excluded (its rotation and, for grasps, the symmetric one,
 REPEAT_RADIUS_PX of its pixel) until an action succeeds; after GIVE_UP_AFTER failed grasps there, no
 rotation is tried there (a neighbour blocking the one rotation that would work kept a replayed
 evaluation trial grasping the same lying cylinder until it ended; a push changes the scene).
-`max_pushes` (also an improvement for
-greedy use): a push that moves something earns 0.5 + gamma * V(s') ~ the value of the grasp it
-makes possible, so a greedy policy can shuffle an object back and forth for ever; after this many
-pushes in a row the next action is a grasp. `keep_in` (same spirit): no push whose reach (the
+`max_pushes` (also an improvement for greedy use): a push that moves something earns
+0.5 + gamma * V(s') ~ the value of the grasp it makes possible, so a greedy policy can shuffle an
+object back and forth for ever; after this many pushes in a row the next action is a grasp. `keep_in` (same spirit): no push whose reach (the
 5 cm stroke plus PUSH_OBJECT_MARGIN for the object in front of the jaws) ends outside the workspace,
 since the object it drives would leave it and end the trial.
 
