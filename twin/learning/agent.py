@@ -14,9 +14,10 @@ rotation is tried there (a neighbour blocking the one rotation that would work k
 evaluation trial grasping the same lying cylinder until it ended; a push changes the scene).
 `max_pushes` (also an improvement for greedy use): a push that moves something earns
 0.5 + gamma * V(s') ~ the value of the grasp it makes possible, so a greedy policy can shuffle an
-object back and forth for ever; after this many pushes in a row the next action is a grasp. `keep_in` (same spirit): no push whose reach (the
-5 cm stroke plus PUSH_OBJECT_MARGIN for the object in front of the jaws) ends outside the workspace,
-since the object it drives would leave it and end the trial.
+object back and forth for ever; after this many pushes in a row the next action is a grasp.
+`keep_in` (same spirit): no push whose reach (the 5 cm stroke plus PUSH_OBJECT_MARGIN for the
+object in front of the jaws) ends outside the workspace, since the object it drives would leave it
+and end the trial.
 
 `clear_jaws` (config; an improvement on the paper's masks, off by default): grasps only at the
 rotations whose open jaws come down on nothing (twin.perception.jaws), in exploration, in the greedy
