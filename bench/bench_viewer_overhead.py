@@ -43,6 +43,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco  # noqa: E402
 import rerun  # noqa: E402
 import viser  # noqa: E402
+from benchlib import source_commit  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from twin.atomic import write_json_atomic  # noqa: E402
@@ -211,7 +212,8 @@ def main() -> int:
         "burn_wall_overhead": burn_overhead,
         "paired_wall_overhead": {mode: {"median": statistics.median(values), "min": values[0],
                                         "max": values[-1]} for mode, values in paired.items()},
-        "meets_target": wall_overhead < 0.05, "runs": runs,
+        "meets_target": wall_overhead < 0.05 and watched_overhead < 0.05, "runs": runs,
+        "commit": source_commit(),
         "machine": {"platform": platform.platform(), "processor": platform.processor(),
                     "cpus": os.cpu_count(), "load_average_before": load_before,
                     "load_average": os.getloadavg()},
@@ -232,7 +234,8 @@ def main() -> int:
     }
     write_json_atomic(RESULTS, result)
     off, on = medians["off"]["wall_per_action_s"], medians["on"]["wall_per_action_s"]
-    verdict = "met" if result["meets_target"] else "NOT met"
+    verdict, watched_verdict = ("met" if overhead < 0.05 else "NOT met"
+                                for overhead in (wall_overhead, watched_overhead))
     child = medians["on"]["child_cpu_per_action_s"]
     watched_child = medians["watched"]["child_cpu_per_action_s"]
     forwarder = medians["on"]["forwarder_cpu_per_action_s"]
@@ -243,7 +246,7 @@ def main() -> int:
     print(f"on against the off run of the same round: median {100 * statistics.median(paired['on']):+.1f} % "
           f"({100 * paired['on'][0]:+.1f} .. {100 * paired['on'][-1]:+.1f} %)")
     print(f"watched by a (stand-in) browser: wall overhead {100 * watched_overhead:+.1f} %, sinks' process "
-          f"{watched_child * 1000:.0f} ms CPU/action")
+          f"{watched_child * 1000:.0f} ms CPU/action; target < 5 %: {watched_verdict}")
     print(f"a pure-Python process burning the sinks' share of a CPU beside the run (viewer off): "
           f"wall overhead {100 * burn_overhead:+.1f} %")
     print(f"wrote {RESULTS}")
