@@ -1,7 +1,8 @@
 """The viewer sinks run in their own process: start-up failures are still one synchronous line, the
-SimWorld's new model reaches the child after a reset, a killed child neither stops nor slows the
-run (one warning), the child goes away when its parent dies (no server left on the port), and the
-page it serves renders in headless Chromium with its buttons reaching the parent's RunControl."""
+SimWorld's new model reaches the child after a reset, joint states reach it through shared memory
+in their place among the other events, a killed child neither stops nor slows the run (one
+warning), the child goes away when its parent dies (no server left on the port), and the page it
+serves renders in headless Chromium with its buttons reaching the parent's RunControl."""
 
 from __future__ import annotations
 
