@@ -39,7 +39,9 @@ log = logging.getLogger(__name__)
 START_TIMEOUT_S = 120.0  # the child imports viser, rerun and mujoco on a busy 2-core machine
 DRAIN_TIMEOUT_S = 2.0  # for the forwarder to hand over what is queued at close
 CLOSE_TIMEOUT_S = 30.0  # for the child to drain its queues and finish the .rrd
-BATCH_HZ = 40.0  # forwarder sends per second at most while watched (the viewer redraws at 40 Hz)
+# Forwarder sends per second at most while someone watches live: the arm's joint states take the
+# ring, so what is left (observations, decisions, outcomes: a few an action) can wait 0.1 s.
+BATCH_HZ = 10.0
 UNWATCHED_BATCH_HZ = 4.0  # ... while nobody watches live (only a recording): each send costs the loop
 PAUSED_POLL_S = 0.1  # how soon the page shows that the run was paused, when nothing else happens
 LARGE_EVENTS = (ObservationEvent, DecisionEvent)  # megabytes each: camera frames, Q-maps
@@ -230,7 +232,7 @@ class SinkProcess:
     @property
     def watched(self) -> bool:
         """The child's last word on whether anyone may be watching live (a browser on the Viser
-        page, or a live Rerun viewer): events then go 40 times a second instead of 4."""
+        page, or a live Rerun viewer): events then go 10 times a second instead of 4."""
         return self._forwarder.watched
 
     @property

@@ -12,7 +12,7 @@ go onto a local EventBus, so each sink keeps its own thread and bounded, drop-ol
 as it had in the run's process. Replies go back on the second pipe:
 ("ready", lines, sink count) or ("failed", one line) once at start, ("control", action) for the
 page's buttons, ("freed", position) for the channel's ring, ("watched", bool) whenever whether
-anyone may be watching live changes (the parent then forwards 40 or 4 times a second), ("synced", n)
+anyone may be watching live changes (the parent then forwards 10 or 4 times a second), ("synced", n)
 and ("closed", CPU s).
 
 Once started, the child runs at a lower priority (nice +10), so on busy cores the scheduler
