@@ -85,21 +85,23 @@ class ActionClock(io.StringIO):
     """Captures `twin run`'s output and notes the clocks whenever an action's progress line is
     written (on the loop's thread), so start-up and shut-down stay out of the per-action figures."""
 
-    def __init__(self, watch: bool) -> None:
+    def __init__(self, watch: bool, browsers: list[subprocess.Popen]) -> None:
         super().__init__()
         self._watch = watch
+        self._browsers = browsers  # filled by _connect_stand_in_browser once the viewer listens
         self._child: str | None = None
         self._forwarder: str | None = None
-        self.marks: list[tuple[float, ...]] = []  # (wall, loop CPU, process CPU, forwarder, child)
+        self._browser: str | None = None
+        self.marks: list[tuple[float, ...]] = []  # (wall, loop CPU, process CPU, forwarder, child, browser)
 
     def write(self, text: str) -> int:
         if text.startswith("episode ") and " action " in text:
             wall, loop, process = time.perf_counter(), time.thread_time(), time.process_time()
-            if self._watch and self._child is None:  # found once, at the first action
+            if self._watch and not self.marks:  # found once, at the first action
                 self._child, self._forwarder = _viewer_child_stat(), _forwarder_stat()
-            child = _stat_cpu_s(self._child) if self._child else 0.0
-            forwarder = _stat_cpu_s(self._forwarder) if self._forwarder else 0.0
-            self.marks.append((wall, loop, process, forwarder, child))
+                self._browser = f"/proc/{self._browsers[0].pid}/stat" if self._browsers else None
+            stats = (self._forwarder, self._child, self._browser)
+            self.marks.append((wall, loop, process, *(_stat_cpu_s(stat) if stat else 0.0 for stat in stats)))
         return super().write(text)
 
 
@@ -145,8 +147,8 @@ def run_once(scenario: str, seed: int, watch: bool, record_dir: Path, episodes: 
         viewer_port=port, viewer_optional=False,
         record=str(record_dir / f"run_{time.monotonic_ns()}.rrd") if watch else None,
     )
-    output = ActionClock(watch)
     clients: list[subprocess.Popen] = []
+    output = ActionClock(watch, clients)
     connector = threading.Thread(target=_connect_stand_in_browser, args=(port, clients), daemon=True)
     if browser:
         connector.start()
@@ -162,7 +164,8 @@ def run_once(scenario: str, seed: int, watch: bool, record_dir: Path, episodes: 
     per_action = [(b - a) / intervals for a, b in zip(first, last, strict=True)]
     return {"wall_per_action_s": per_action[0], "loop_cpu_per_action_s": per_action[1],
             "cpu_per_action_s": per_action[2], "forwarder_cpu_per_action_s": per_action[3],
-            "child_cpu_per_action_s": per_action[4], "actions": summary["actions"],
+            "child_cpu_per_action_s": per_action[4], "browser_cpu_per_action_s": per_action[5],
+            "actions": summary["actions"],
             "wall_s": summary["wall_s"]}
 
 
@@ -191,7 +194,8 @@ def main() -> int:
                 bar.update()
     medians = {mode: {key: statistics.median(r[key] for r in results)
                       for key in ("wall_per_action_s", "cpu_per_action_s", "loop_cpu_per_action_s",
-                                  "forwarder_cpu_per_action_s", "child_cpu_per_action_s")}
+                                  "forwarder_cpu_per_action_s", "child_cpu_per_action_s",
+                                  "browser_cpu_per_action_s")}
                for mode, results in runs.items()}
     wall_overhead = medians["on"]["wall_per_action_s"] / medians["off"]["wall_per_action_s"] - 1.0
     cpu_overhead = medians["on"]["cpu_per_action_s"] / medians["off"]["cpu_per_action_s"] - 1.0
@@ -226,7 +230,9 @@ def main() -> int:
                  " load_average_before / load_average): wall time per action varies by +-20 % between"
                  " identical runs, so loop_thread_cpu_overhead (work added to the loop's own thread) is"
                  " the steadier figure; process_cpu_overhead is the run's process (loop + forwarder);"
-                 " child_cpu_per_action_s is the sinks' process, which competes for the other core."
+                 " child_cpu_per_action_s is the sinks' process, which competes for the other core;"
+                 " browser_cpu_per_action_s the stand-in browser's (a real one would be on the user's"
+                 " machine, but this one competes for the same cores)."
                  " burn: the viewer off, and a pure-Python process burning the sinks' process's share"
                  " of a CPU (from the same round's on run) beside it: what the sinks' CPU use alone"
                  " would cost the loop if the two CPUs competed; on minus burn is the cost of talking"
@@ -238,6 +244,7 @@ def main() -> int:
                                 for overhead in (wall_overhead, watched_overhead))
     child = medians["on"]["child_cpu_per_action_s"]
     watched_child = medians["watched"]["child_cpu_per_action_s"]
+    browser = medians["watched"]["browser_cpu_per_action_s"]
     forwarder = medians["on"]["forwarder_cpu_per_action_s"]
     print(f"wall per action: off {off * 1000:.0f} ms, on {on * 1000:.0f} ms -> overhead "
           f"{100 * wall_overhead:+.1f} %; loop-thread CPU {100 * loop_overhead:+.1f} %, "
@@ -246,7 +253,8 @@ def main() -> int:
     print(f"on against the off run of the same round: median {100 * statistics.median(paired['on']):+.1f} % "
           f"({100 * paired['on'][0]:+.1f} .. {100 * paired['on'][-1]:+.1f} %)")
     print(f"watched by a (stand-in) browser: wall overhead {100 * watched_overhead:+.1f} %, sinks' process "
-          f"{watched_child * 1000:.0f} ms CPU/action; target < 5 %: {watched_verdict}")
+          f"{watched_child * 1000:.0f} ms CPU/action, stand-in browser {browser * 1000:.0f} ms CPU/action; "
+          f"target < 5 %: {watched_verdict}")
     print(f"a pure-Python process burning the sinks' share of a CPU beside the run (viewer off): "
           f"wall overhead {100 * burn_overhead:+.1f} %")
     print(f"wrote {RESULTS}")

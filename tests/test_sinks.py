@@ -20,7 +20,7 @@ from twin.events import DecisionEvent, EventBus, JointStateEvent, ObservationEve
 from twin.kinematics import Kinematics
 from twin.types import CameraIntrinsics, Heightmaps, Outcome, Primitive, RGBDFrame
 from viewer.mjgeometry import geom_mesh, visible_geom_meshes
-from viewer.model_scene import ModelPose, drawable_model
+from viewer.model_scene import BodyNodes, ModelPose, drawable_model, position_wxyz_to_pose
 from viewer.primitive_pose import GripperPlacer
 from viewer.qmaps import QMapChoice, heat_rgba, masks_rgba, max_over_rotations, select_scores
 from viewer.run_state import RunState
@@ -185,6 +185,39 @@ def test_drawn_link_poses_agree_with_the_kinematics(robot_model):
         np.testing.assert_allclose(pose.site_pose(flange), kinematics.fk(q, "flange"), atol=1e-6)
     jaw = pose.jaw_qpos
     np.testing.assert_allclose(pose.data.qpos[jaw], [0.0095, 0.0095])  # 20 mm gap -> 9.5 mm per jaw
+
+
+def test_body_frames_nest_as_the_bodies_do_and_one_joint_resends_one_orientation(robot_model):
+    import viser
+
+    from viewer.sinks import free_port
+
+    server = viser.ViserServer(port=free_port(), verbose=False)
+    try:
+        pose = ModelPose(robot_model)
+        nodes = BodyNodes(server.scene, "/robot", robot_model)
+        rng = np.random.default_rng(5)
+        kinematics = Kinematics(load_cell_config().robot.tcp_offset)
+        q = rng.uniform(kinematics.lower, kinematics.upper)
+        pose.set_state(q, gripper_width=0.02)
+        nodes.update(pose.data.xpos, pose.data.xquat)
+        for body, frame in nodes.frames.items():  # compose the frames down the tree: world poses
+            world = position_wxyz_to_pose(frame.position, frame.wxyz)
+            anchor = nodes.anchors[body]
+            while anchor >= 0:
+                parent = nodes.frames[anchor]
+                world = position_wxyz_to_pose(parent.position, parent.wxyz) @ world
+                anchor = nodes.anchors[anchor]
+            np.testing.assert_allclose(world, pose.body_pose(body), atol=1e-9)
+        sent = nodes.messages
+        q[5] += 0.3  # the wrist: only link 6 turns relative to link 5; the gripper rides along
+        pose.set_state(q, gripper_width=0.02)
+        assert nodes.update(pose.data.xpos, pose.data.xquat) == 1 and nodes.messages == sent + 1
+        pose.set_state(q, gripper_width=0.03)  # the jaws slide: two positions
+        assert nodes.update(pose.data.xpos, pose.data.xquat) == 2 and nodes.messages == sent + 3
+        assert nodes.update(pose.data.xpos, pose.data.xquat) == 0 and nodes.messages == sent + 3
+    finally:
+        server.stop()
 
 
 def test_gripper_ghost_closes_its_jaws_along_the_primitive_angle(robot_model):

@@ -3,7 +3,7 @@
 `ModelPose` owns a private MjData on the twin's model: a joint-state event sets its qpos (arm
 joints, jaws, free objects) and `mj_kinematics` gives every body's pose, so the viewer never reads
 the simulation's own MjData while physics steps it. `BodyNodes` puts each body's visible geoms
-under one Viser frame and moves only the frames whose pose changed.
+under one Viser frame, nested as the bodies are, and re-sends only the parts of a pose that changed.
 """
 
 from __future__ import annotations
@@ -117,7 +117,12 @@ def _node_name(model: mujoco.MjModel, body: int) -> str:
 
 
 class BodyNodes:
-    """The visible geoms of some bodies of a model as Viser meshes under one frame per body."""
+    """The visible geoms of some bodies of a model as Viser meshes under one frame per body.
+
+    A body's frame hangs under the frame of its nearest drawn ancestor and holds its pose relative
+    to it, so a revolute joint re-sends one orientation and a slide one position: about half the
+    messages of world poses, and each message costs the viewer's process ~0.2 ms to send.
+    """
 
     def __init__(
         self,
@@ -129,15 +134,23 @@ class BodyNodes:
         opacity: float | None = None,
     ) -> None:
         self.root = root
-        self.frames: dict[int, viser.FrameHandle] = {}
-        self._sent: dict[int, np.ndarray] = {}
+        self.frames: dict[int, viser.FrameHandle] = {}  # in body order: parents before children
+        self.anchors: dict[int, int] = {}  # body -> its nearest drawn ancestor (-1: the root frame)
+        self.messages = 0  # positions and orientations sent since the nodes were made
+        self._sent: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._root = scene.add_frame(root, show_axes=False)
         self._meshes: list[viser.MeshHandle] = []
-        for mesh in visible_geom_meshes(model, bodies):
-            frame = self.frames.get(mesh.body_id)
-            if frame is None:
-                frame = scene.add_frame(f"{root}/{_node_name(model, mesh.body_id)}", show_axes=False)
-                self.frames[mesh.body_id] = frame
+        meshes = visible_geom_meshes(model, bodies)
+        for body in sorted({mesh.body_id for mesh in meshes}):
+            anchor = int(model.body_parentid[body]) if body else -1
+            while anchor > 0 and anchor not in self.frames:
+                anchor = int(model.body_parentid[anchor])
+            anchor = anchor if anchor in self.frames else -1
+            parent = self.frames[anchor].name if anchor >= 0 else root
+            self.anchors[body] = anchor
+            self.frames[body] = scene.add_frame(f"{parent}/{_node_name(model, body)}", show_axes=False)
+        for mesh in meshes:
+            frame = self.frames[mesh.body_id]
             rgb = tuple(int(round(255 * c)) for c in mesh.rgba[:3])
             alpha = mesh.rgba[3] if opacity is None else opacity * mesh.rgba[3]
             handle = scene.add_mesh_simple(
@@ -154,17 +167,21 @@ class BodyNodes:
             self._meshes.append(handle)
 
     def update(self, xpos: np.ndarray, xquat: np.ndarray) -> int:
-        """Move the frames to these body poses (world frame); returns how many were re-sent."""
+        """Move the frames to these body poses (world frame); returns how many bodies were re-sent."""
         sent = 0
         for body, frame in self.frames.items():
-            pose = np.concatenate([xpos[body], xquat[body]])
+            position, wxyz = _relative_pose(xpos, xquat, self.anchors[body], body)
             previous = self._sent.get(body)
-            if previous is not None and np.max(np.abs(previous - pose)) < POSE_TOLERANCE:
-                continue
-            frame.position = pose[:3]
-            frame.wxyz = pose[3:]
-            self._sent[body] = pose
-            sent += 1
+            moved = previous is None or np.max(np.abs(previous[0] - position)) >= POSE_TOLERANCE
+            turned = previous is None or np.max(np.abs(previous[1] - wxyz)) >= POSE_TOLERANCE
+            if moved:
+                frame.position = position
+            if turned:
+                frame.wxyz = wxyz
+            if moved or turned:
+                self._sent[body] = (position, wxyz)
+                self.messages += int(moved) + int(turned)
+                sent += 1
         return sent
 
     @property
@@ -180,8 +197,22 @@ class BodyNodes:
             mesh.color = color
 
     def remove(self) -> None:
-        for handle in [*self._meshes, *self.frames.values(), self._root]:
+        for handle in [*self._meshes, *reversed(self.frames.values()), self._root]:  # children first
             handle.remove()
+
+
+def _relative_pose(
+    xpos: np.ndarray, xquat: np.ndarray, anchor: int, body: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """`body`'s position and wxyz in `anchor`'s frame (anchor -1: the world's)."""
+    if anchor < 0:
+        return np.array(xpos[body], dtype=float), np.array(xquat[body], dtype=float)
+    inverse = np.empty(4)
+    mujoco.mju_negQuat(inverse, xquat[anchor])
+    position, wxyz = np.empty(3), np.empty(4)
+    mujoco.mju_rotVecQuat(position, xpos[body] - xpos[anchor], inverse)
+    mujoco.mju_mulQuat(wxyz, inverse, xquat[body])
+    return position, wxyz
 
 
 def drawable_model(world: Any, config: CellConfig) -> tuple[mujoco.MjModel, np.ndarray | None]:
