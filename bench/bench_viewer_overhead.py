@@ -29,13 +29,13 @@ import io
 import json
 import os
 import platform
-import socket
 import statistics
 import subprocess
 import sys
 import tempfile
 import threading
 import time
+import urllib.request
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -109,7 +109,8 @@ def _connect_stand_in_browser(port: int, started: list, timeout: float = 120.0) 
     """Once the viewer listens on `port`, start a stand-in browser process on it (into `started`)."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", port), timeout=0.5):
+        # an HTTP request, as a browser's first: a bare TCP probe makes the server log a traceback
+        with contextlib.suppress(OSError), urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=0.5):
             started.append(subprocess.Popen([sys.executable, "-m", "viewer.stand_in_browser", str(port)]))
             return
         time.sleep(0.1)
