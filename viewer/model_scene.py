@@ -121,7 +121,7 @@ class BodyNodes:
 
     A body's frame hangs under the frame of its nearest drawn ancestor and holds its pose relative
     to it, so a revolute joint re-sends one orientation and a slide one position: about half the
-    messages of world poses, and each message costs the viewer's process ~0.2 ms to send.
+    messages of world poses, and each message costs the viewer's process ~0.1 ms to send.
     """
 
     def __init__(
