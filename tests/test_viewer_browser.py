@@ -25,6 +25,7 @@ from twin.config import load_cell_config
 from twin.events import EventBus, JointStateEvent
 from twin.runtime import RunControl
 from twin.sim.world import SimWorld
+from viewer.process_host import CLOSE_TIMEOUT_S, DRAIN_TIMEOUT_S
 from viewer.sinks import free_port
 from viewer.synthetic import SyntheticRun, synthetic_decision
 from viewer.viser_viewer import ViserSink, wait_for_clients
@@ -230,7 +231,7 @@ def test_pause_in_the_page_stops_twin_run_and_single_step_lets_one_action_throug
         page.close()
     finally:
         process.send_signal(signal.SIGINT)  # Ctrl-C: the run stops and closes its viewer
-        process.wait(timeout=30)
+        process.wait(timeout=DRAIN_TIMEOUT_S + CLOSE_TIMEOUT_S + 15)  # what closing may take, and a margin
     assert process.returncode == 130
 
 
