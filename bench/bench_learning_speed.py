@@ -27,10 +27,10 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from benchlib import file_lock, provenance, source_commit  # noqa: E402
 
-from twin.atomic import atomic_path, write_json_atomic  # noqa: E402
+from twin.atomic import write_json_atomic  # noqa: E402
 from twin.learning.checkpoint import load_checkpoint  # noqa: E402
 from twin.learning.config import LearningConfig  # noqa: E402
-from twin.learning.curves import THRESHOLD, WINDOW, rolling_grasp_success, steps_to_threshold  # noqa: E402
+from twin.learning.curves import save_curves_by_group, steps_to_threshold  # noqa: E402
 from twin.learning.simenv import SimTrainingEnv  # noqa: E402
 from twin.learning.trainer import CHECKPOINT, Trainer, TrainSettings, TrainState  # noqa: E402
 
@@ -111,38 +111,13 @@ def _record_locked(results_dir: Path, config: LearningConfig, state: TrainState,
 
 
 def save_curves_by_objects(path: Path, curves: dict[str, dict]) -> None:
-    """One panel per object count, one colour per mask, a thin line per seed (keys "MASK oN sS"):
-    one legend entry per mask instead of one per run."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    runs = [(name.rsplit(" o", 1)[0], int(name.rsplit(" o", 1)[1].split(" s")[0]), curve)
-            for name, curve in sorted(curves.items())]
-    counts, labels = sorted({n for _, n, _ in runs}), sorted({label for label, _, _ in runs})
-    colours = {label: f"C{i}" for i, label in enumerate(labels)}
-    figure, axes = plt.subplots(1, len(counts), figsize=(4 * len(counts), 3.6), dpi=100, sharey=True,
-                                squeeze=False)
-    for ax, n in zip(axes[0], counts, strict=True):
-        for label, objects, curve in runs:
-            if objects == n:
-                steps, rates, _ = rolling_grasp_success(curve["grasp_steps"], curve["successes"])
-                ax.plot(steps + 1, rates, color=colours[label], linewidth=0.9, alpha=0.8)
-        ax.axhline(THRESHOLD, color="grey", linestyle="--", linewidth=0.8)
-        ax.set_title(f"{n} objects")
-        ax.set_xlabel("training step")
-        ax.set_ylim(0, 1)
-    axes[0][0].set_ylabel(f"grasp success (last {WINDOW} attempts)")
-    figure.legend(handles=[plt.Line2D([], [], color=colours[label], label=label) for label in labels],
-                  loc="lower center", ncol=len(labels), fontsize=9)
-    figure.suptitle("grasp success while training (bench_learning_speed; one line per seed)")
-    figure.tight_layout(rect=(0, 0.08, 1, 1))
-    try:
-        with atomic_path(path, suffix=".png") as tmp:
-            figure.savefig(tmp, format="png")
-    finally:
-        plt.close(figure)
+    """The curves (keys "MASK oN sS") one panel per object count, one colour per mask."""
+    groups: dict[tuple[str, int], list] = {}
+    for name, curve in sorted(curves.items()):
+        label, rest = name.rsplit(" o", 1)
+        run = (curve["grasp_steps"], curve["successes"])
+        groups.setdefault((label, int(rest.split(" s")[0])), []).append(run)
+    save_curves_by_group(path, groups, "grasp success while training (bench_learning_speed; a line per seed)")
 
 
 def main() -> int:

@@ -35,28 +35,73 @@ def steps_to_threshold(grasp_steps: Sequence[int], successes: Sequence[bool], th
     return int(steps[reached[0]]) + 1 if reached.size else None
 
 
-def save_learning_curve(path: Path, curves: dict[str, tuple[Sequence[int], Sequence[bool]]],
-                        title: str, window: int = WINDOW) -> None:
-    """One line per label (e.g. a mask or a seed); written atomically."""
+def _pyplot():
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    figure, axes = plt.subplots(figsize=(7, 4), dpi=100)
-    for label, (grasp_steps, successes) in curves.items():
-        steps, rates, _ = rolling_grasp_success(grasp_steps, successes, window)
-        axes.plot(steps + 1, rates, label=label)
+    return plt
+
+
+def _draw_rolling(axes, grasp_steps: Sequence[int], successes: Sequence[bool], window: int, **style) -> None:
+    steps, rates, _ = rolling_grasp_success(grasp_steps, successes, window)
+    axes.plot(steps + 1, rates, **style)
+
+
+def _frame_axes(axes, window: int, ylabel: bool = True) -> None:
     axes.axhline(THRESHOLD, color="grey", linestyle="--", linewidth=0.8)
     axes.set_xlabel("training step")
-    axes.set_ylabel(f"grasp success (last {window} attempts)")
+    if ylabel:
+        axes.set_ylabel(f"grasp success (last {window} attempts)")
     axes.set_ylim(0, 1)
-    axes.set_title(title)
-    if curves:
-        axes.legend(loc="lower right", fontsize=8)
-    figure.tight_layout()
+
+
+def _save_figure(plt, figure, path: Path) -> None:
     try:
         with atomic_path(path, suffix=".png") as tmp:
             figure.savefig(tmp, format="png")
     finally:
         plt.close(figure)
+
+
+def save_learning_curve(path: Path, curves: dict[str, tuple[Sequence[int], Sequence[bool]]],
+                        title: str, window: int = WINDOW) -> None:
+    """One line per label (e.g. a mask or a seed); written atomically."""
+    plt = _pyplot()
+    figure, axes = plt.subplots(figsize=(7, 4), dpi=100)
+    for label, (grasp_steps, successes) in curves.items():
+        _draw_rolling(axes, grasp_steps, successes, window, label=label)
+    _frame_axes(axes, window)
+    axes.set_title(title)
+    if curves:
+        axes.legend(loc="lower right", fontsize=8)
+    figure.tight_layout()
+    _save_figure(plt, figure, path)
+
+
+Run = tuple[Sequence[int], Sequence[bool]]  # (grasp_steps, successes)
+
+
+def save_curves_by_group(path: Path, curves: dict[tuple[str, int], list[Run]], title: str,
+                         window: int = WINDOW) -> None:
+    """One panel per count, one colour per label, a thin line per run: curves[(label, count)] is a
+    list of (grasp_steps, successes), e.g. one per seed. One legend entry per label, not per run."""
+    plt = _pyplot()
+    counts, labels = sorted({n for _, n in curves}), sorted({label for label, _ in curves})
+    colours = {label: f"C{i}" for i, label in enumerate(labels)}
+    figure, axes = plt.subplots(1, len(counts), figsize=(4 * len(counts), 3.6), dpi=100, sharey=True,
+                                squeeze=False)
+    for column, (ax, n) in enumerate(zip(axes[0], counts, strict=True)):
+        for (label, objects), runs in sorted(curves.items()):
+            if objects == n:
+                for grasp_steps, successes in runs:
+                    _draw_rolling(ax, grasp_steps, successes, window, color=colours[label], linewidth=0.9,
+                                  alpha=0.8)
+        _frame_axes(ax, window, ylabel=column == 0)
+        ax.set_title(f"{n} objects")
+    figure.legend(handles=[plt.Line2D([], [], color=colours[label], label=label) for label in labels],
+                  loc="lower center", ncol=len(labels), fontsize=9)
+    figure.suptitle(title)
+    figure.tight_layout(rect=(0, 0.08, 1, 1))
+    _save_figure(plt, figure, path)
