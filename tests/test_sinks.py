@@ -319,6 +319,12 @@ def test_the_viser_viewer_draws_nothing_for_nobody_and_catches_up_when_a_browser
         assert viewer._qmap.visible and viewer._points.visible and viewer.tool_nodes.visible
         every = -(-64 // POINT_STRIDE) * -(-48 // POINT_STRIDE)  # every POINT_STRIDE-th pixel of 64 x 48
         assert viewer._points.points.shape == (every, 3)
+        assert not viewer._masks.visible and not viewer._masks.image.any()  # off by default: not drawn
+        viewer._show_masks.value = True  # as if the browser's checkbox was ticked
+        deadline = time.monotonic() + 5.0
+        while not viewer._masks.visible and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert viewer._masks.visible and viewer._masks.image[100, 100, 3] > 0  # the grasp pixel
 
         updates = viewer.joint_updates, viewer.scene_updates
         bus.publish(JointStateEvent(time=0.2, measured=moved, gripper_width=0.02))  # the arm holds still

@@ -137,7 +137,6 @@ class BodyNodes:
         self.frames: dict[int, viser.FrameHandle] = {}  # in body order: parents before children
         self.anchors: dict[int, int] = {}  # body -> its nearest drawn ancestor (-1: the root frame)
         self.messages = 0  # positions and orientations sent since the nodes were made
-        self._sent: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._root = scene.add_frame(root, show_axes=False)
         self._meshes: list[viser.MeshHandle] = []
         meshes = visible_geom_meshes(model, bodies)
@@ -149,6 +148,10 @@ class BodyNodes:
             parent = self.frames[anchor].name if anchor >= 0 else root
             self.anchors[body] = anchor
             self.frames[body] = scene.add_frame(f"{parent}/{_node_name(model, body)}", show_axes=False)
+        self._bodies = np.fromiter(self.frames, dtype=int, count=len(self.frames))
+        self._anchors = np.array([self.anchors[body] for body in self.frames], dtype=int)
+        self._sent_positions = np.full((len(self.frames), 3), np.inf)  # as last sent, in body order
+        self._sent_wxyz = np.full((len(self.frames), 4), np.inf)
         for mesh in meshes:
             frame = self.frames[mesh.body_id]
             rgb = tuple(int(round(255 * c)) for c in mesh.rgba[:3])
@@ -167,22 +170,21 @@ class BodyNodes:
             self._meshes.append(handle)
 
     def update(self, xpos: np.ndarray, xquat: np.ndarray) -> int:
-        """Move the frames to these body poses (world frame); returns how many bodies were re-sent."""
-        sent = 0
-        for body, frame in self.frames.items():
-            position, wxyz = _relative_pose(xpos, xquat, self.anchors[body], body)
-            previous = self._sent.get(body)
-            moved = previous is None or np.max(np.abs(previous[0] - position)) >= POSE_TOLERANCE
-            turned = previous is None or np.max(np.abs(previous[1] - wxyz)) >= POSE_TOLERANCE
-            if moved:
-                frame.position = position
-            if turned:
-                frame.wxyz = wxyz
-            if moved or turned:
-                self._sent[body] = (position, wxyz)
-                self.messages += int(moved) + int(turned)
-                sent += 1
-        return sent
+        """Move the frames to these body poses (world frame); returns how many bodies were re-sent.
+        The relative poses and what changed are found for all bodies at once: per body in Python
+        this was a third of a redraw's CPU."""
+        positions, wxyz = relative_poses(xpos, xquat, self._anchors, self._bodies)
+        moved = np.max(np.abs(positions - self._sent_positions), axis=1) >= POSE_TOLERANCE
+        turned = np.max(np.abs(wxyz - self._sent_wxyz), axis=1) >= POSE_TOLERANCE
+        frames = list(self.frames.values())
+        for index in np.flatnonzero(moved):
+            frames[index].position = positions[index]
+        for index in np.flatnonzero(turned):
+            frames[index].wxyz = wxyz[index]
+        self._sent_positions[moved] = positions[moved]
+        self._sent_wxyz[turned] = wxyz[turned]
+        self.messages += int(moved.sum()) + int(turned.sum())
+        return int(np.count_nonzero(moved | turned))
 
     @property
     def visible(self) -> bool:
@@ -201,18 +203,35 @@ class BodyNodes:
             handle.remove()
 
 
-def _relative_pose(
-    xpos: np.ndarray, xquat: np.ndarray, anchor: int, body: int
+def relative_poses(
+    xpos: np.ndarray, xquat: np.ndarray, anchors: np.ndarray, bodies: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """`body`'s position and wxyz in `anchor`'s frame (anchor -1: the world's)."""
-    if anchor < 0:
-        return np.array(xpos[body], dtype=float), np.array(xquat[body], dtype=float)
-    inverse = np.empty(4)
-    mujoco.mju_negQuat(inverse, xquat[anchor])
-    position, wxyz = np.empty(3), np.empty(4)
-    mujoco.mju_rotVecQuat(position, xpos[body] - xpos[anchor], inverse)
-    mujoco.mju_mulQuat(wxyz, inverse, xquat[body])
-    return position, wxyz
+    """Each body's position and wxyz in its anchor's frame (anchor -1: the world's), for all at once:
+    p = conj(q_a) (x_b - x_a) q_a, q = conj(q_a) q_b, with MuJoCo's unit wxyz quaternions."""
+    rooted = anchors < 0
+    anchor = np.where(rooted, 0, anchors)
+    inverse = xquat[anchor] * np.array([1.0, -1.0, -1.0, -1.0])
+    inverse[rooted] = (1.0, 0.0, 0.0, 0.0)
+    offset = xpos[bodies] - np.where(rooted[:, None], 0.0, xpos[anchor])
+    w, u = inverse[:, :1], inverse[:, 1:]
+    twice_cross = 2.0 * _cross(u, offset)
+    positions = offset + w * twice_cross + _cross(u, twice_cross)
+    return positions, _quaternion_products(inverse, xquat[bodies])
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross products of (N, 3) arrays (np.cross costs ~4x more on a few rows)."""
+    return a[:, [1, 2, 0]] * b[:, [2, 0, 1]] - a[:, [2, 0, 1]] * b[:, [1, 2, 0]]
+
+
+def _quaternion_products(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise Hamilton products a * b of (N, 4) wxyz quaternions."""
+    w1, x1, y1, z1 = a.T
+    w2, x2, y2, z2 = b.T
+    return np.stack([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+                     w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+                     w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2], axis=1)
 
 
 def drawable_model(world: Any, config: CellConfig) -> tuple[mujoco.MjModel, np.ndarray | None]:

@@ -7,7 +7,8 @@ Q-maps (all rotations as a tensor, the max as a colour-mapped image), the chosen
 rotation drawn on the heightmap and Q-map, the primitive in 3D, Q and epsilon. Per outcome: the
 reward, rolling grasp success, loss and a text line. Joint states move the twin's bodies (meshes
 of the twin's own MuJoCo model) on the `step` and `sim_time` timelines, at most `JOINT_RATE_HZ`
-per simulated second. A blueprint (viewer/blueprint.py) lays it out.
+per simulated second, sent as columns every MOTION_FLUSH_S. A blueprint (viewer/blueprint.py) lays
+it out.
 
 `RerunRecorder` logs on the caller's thread (e.g. `twin train` can call `log(event)` itself);
 `RerunSink` runs one on its own thread from the event bus.
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import math
 import os
+import time
 from pathlib import Path
 from typing import Any
 
@@ -54,7 +56,8 @@ from viewer.rerun_server import RerunWebServer
 from viewer.sinks import Sink
 
 JOINT_RATE_HZ = 30.0  # twin poses recorded per simulated second
-MOTION_BUFFER = 256  # joint-state samples buffered before they are sent as columns
+MOTION_BUFFER = 256  # joint-state samples buffered before they are sent as columns ...
+MOTION_FLUSH_S = 0.5  # ... or this many wall seconds after the last send (a live viewer lags by this)
 MOVE_TOLERANCE = 1e-4  # metres / quaternion units: bodies that moved less are not re-logged
 JPEG_QUALITY = 85  # camera image and colour heightmap
 HEAT_JPEG_QUALITY = 95  # the Q-maps' colour-mapped maxima (sharp-edged discs: less loss)
@@ -107,6 +110,7 @@ class RerunRecorder:
         self._last_joint_time = -math.inf
         self._logged: dict[int, np.ndarray] = {}  # body -> last pose sent (xyz, wxyz)
         self._motion: list[tuple[int, float, np.ndarray, np.ndarray]] = []
+        self._motion_sent = time.monotonic()
         self._tracked: list[int] = []
         self._decision: DecisionEvent | None = None
         self._mask_classes: list | None = None  # the masks' annotation classes as last logged
@@ -197,9 +201,7 @@ class RerunRecorder:
         self.stream.set_time("step", sequence=self._step)
         if isinstance(event, JointStateEvent):
             self._log_joint_state(event)
-            return
-        self._flush_motion()  # the motion so far belongs before this step-level event
-        if isinstance(event, ObservationEvent):
+        elif isinstance(event, ObservationEvent):
             self._log_observation(event)
         elif isinstance(event, DecisionEvent):
             self._log_decision(event)
@@ -209,10 +211,18 @@ class RerunRecorder:
             self.stream.log(bp.OUTCOMES, rr.TextLog(
                 f"episode {event.episode} ended after {event.actions} actions: {event.reason}"
                 f" ({'completed' if event.completed else 'incomplete'})", level=rr.TextLogLevel.INFO))
+        self.flush_motion_if_due()
+
+    def flush_motion_if_due(self) -> None:
+        """Send the buffered motion if MOTION_FLUSH_S have passed since it was last sent (so a live
+        viewer sees the arm within that, while columns of several samples keep the cost down)."""
+        if time.monotonic() - self._motion_sent >= MOTION_FLUSH_S:
+            self._flush_motion()
 
     def _log_joint_state(self, event: JointStateEvent) -> None:
         """Buffer the moving bodies' poses; `_flush_motion` sends them as columns (one call per body
-        instead of one per body per sample: ~20x less CPU)."""
+        instead of one per body per sample: ~20x less CPU). Each sample carries its own step and
+        time, so sending them late changes nothing in the recording."""
         if self._pose is None or event.time - self._last_joint_time < 1.0 / JOINT_RATE_HZ:
             return
         self._last_joint_time = event.time
@@ -225,6 +235,7 @@ class RerunRecorder:
             self._flush_motion()
 
     def _flush_motion(self) -> None:
+        self._motion_sent = time.monotonic()
         if not self._motion:
             return
         steps = np.array([sample[0] for sample in self._motion], dtype=np.int64)
@@ -444,6 +455,9 @@ class RerunSink(Sink):
             model, qpos = drawable_model(world, self._config)
             self.recorder.set_model(model, qpos)
         self.recorder.log(event)
+
+    def tick(self) -> None:
+        self.recorder.flush_motion_if_due()  # the end of a motion, when no more events come
 
     @property
     def watched(self) -> bool:

@@ -92,15 +92,17 @@ class Sink:
             self.cpu_seconds = time.thread_time() - started_cpu
 
     def _loop(self) -> None:
-        last_tick = time.monotonic()
+        next_tick = time.monotonic() + self.tick_interval
         while not self._stop.is_set():
-            event = self._subscription.get(timeout=self.tick_interval)
+            event = self._subscription.get(timeout=max(0.0, next_tick - time.monotonic()))
             if event is not None:
                 self._guarded(self.handle, event)
             now = time.monotonic()
-            if event is None or now - last_tick >= self.tick_interval:
+            if now >= next_tick:  # ticks on a fixed grid: exactly 1 / tick_interval a second on average
                 self._guarded(self.tick)
-                last_tick = now
+                next_tick += self.tick_interval
+                if next_tick <= now:  # fell a whole interval behind: start the grid afresh
+                    next_tick = now + self.tick_interval
             if event is None or self._drained():
                 self._idle.set()
 

@@ -36,7 +36,8 @@ from viewer.qmaps import QMapChoice, heat_rgba, masks_rgba, qmap_choices, select
 from viewer.run_state import RunState
 from viewer.sinks import Sink, ensure_port_free
 
-JOINT_RATE_HZ = 40.0  # most scene updates per wall second from joint states (each costs ~1 ms)
+JOINT_RATE_HZ = 32.0  # scene updates per wall second from joint states: the 30 and a margin
+# (a redraw of the moving arm costs the viewer's process ~3 ms of CPU, its sending thread's included)
 GHOST_RATE_HZ = 10.0  # the commanded ghost is drawn less often
 POINT_STRIDE = 3  # camera pixels per point-cloud point along each image axis (34 k points at 640x480)
 GHOST_COLOR = (255, 150, 40)
@@ -136,7 +137,7 @@ class ViserViewer:
         )
         self._points = scene.add_point_cloud(
             "/cell/point_cloud", np.zeros((1, 3), np.float32), np.zeros((1, 3), np.uint8),
-            point_size=0.002, precision="float32", visible=False,
+            point_size=0.002, precision="float16", visible=False,  # 0.5 mm steps: half the bytes
         )
         center = ((ws.x_min + ws.x_max) / 2, (ws.y_min + ws.y_max) / 2, ws.table_z + 0.002)
         size = ws.heightmap_size
@@ -384,10 +385,10 @@ class ViserViewer:
             if scores is not None:
                 self._qmap.image = heat_rgba(spread_sparse(scores), alpha=0.85, fade=0.8)
             self._qmap.visible = scores is not None and self._show_qmap.value
-            overlay = masks_rgba(decision.masks)
+            overlay = masks_rgba(decision.masks) if self._show_masks.value else None  # encoded when shown
             if overlay is not None:
                 self._masks.image = overlay
-            self._masks.visible = overlay is not None and self._show_masks.value
+            self._masks.visible = overlay is not None
             self._lift_qmap()
 
     def _lift_qmap(self) -> None:
