@@ -1,7 +1,8 @@
 """Overhead of watching a run: `twin run` step time with the Viser viewer and the Rerun recorder on,
 against the same run with neither. Target (issue 5): under 5 % of step time.
 
-Not a test. Runs the heuristic policy on the simulated cell (`twin.runtime.run_command`, exactly
+Not a test. Runs the heuristic policy (or, with --policy learned, the main job's shipped model; results
+then in viewer_overhead_learned.json) on the simulated cell (`twin.runtime.run_command`, exactly
 what `twin run` does) for --repeats interleaved rounds (off; on with nobody watching; watched: on
 with a stand-in browser connected to the Viser viewer) of --episodes episodes with the same seed,
 and compares the median wall time per action between each run's first and last action (so the
@@ -18,7 +19,8 @@ loop would slow down for that alone; what "on" costs beyond "burn" comes from ho
 the sinks.
 Writes bench/results/viewer_overhead.json with machine, load, versions and seeds.
 
-    MUJOCO_GL=egl .venv/bin/python bench/bench_viewer_overhead.py [--repeats 3] [--scenario static-easy]
+    MUJOCO_GL=egl .venv/bin/python bench/bench_viewer_overhead.py [--repeats 3] [--scenario static-easy] \
+        [--policy learned]
 """
 
 from __future__ import annotations
@@ -139,11 +141,11 @@ def burning(duty: float):
 
 
 def run_once(scenario: str, seed: int, watch: bool, record_dir: Path, episodes: int,
-             browser: bool = False) -> dict:
+             browser: bool = False, policy: str = "heuristic") -> dict:
     """One `twin run`; returns wall and CPU seconds per action between the first and last action."""
     port = free_port()
     args = argparse.Namespace(
-        mode="sim", cell=None, policy="heuristic", checkpoint=None, scenario=scenario, episodes=episodes,
+        mode="sim", cell=None, policy=policy, checkpoint=None, scenario=scenario, episodes=episodes,
         seed=seed, json=True, viewer="viser" if watch else "none", viewer_host="127.0.0.1",
         viewer_port=port, viewer_optional=False,
         record=str(record_dir / f"run_{time.monotonic_ns()}.rrd") if watch else None,
@@ -176,11 +178,15 @@ def main() -> int:
     parser.add_argument("--scenario", default="static-medium")
     parser.add_argument("--episodes", type=int, default=3, help="episodes per run")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--policy", choices=["heuristic", "learned"], default="heuristic",
+                        help="learned: the main job's default (the shipped model; ~0.1 s more per action)")
     args = parser.parse_args()
+    results_path = RESULTS.with_name("viewer_overhead_learned.json") if args.policy == "learned" else RESULTS
     runs: dict[str, list[dict]] = {"off": [], "on": [], "watched": [], "burn": []}
     load_before = os.getloadavg()
     with tempfile.TemporaryDirectory() as folder, tqdm(total=len(runs) * args.repeats, desc="runs") as bar:
-        run_once(args.scenario, args.seed, True, Path(folder), 1)  # warm caches (GL, meshes, imports)
+        # warm caches (GL, meshes, imports)
+        run_once(args.scenario, args.seed, True, Path(folder), 1, policy=args.policy)
         for _ in range(args.repeats):
             for mode in runs:
                 duty = None
@@ -188,7 +194,7 @@ def main() -> int:
                     duty = runs["on"][-1]["child_cpu_per_action_s"] / runs["on"][-1]["wall_per_action_s"]
                 with burning(duty) if duty is not None else contextlib.nullcontext():
                     result = run_once(args.scenario, args.seed, mode in ("on", "watched"), Path(folder),
-                                      args.episodes, browser=mode == "watched")
+                                      args.episodes, browser=mode == "watched", policy=args.policy)
                 if duty is not None:
                     result["burn_duty"] = duty
                 runs[mode].append(result)
@@ -210,7 +216,7 @@ def main() -> int:
         "benchmark": "viewer_overhead",
         "target": "viewer + recorder overhead < 5 % of step time (wall per action)",
         "scenario": args.scenario, "seed": args.seed, "episodes_per_run": args.episodes,
-        "repeats": args.repeats, "policy": "heuristic",
+        "repeats": args.repeats, "policy": args.policy,
         "measured": "from the first to the last action of each run (start-up and shut-down excluded)",
         "medians": medians, "wall_overhead": wall_overhead, "loop_thread_cpu_overhead": loop_overhead,
         "process_cpu_overhead": cpu_overhead, "watched_wall_overhead": watched_overhead,
@@ -239,7 +245,7 @@ def main() -> int:
                  " would cost the loop if the two CPUs competed; on minus burn is the cost of talking"
                  " to the sinks.",
     }
-    write_json_atomic(RESULTS, result)
+    write_json_atomic(results_path, result)
     off, on = medians["off"]["wall_per_action_s"], medians["on"]["wall_per_action_s"]
     verdict, watched_verdict = ("met" if overhead < 0.05 else "NOT met"
                                 for overhead in (wall_overhead, watched_overhead))
@@ -258,7 +264,7 @@ def main() -> int:
           f"target < 5 %: {watched_verdict}")
     print(f"a pure-Python process burning the sinks' share of a CPU beside the run (viewer off): "
           f"wall overhead {100 * burn_overhead:+.1f} %")
-    print(f"wrote {RESULTS}")
+    print(f"wrote {results_path}")
     return 0
 
 

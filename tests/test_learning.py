@@ -1,6 +1,7 @@
 """Labels, the loss at the executed pixel, prioritised replay, masked action choice, and a short
 training run on an easy synthetic task that must learn which gripper angles work."""
 
+import json
 from dataclasses import dataclass
 
 import numpy as np
@@ -9,6 +10,7 @@ import torch
 
 import twin.learning.agent as agent
 from twin.config import load_cell_config
+from twin.env import DONE_LEFT
 from twin.learning.agent import choose
 from twin.learning.config import LearningConfig
 from twin.learning.labels import executed_rotations, has_future, masked_max, pixel_loss, target_value
@@ -141,6 +143,30 @@ class BarEnv:
         observation = _Obs(self._heightmaps(False)) if success else self.current
         outcome = Outcome(primitive=primitive, success=success, reward=float(success))
         return _Result(outcome, observation, done, "empty" if success else "")
+
+
+class SweepEnv(BarEnv):
+    """Every push changes the scene (VPG's push success) and sweeps the bar off the table."""
+
+    def step(self, primitive) -> _Result:
+        if primitive.kind == "grasp":
+            return _Result(Outcome(primitive=primitive, success=False, reward=0.0), self.current, False, "")
+        outcome = Outcome(primitive=primitive, success=True, reward=0.5)
+        return _Result(outcome, _Obs(self._heightmaps(False)), True, DONE_LEFT)
+
+
+@pytest.mark.parametrize("lost_object_fails", [False, True])
+def test_a_push_that_loses_an_object_earns_nothing_only_with_lost_object_fails(tmp_path, lost_object_fails):
+    config = LearningConfig(mask="binary", precision="fp32", epsilon=1.0, lost_object_fails=lost_object_fails)
+    settings = TrainSettings("bar", 12, 0, curve_every=1000)
+    trainer = Trainer.new(tmp_path, lambda settings: SweepEnv(), settings, config)
+    trainer.run(progress=False)
+    rows = [json.loads(line) for line in (tmp_path / "transitions.jsonl").read_text().splitlines()]
+    pushes = [row for row in rows if row["kind"] == "push"]
+    assert pushes and all(row["success"] and row["done_reason"] == DONE_LEFT for row in pushes)
+    assert {row["reward"] for row in pushes} == ({0.0} if lost_object_fails else {0.5})
+    learned = {t.label for t in trainer.learner.replay.transitions if t.kind == "push"}  # terminal: label = r
+    assert learned == ({0.0} if lost_object_fails else {0.5})
 
 
 @pytest.fixture

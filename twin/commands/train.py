@@ -29,6 +29,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="relabel replayed samples with the current network (not in the paper)")
     parser.add_argument("--clear-jaws", action="store_true",
                         help="grasp only at rotations whose open jaws land on nothing (not in the paper)")
+    parser.add_argument("--lost-object-fails", action="store_true",
+                        help="no reward for an action after which an object left the workspace (not VPG)")
     parser.add_argument("--precision", default="auto", help="auto | fp32 | bf16")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     parser.add_argument("--no-camera-noise", action="store_true", help="render depth without D415 noise")
@@ -71,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
             backbone=args.backbone, mask=args.mask, optimiser=args.optimiser, lr=args.lr,
             epsilon=args.epsilon, epsilon_decay=args.epsilon_decay, replay=not args.no_replay,
             recompute_replay_labels=args.recompute_replay_labels, clear_jaws=args.clear_jaws,
-            precision=args.precision)
+            lost_object_fails=args.lost_object_fails, precision=args.precision)
         settings = TrainSettings(scenario=scenario, steps=steps, seed=args.seed, cell=args.cell,
                                  camera_noise=not args.no_camera_noise)
         trainer = Trainer.new(Path(args.out), make_env, settings, config)

@@ -31,6 +31,7 @@ class LearningConfig:
     replay: bool = True  # one prioritised replay sample per step
     recompute_replay_labels: bool = False  # improvement: relabel replayed samples with the current net
     clear_jaws: bool = False  # improvement: grasp only at rotations whose open jaws land on nothing
+    lost_object_fails: bool = False  # improvement: no reward for an action after which an object left
     precision: str = "auto"
 
     def __post_init__(self) -> None:

@@ -21,7 +21,7 @@ import os
 import platform
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +30,7 @@ import torch
 
 from twin.atomic import write_text_atomic
 from twin.config import load_cell_config
+from twin.env import DONE_LEFT
 from twin.errors import ConfigError
 from twin.events import DecisionEvent, ObservationEvent, OutcomeEvent
 from twin.learning.agent import LearnedPolicy
@@ -202,6 +203,9 @@ class Trainer:
                                     decision.q_maps, decision.masks, decision.epsilon, decision.explored))
         result = self.env.step(decision.primitive)
         outcome = result.outcome
+        if self.policy.config.lost_object_fails and result.done_reason == DONE_LEFT and outcome.reward:
+            # VPG rewards a push for any change, one that sweeps an object off the table included
+            outcome = replace(outcome, reward=0.0)
         self.policy.observe_outcome(decision, outcome, result.observation.heightmaps, terminal=result.done)
         primitive = decision.primitive
         if primitive.kind == "grasp":
