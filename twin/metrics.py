@@ -7,7 +7,8 @@ actions, or when an object leaves the workspace (then it is incomplete).
 - action efficiency: N objects / all actions of a trial, averaged over trials (1.0 = one grasp per
   object).
 VPG's evaluate.py averages grasp success and action efficiency over the *completed* trials only
-(`valid_clearance`), which also keeps action efficiency within 0..1. We do the same. When no trial
+(`valid_clearance`), which keeps action efficiency within 0..1 unless one grasp lifts two objects
+(it happens in packed arrangements). We do the same. When no trial
 completed, grasp success falls back to the mean over all trials that attempted a grasp (so a run
 that never clears the table still reports how well it grasps) and action efficiency is 0.
 """
