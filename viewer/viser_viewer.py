@@ -36,7 +36,7 @@ from viewer.qmaps import QMapChoice, heat_rgba, masks_rgba, qmap_choices, select
 from viewer.run_state import RunState
 from viewer.sinks import Sink, ensure_port_free
 
-JOINT_RATE_HZ = 36.0  # scene updates per wall second from joint states: the 30 and a margin for a busy CPU
+JOINT_RATE_HZ = 36.0  # scene updates per wall second from joint states: the 30, with a margin
 # (a redraw of the moving arm costs the viewer's process ~3 ms of CPU, its sending thread's included)
 GHOST_RATE_HZ = 10.0  # the commanded ghost is drawn less often
 POINT_STRIDE = 3  # camera pixels per point-cloud point along each image axis (34 k points at 640x480)
