@@ -148,6 +148,7 @@ class BodyNodes:
             parent = self.frames[anchor].name if anchor >= 0 else root
             self.anchors[body] = anchor
             self.frames[body] = scene.add_frame(f"{parent}/{_node_name(model, body)}", show_axes=False)
+        self._frame_list = list(self.frames.values())  # in the order of the arrays below
         self._bodies = np.fromiter(self.frames, dtype=int, count=len(self.frames))
         self._anchors = np.array([self.anchors[body] for body in self.frames], dtype=int)
         self._sent_positions = np.full((len(self.frames), 3), np.inf)  # as last sent, in body order
@@ -176,11 +177,10 @@ class BodyNodes:
         positions, wxyz = relative_poses(xpos, xquat, self._anchors, self._bodies)
         moved = np.max(np.abs(positions - self._sent_positions), axis=1) >= POSE_TOLERANCE
         turned = np.max(np.abs(wxyz - self._sent_wxyz), axis=1) >= POSE_TOLERANCE
-        frames = list(self.frames.values())
         for index in np.flatnonzero(moved):
-            frames[index].position = positions[index]
+            self._frame_list[index].position = positions[index]
         for index in np.flatnonzero(turned):
-            frames[index].wxyz = wxyz[index]
+            self._frame_list[index].wxyz = wxyz[index]
         self._sent_positions[moved] = positions[moved]
         self._sent_wxyz[turned] = wxyz[turned]
         self.messages += int(moved.sum()) + int(turned.sum())
