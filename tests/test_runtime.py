@@ -13,10 +13,19 @@ import pytest
 
 from twin.cli import main
 from twin.env import DONE_EMPTY, StepResult
-from twin.events import DecisionEvent, EpisodeEvent, EventBus, ObservationEvent, OutcomeEvent
+from twin.events import (
+    RECORDED_STATE_HZ,
+    DecisionEvent,
+    EpisodeEvent,
+    EventBus,
+    JointStateEvent,
+    ObservationEvent,
+    OutcomeEvent,
+    Subscription,
+)
 from twin.metrics import TrialRecord, summarize
 from twin.policies import Decision
-from twin.runtime import RunControl, Runner
+from twin.runtime import LIVE_STATE_HZ, RunControl, Runner, publishing_arm
 from twin.types import Heightmaps, Outcome, Primitive, RGBDFrame, Workspace
 
 # -- RunControl ---------------------------------------------------------------------------------------
@@ -218,3 +227,56 @@ def test_any_episode_of_a_run_replays_alone(capsys):
     first = [line.split(":", 1)[0][len("episode 0"):] for line in alone if line.startswith("episode 0 ")]
     assert second and second == first
     assert json.loads(both[-1])["per_trial"][1] == json.loads(alone[-1])["per_trial"][0]
+
+
+# -- joint states for the sinks ---------------------------------------------------------------------------
+
+class _WallClockedSubscription(Subscription):
+    """Keeps every joint state with the wall-clock time it was published at."""
+
+    def __init__(self) -> None:
+        super().__init__(maxsize=1)
+        self.states: list[tuple[float, JointStateEvent]] = []
+
+    def offer(self, event) -> None:
+        self.states.append((time.monotonic(), event))
+
+
+def _swing_arm(arm, duration_s: float) -> None:
+    start = arm.joint_positions()
+    times = np.linspace(0.0, duration_s, 40)
+    delta = np.radians([-40.0, 10.0, -10.0, 20.0, 10.0, 60.0])
+    arm.follow_trajectory(times, start + np.outer(times / duration_s, delta))
+
+
+@pytest.mark.parametrize("live", [False, True])
+def test_the_arm_publishes_joint_states_only_as_fast_as_the_sinks_use_them(live):
+    """Recording only: one state per 1/RECORDED_STATE_HZ of simulated time, none dropped by the
+    recorder (at 50 Hz it kept every other one). A live viewer open: at most LIVE_STATE_HZ a wall
+    second, however fast the sim runs. Neither: the arm publishes nothing."""
+    from twin.config import load_cell_config
+    from twin.sim.world import SimWorld
+
+    world = SimWorld(load_cell_config())
+    bus = EventBus()
+    subscription = bus.attach(_WallClockedSubscription())
+    _swing_arm(publishing_arm(world, bus, live=False, recording=False), 2.0)
+    assert subscription.states == []
+
+    arm = publishing_arm(world, bus, live=live, recording=True)
+    started = time.monotonic()
+    duration_s = 2.0
+    _swing_arm(arm, duration_s)
+    while live and time.monotonic() - started < 0.5:  # long enough in wall time for many states
+        _swing_arm(arm, duration_s)
+    elapsed = time.monotonic() - started
+    walls = np.array([wall for wall, _ in subscription.states])
+    sim_times = np.array([state.time for _, state in subscription.states])
+    period, step = 1.0 / RECORDED_STATE_HZ, world.model.opt.timestep
+    assert np.all(np.diff(sim_times) >= period - 1e-9)  # the recorder keeps every one
+    if live:
+        assert np.all(np.diff(walls) >= 1.0 / LIVE_STATE_HZ - 1e-3)
+        assert 10 <= len(walls) <= LIVE_STATE_HZ * elapsed + 1
+    else:
+        assert np.all(np.diff(sim_times) <= period + step + 1e-9)  # and gets ~30 a simulated second
+        assert len(sim_times) >= duration_s * RECORDED_STATE_HZ * 0.9

@@ -27,7 +27,7 @@ from rerun.chunk import RrdReader
 
 from twin.config import load_cell_config
 from twin.errors import TwinError
-from twin.events import DecisionEvent, EventBus, JointStateEvent, OutcomeEvent
+from twin.events import RECORDED_STATE_HZ, DecisionEvent, EventBus, JointStateEvent, OutcomeEvent
 from twin.runtime import RunControl
 from twin.sim.world import SimWorld
 from twin.types import Outcome, Primitive
@@ -224,7 +224,6 @@ def test_joint_states_skip_the_forwarder_and_keep_their_place_among_the_steps(tm
     (each send wakes a thread of the run's process, and the loop pays), the child still gets every
     one through shared memory, and the recording puts each on the step of the step-level event
     published before it."""
-    from viewer.rerun_recorder import JOINT_RATE_HZ
     from viewer.stand_in_browser import StandInBrowser
 
     config = load_cell_config()
@@ -245,7 +244,7 @@ def test_joint_states_skip_the_forwarder_and_keep_their_place_among_the_steps(tm
         for i in range(60):
             if i == 30:
                 bus.publish(OutcomeEvent(step=7, episode=0, outcome=Outcome(primitive, True, 1.0)))
-            bus.publish(JointStateEvent(time=2 * i / JOINT_RATE_HZ, measured=park + 0.001 * i,
+            bus.publish(JointStateEvent(time=2 * i / RECORDED_STATE_HZ, measured=park + 0.001 * i,
                                         commanded=park, object_poses=world.object_poses()))
             time.sleep(0.01)
         assert host.wait_idle()

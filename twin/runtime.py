@@ -18,11 +18,22 @@ from typing import Any
 
 from twin.env import CellEnv, StepResult
 from twin.errors import TwinError
-from twin.events import DecisionEvent, EpisodeEvent, EventBus, ObservationEvent, OutcomeEvent
+from twin.events import (
+    RECORDED_STATE_HZ,
+    DecisionEvent,
+    EpisodeEvent,
+    EventBus,
+    ObservationEvent,
+    OutcomeEvent,
+)
 from twin.metrics import ACTION_LIMIT_REASON, TrialRecord, action_limit, summarize
 from twin.policies import Decision, Policy
 
 ROLLING_GRASPS = 200  # the learning curve's window (method notes)
+# Joint states per wall second while a live viewer is open: the Viser page redraws the arm 36 times
+# a second (viewer.viser_viewer.JOINT_RATE_HZ), and states a little faster than that give every
+# redraw a new one.
+LIVE_STATE_HZ = 45.0
 
 
 class RunControl:
@@ -206,7 +217,6 @@ def run_command(args: argparse.Namespace) -> int:
     from twin.kinematics import Kinematics
     from twin.policies import make_policy
     from twin.scenarios import get_scenario
-    from twin.sim.arm import SimArm
     from twin.sim.camera import SimCamera
     from twin.sim.world import SimWorld
 
@@ -217,10 +227,7 @@ def run_command(args: argparse.Namespace) -> int:
     world = SimWorld(config, seed=args.seed)
     bus, control = EventBus(), RunControl()
     viewing = args.viewer != "none" or bool(args.record)
-    # A live viewer draws at most 60 Hz; without the cap the sim (~20x real time) would publish
-    # ~1000 joint states a second and the sinks' threads would slow the loop.
-    live = args.viewer != "none"
-    arm = SimArm(world, on_state=bus.publish if viewing else None, max_state_wall_hz=60.0 if live else None)
+    arm = publishing_arm(world, bus, live=args.viewer != "none", recording=bool(args.record))
     def camera_for_seed(seed: int) -> SimCamera:
         return SimCamera(world, noise=True, seed=seed)
 
@@ -240,6 +247,19 @@ def run_command(args: argparse.Namespace) -> int:
             sink.close()
     print_summary(run_summary(trials, started, "sim", args, scenario.name), as_json=args.json)
     return 0
+
+
+def publishing_arm(world: Any, bus: EventBus, live: bool, recording: bool) -> Any:
+    """The sim arm, publishing joint states on `bus` only as fast as the sinks use them: a recording
+    keeps RECORDED_STATE_HZ of simulated time, a live page redraws ~36 times a wall second. Unbounded,
+    the sim (~20x real time) published ~1000 a wall second, ~0.1 ms of the loop's time each, most of
+    them dropped in the sinks' process (recording only: +7 % wall per action)."""
+    from twin.sim.arm import SimArm
+
+    if not (live or recording):
+        return SimArm(world)
+    return SimArm(world, on_state=bus.publish, state_rate_hz=RECORDED_STATE_HZ,
+                  max_state_wall_hz=LIVE_STATE_HZ if live else None)
 
 
 def run_summary(trials: list[TrialRecord], started: float, mode: str, args: argparse.Namespace,

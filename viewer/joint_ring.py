@@ -1,6 +1,6 @@
 """Joint states to the sinks' process through shared memory, with no other thread of the run's involved.
 
-The arm publishes a JointStateEvent up to 60 times a second while a viewer is open (every 20 ms of
+The arm publishes a JointStateEvent up to 45 times a second while a viewer is open (every 20 ms of
 simulated time while only recording). Shipped by the forwarder thread, each batch woke that thread
 and took the GIL from the loop: at 40 sends a second ~14 ms CPU per action and ~+10 % wall per action
 (bench_viewer_overhead, watched). Here the publishing thread writes each state into the next slot of
@@ -26,7 +26,7 @@ import numpy as np
 from twin.events import JointStateEvent
 from viewer.joint_columns import JointStateColumns
 
-SLOTS = 1024  # ~17 s of states at 60 Hz: the reader looks at least every CHECK_S
+SLOTS = 1024  # ~23 s of states at 45 Hz: the reader looks at least every CHECK_S
 MAX_OBJECTS = 32  # more objects than this and a state goes the forwarder's way
 NAME_TABLE = 16  # object-name lists in use at once (a new one per scene)
 NAME_BYTES = 2048
@@ -95,8 +95,8 @@ class JointStateRing:
             slot["measured"] = state.measured
             slot["commanded"] = np.nan if state.commanded is None else state.commanded
             slot["gripper_width"] = np.nan if state.gripper_width is None else state.gripper_width
-            for i, pose in enumerate(state.object_poses.values()):
-                slot["poses"][i] = pose
+            if names:
+                np.stack(list(state.object_poses.values()), out=slot["poses"][:len(names)])
             self.count[0] = written + 1
         return True
 

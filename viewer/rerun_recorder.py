@@ -6,7 +6,7 @@ view back-projects the point cloud; those two are logged again only when they ch
 Q-maps (all rotations as a tensor, the max as a colour-mapped image), the chosen pixel and
 rotation drawn on the heightmap and Q-map, the primitive in 3D, Q and epsilon. Per outcome: the
 reward, rolling grasp success, loss and a text line. Joint states move the twin's bodies (meshes
-of the twin's own MuJoCo model) on the `step` and `sim_time` timelines, at most `JOINT_RATE_HZ`
+of the twin's own MuJoCo model) on the `step` and `sim_time` timelines, at most `RECORDED_STATE_HZ`
 per simulated second, sent as columns every MOTION_FLUSH_S. A blueprint (viewer/blueprint.py) lays
 it out.
 
@@ -32,6 +32,7 @@ from twin.config import CellConfig
 from twin.description import JAW_CLOSED_GAP, JAW_TRAVEL
 from twin.errors import TwinError
 from twin.events import (
+    RECORDED_STATE_HZ,
     DecisionEvent,
     EpisodeEvent,
     Event,
@@ -55,7 +56,6 @@ from viewer.qmaps import (
 from viewer.rerun_server import RerunWebServer
 from viewer.sinks import Sink
 
-JOINT_RATE_HZ = 30.0  # twin poses recorded per simulated second
 MOTION_BUFFER = 256  # joint-state samples buffered before they are sent as columns ...
 MOTION_FLUSH_S = 0.5  # ... or this many wall seconds after the last send (a live viewer lags by this)
 MOVE_TOLERANCE = 1e-4  # metres / quaternion units: bodies that moved less are not re-logged
@@ -223,7 +223,8 @@ class RerunRecorder:
         """Buffer the moving bodies' poses; `_flush_motion` sends them as columns (one call per body
         instead of one per body per sample: ~20x less CPU). Each sample carries its own step and
         time, so sending them late changes nothing in the recording."""
-        if self._pose is None or event.time - self._last_joint_time < 1.0 / JOINT_RATE_HZ:
+        # (a state published exactly one period after the last is kept, whatever the rounding)
+        if self._pose is None or event.time - self._last_joint_time < 1.0 / RECORDED_STATE_HZ - 1e-6:
             return
         self._last_joint_time = event.time
         self._pose.set_state(event.measured, event.gripper_width, event.object_poses)

@@ -129,7 +129,7 @@ class SimArm:
 
     def gripper_width(self) -> float:
         ids = self._ids
-        opening = float(np.mean(self.world.data.qpos[ids.jaw_qpos]))
+        opening = float(self.world.data.qpos[ids.jaw_qpos].sum()) / len(ids.jaw_qpos)  # np.mean: ~5x the time
         # the jaws' joint limits are soft: physics may overshoot them by micrometres
         opening = min(max(opening, ids.gripper_closed_ctrl), ids.gripper_open_ctrl)
         return float(jaw_gap(opening))
@@ -154,7 +154,7 @@ class SimArm:
         mujoco.mj_step(self.world.model, self.world.data)
         if self.on_state is not None and self.world.data.time >= self._next_state_time:
             now = time.monotonic()
-            if now >= self._next_state_wall:  # a live viewer needs 60 Hz, not the sim's ~1000 Hz
+            if now >= self._next_state_wall:  # a live viewer needs ~45 Hz, not the sim's ~1000 Hz
                 self._next_state_time = self.world.data.time + self.state_period
                 self._next_state_wall = now + self.state_wall_period
                 self.publish_state()

@@ -363,14 +363,14 @@ class SimWorld:
         return list(self.objects)
 
     def object_poses(self) -> dict[str, np.ndarray]:
-        """Each object's body pose (4x4, world == Base frame)."""
-        poses = {}
-        for name, body in self.object_body_ids.items():
-            pose = np.eye(4)
-            pose[:3, :3] = self.data.xmat[body].reshape(3, 3)
-            pose[:3, 3] = self.data.xpos[body]
-            poses[name] = pose
-        return poses
+        """Each object's body pose (4x4, world == Base frame). One gather for all of them: a live
+        viewer asks for them with every joint state, on the loop's thread."""
+        bodies = list(self.object_body_ids.values())
+        poses = np.zeros((len(bodies), 4, 4))
+        poses[:, :3, :3] = self.data.xmat[bodies].reshape(-1, 3, 3)
+        poses[:, :3, 3] = self.data.xpos[bodies]
+        poses[:, 3, 3] = 1.0
+        return dict(zip(self.object_body_ids, poses, strict=True))
 
     def _positions(self) -> dict[str, np.ndarray]:
         return {name: self.data.xpos[body].copy() for name, body in self.object_body_ids.items()}
