@@ -156,7 +156,8 @@ def free_port(host: str = "127.0.0.1") -> int:
 @dataclass(frozen=True)
 class SinkRequest:
     """What the user asked to watch (--viewer, --viewer-host/-port, --viewer-optional, --record,
-    --cell): plain values, so it can be sent to the sinks' process."""
+    --cell): plain values, so it can be sent to the sinks' process. `properties` go into the
+    recording's description (the command, its seed, ...)."""
 
     viewer: str = "none"
     host: str = "127.0.0.1"
@@ -164,15 +165,17 @@ class SinkRequest:
     optional: bool = False
     record: str | None = None
     cell: str | None = None
+    properties: dict[str, Any] | None = None
 
     @classmethod
-    def from_args(cls, args: argparse.Namespace) -> SinkRequest:
+    def from_args(cls, args: argparse.Namespace, properties: dict[str, Any] | None = None) -> SinkRequest:
         record = getattr(args, "record", None)
         cell = getattr(args, "cell", None)
         return cls(viewer=getattr(args, "viewer", "none") or "none",
                    host=getattr(args, "viewer_host", "127.0.0.1"), port=getattr(args, "viewer_port", 8080),
                    optional=bool(getattr(args, "viewer_optional", False)),
-                   record=None if record is None else str(record), cell=None if cell is None else str(cell))
+                   record=None if record is None else str(record), cell=None if cell is None else str(cell),
+                   properties=properties)
 
     @property
     def wanted(self) -> bool:
@@ -226,14 +229,16 @@ def open_sinks(
 
             live = (host, port) if request.viewer == "rerun" else None
             try:
-                recorder = RerunSink(bus, config, world, path=request.record, live=live, announce=False)
+                recorder = RerunSink(bus, config, world, path=request.record, live=live, announce=False,
+                                     properties=request.properties)
             except TwinError as error:
                 if live is None or not request.optional:
                     raise
                 lines.append(not_started_line(error))
                 recorder = None
                 if request.record:  # the recording was asked for too: it must start (or fail loudly)
-                    recorder = RerunSink(bus, config, world, path=request.record, announce=False)
+                    recorder = RerunSink(bus, config, world, path=request.record, announce=False,
+                                         properties=request.properties)
             if recorder is not None:
                 sinks.append(recorder)
                 if recorder.recorder.server is not None:
@@ -271,9 +276,11 @@ def _probe_live_viewer(request: SinkRequest) -> tuple[SinkRequest, list[str]]:
     return request, []
 
 
-def start_sinks(args: argparse.Namespace, bus: EventBus, control: Any, world: Any) -> list[Any]:
+def start_sinks(args: argparse.Namespace, bus: EventBus, control: Any, world: Any,
+                properties: dict[str, Any] | None = None) -> list[Any]:
     """Start the sinks that `args` asks for (--viewer viser|rerun, --record FILE) in a child process
-    and return its handle in a list (empty when nothing runs); each has close().
+    and return its handle in a list (empty when nothing runs); each has close(). `properties`
+    describe the run in the recording.
 
     The sinks work in their own process so that their CPU never competes with the loop for the
     GIL (viewer.process_host). `control` is the run's RunControl (the page's buttons call it
@@ -281,7 +288,7 @@ def start_sinks(args: argparse.Namespace, bus: EventBus, control: Any, world: An
     whenever it changes), or None (the robot from twin.description). Start-up failures are
     one-line TwinErrors raised here, or warnings with args.viewer_optional, as before.
     """
-    request = SinkRequest.from_args(args)
+    request = SinkRequest.from_args(args, properties)
     if not request.wanted:
         return []
     request, lines = _probe_live_viewer(request)

@@ -77,20 +77,20 @@ def run(args: argparse.Namespace) -> int:
         settings = TrainSettings(scenario=scenario, steps=steps, seed=args.seed, cell=args.cell,
                                  camera_noise=not args.no_camera_noise)
         trainer = Trainer.new(Path(args.out), make_env, settings, config)
-    sink = None
-    if args.record:
-        from twin.events import EventBus
-        from viewer.rerun_recorder import RerunSink
+    sinks = []
+    if args.record:  # in the sinks' own process, as for `twin run`: as a thread here it took the GIL
+        from twin.events import EventBus  # from the trainer (+37 % wall per training step)
+        from viewer.sinks import start_sinks
 
         trainer.bus = EventBus()
-        sink = RerunSink(trainer.bus, trainer.env.config, trainer.env.world, path=args.record,
-                         properties={"command": "twin train", "seed": trainer.settings.seed,
-                                     "run_dir": str(trainer.run_dir)})
-        sink.start()
+        request = argparse.Namespace(record=args.record, cell=trainer.settings.cell)  # the run's cell
+        sinks = start_sinks(request, trainer.bus, None, trainer.env.world,
+                            properties={"command": "twin train", "seed": trainer.settings.seed,
+                                        "run_dir": str(trainer.run_dir)})
     try:
         summary = trainer.run(progress=not args.quiet)
     finally:
-        if sink is not None:
+        for sink in sinks:
             sink.close()
     print(json.dumps({"run_dir": str(trainer.run_dir), **summary}))
     return 0
