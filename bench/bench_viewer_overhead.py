@@ -50,7 +50,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco  # noqa: E402
 import rerun  # noqa: E402
 import viser  # noqa: E402
-from benchlib import source_commit  # noqa: E402
+from benchlib import bootstrap_median_interval, source_commit, stat_cpu_s, viewer_child_stat  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from twin.atomic import write_json_atomic  # noqa: E402
@@ -58,29 +58,6 @@ from twin.runtime import run_command  # noqa: E402
 from viewer.sinks import free_port  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "viewer_overhead.json"
-
-
-CLOCK_TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
-
-
-def _stat_cpu_s(stat_path: str) -> float:
-    """utime + stime of a process or thread from its /proc stat file."""
-    with open(stat_path) as stat:
-        fields = stat.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) * CLOCK_TICK_S
-
-
-def _viewer_child_stat() -> str | None:
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                cmdline = (entry / "cmdline").read_bytes()
-                ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
-            except (OSError, ValueError, IndexError):
-                continue
-            if ppid == os.getpid() and b"viewer.sink_child" in cmdline:
-                return str(entry / "stat")
-    return None
 
 
 def _forwarder_stat() -> str | None:
@@ -104,11 +81,11 @@ class ActionClock(io.StringIO):
     def write(self, text: str) -> int:
         if text.startswith("episode ") and " action " in text:
             if self._sinks and not self.marks:  # found once, before the first action's clocks
-                self._child, self._forwarder = _viewer_child_stat(), _forwarder_stat()
+                self._child, self._forwarder = viewer_child_stat(), _forwarder_stat()
                 self._browser = f"/proc/{self._browsers[0].pid}/stat" if self._browsers else None
             wall, loop, process = time.perf_counter(), time.thread_time(), time.process_time()
             stats = (self._forwarder, self._child, self._browser)
-            self.marks.append((wall, loop, process, *(_stat_cpu_s(stat) if stat else 0.0 for stat in stats)))
+            self.marks.append((wall, loop, process, *(stat_cpu_s(stat) if stat else 0.0 for stat in stats)))
         return super().write(text)
 
 
@@ -181,18 +158,6 @@ def run_once(scenario: str, seed: int, viewer: bool, record: bool, record_dir: P
 MODES = {"off": (False, False, False, False), "recorded": (False, True, False, False),
          "on": (True, True, False, False), "watched": (True, True, True, False),
          "burn": (False, False, False, True)}
-BOOTSTRAP_SAMPLES = 2000
-
-
-def bootstrap_median_interval(values: list[float], rng: random.Random,
-                              level: float = 0.9) -> tuple[float, float]:
-    """A bootstrap interval for the median of `values` (resampled with replacement)."""
-    medians = sorted(statistics.median(rng.choices(values, k=len(values)))
-                     for _ in range(BOOTSTRAP_SAMPLES))
-    tail = (1.0 - level) / 2.0
-    return medians[int(tail * BOOTSTRAP_SAMPLES)], medians[int((1.0 - tail) * BOOTSTRAP_SAMPLES) - 1]
-
-
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)

@@ -8,6 +8,8 @@ import fcntl
 import importlib
 import os
 import platform
+import random
+import statistics
 import subprocess
 import sys
 import time
@@ -81,3 +83,39 @@ def file_lock(path: Path) -> Iterator[None]:
             yield
         finally:
             fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+CLOCK_TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
+
+
+def stat_cpu_s(stat_path: str) -> float:
+    """utime + stime of a process or thread from its /proc stat file."""
+    with open(stat_path) as stat:
+        fields = stat.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) * CLOCK_TICK_S
+
+
+def viewer_child_stat() -> str | None:
+    """The /proc stat file of this process's viewer sinks' child (viewer.sink_child), if one runs."""
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                cmdline = (entry / "cmdline").read_bytes()
+                ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, ValueError, IndexError):
+                continue
+            if ppid == os.getpid() and b"viewer.sink_child" in cmdline:
+                return str(entry / "stat")
+    return None
+
+
+BOOTSTRAP_SAMPLES = 2000
+
+
+def bootstrap_median_interval(values: list[float], rng: random.Random,
+                              level: float = 0.9) -> tuple[float, float]:
+    """A bootstrap interval for the median of `values` (resampled with replacement)."""
+    medians = sorted(statistics.median(rng.choices(values, k=len(values)))
+                     for _ in range(BOOTSTRAP_SAMPLES))
+    tail = (1.0 - level) / 2.0
+    return medians[int(tail * BOOTSTRAP_SAMPLES)], medians[int((1.0 - tail) * BOOTSTRAP_SAMPLES) - 1]
