@@ -6,8 +6,8 @@ import pickle
 
 import numpy as np
 
-from twin.events import EpisodeEvent, JointStateEvent
-from viewer.joint_columns import JointStateColumns, pack_joint_states, unpack_joint_states
+from twin.events import EpisodeEvent, JointStateColumns, JointStateEvent
+from viewer.joint_columns import pack_joint_states, unpack_joint_states
 
 
 def _state(t: float, objects: tuple[str, ...] = ("a", "b"), ghost: bool = True) -> JointStateEvent:

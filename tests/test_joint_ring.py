@@ -5,8 +5,9 @@ a state stamped with a model the reader does not have yet waits for it."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
-from twin.events import JointStateEvent
+from twin.events import JointStateColumns, JointStateEvent
 from viewer.joint_ring import MAX_OBJECTS, SLOTS, JointStateReader, JointStateRing
 
 
@@ -22,11 +23,17 @@ def _pair() -> tuple[JointStateRing, JointStateReader]:
     return ring, JointStateReader(JointStateRing(ring.fileno))  # a second mapping, as in the child
 
 
-def test_states_come_back_whole_and_in_order_across_scenes_and_fields() -> None:
+@pytest.mark.parametrize("batched", [False, True])
+def test_states_come_back_whole_and_in_order_across_scenes_and_fields(batched: bool) -> None:
+    """One at a time, or in batches (JointStateColumns) of the states that share a layout."""
     ring, reader = _pair()
     written = [_state(0), _state(1), _state(2, objects=5), _state(3, objects=0, ghost=False), _state(4)]
-    for state in written:
-        assert ring.write(state, stamp=0)
+    if batched:
+        for run in ([0, 1], [2], [3], [4]):
+            assert ring.write(JointStateColumns.pack([written[i] for i in run]), stamp=0)
+    else:
+        for state in written:
+            assert ring.write(state, stamp=0)
     read = reader.read()
     assert [s.time for s in read] == [s.time for s in written]
     for got, sent in zip(read, written, strict=True):
@@ -48,6 +55,17 @@ def test_a_reader_a_lap_behind_loses_the_oldest_states_only() -> None:
     read = reader.read()
     assert reader.lost >= 100 and len(read) + reader.lost == SLOTS + 100
     assert [s.time for s in read] == [i / 50 for i in range(SLOTS + 100 - len(read), SLOTS + 100)]
+
+
+def test_a_batch_across_the_end_of_the_ring_comes_back_whole() -> None:
+    ring, reader = _pair()
+    for i in range(SLOTS - 3):
+        ring.write(_state(i), stamp=0)
+    assert len(reader.read()) == SLOTS - 3
+    assert ring.write(JointStateColumns.pack([_state(i) for i in range(SLOTS - 3, SLOTS + 5)]), stamp=0)
+    read = reader.read()
+    assert [s.time for s in read] == [i / 50 for i in range(SLOTS - 3, SLOTS + 5)] and reader.lost == 0
+    np.testing.assert_array_equal(read[-1].object_poses["obj_02"], _state(SLOTS + 4).object_poses["obj_02"])
 
 
 def test_reading_up_to_a_mark_and_holding_states_of_a_model_not_yet_received() -> None:

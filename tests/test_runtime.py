@@ -18,6 +18,7 @@ from twin.events import (
     DecisionEvent,
     EpisodeEvent,
     EventBus,
+    JointStateColumns,
     JointStateEvent,
     ObservationEvent,
     OutcomeEvent,
@@ -25,7 +26,7 @@ from twin.events import (
 )
 from twin.metrics import TrialRecord, summarize
 from twin.policies import Decision
-from twin.runtime import LIVE_STATE_HZ, RunControl, Runner, publishing_arm
+from twin.runtime import LIVE_STATE_HZ, RECORDED_STATE_BATCH, RunControl, Runner, publishing_arm
 from twin.types import Heightmaps, Outcome, Primitive, RGBDFrame, Workspace
 
 # -- RunControl ---------------------------------------------------------------------------------------
@@ -232,14 +233,19 @@ def test_any_episode_of_a_run_replays_alone(capsys):
 # -- joint states for the sinks ---------------------------------------------------------------------------
 
 class _WallClockedSubscription(Subscription):
-    """Keeps every joint state with the wall-clock time it was published at."""
+    """Keeps every joint state with the wall-clock time it was published at (a batch's states at
+    the batch's), and counts the events they came in."""
 
     def __init__(self) -> None:
         super().__init__(maxsize=1)
         self.states: list[tuple[float, JointStateEvent]] = []
+        self.events = 0
 
     def offer(self, event) -> None:
-        self.states.append((time.monotonic(), event))
+        self.events += 1
+        now = time.monotonic()
+        self.states.extend((now, state) for state in (event.unpack() if isinstance(event, JointStateColumns)
+                                                      else [event]))
 
 
 def _swing_arm(arm, duration_s: float) -> None:
@@ -252,8 +258,9 @@ def _swing_arm(arm, duration_s: float) -> None:
 @pytest.mark.parametrize("live", [False, True])
 def test_the_arm_publishes_joint_states_only_as_fast_as_the_sinks_use_them(live):
     """Recording only: one state per 1/RECORDED_STATE_HZ of simulated time, none dropped by the
-    recorder (at 50 Hz it kept every other one). A live viewer open: at most LIVE_STATE_HZ a wall
-    second, however fast the sim runs. Neither: the arm publishes nothing."""
+    recorder (at 50 Hz it kept every other one), in batches: one event per motion command. A live
+    viewer open: one event per state, at most LIVE_STATE_HZ a wall second, however fast the sim
+    runs. Neither: the arm publishes nothing."""
     from twin.config import load_cell_config
     from twin.sim.world import SimWorld
 
@@ -277,6 +284,8 @@ def test_the_arm_publishes_joint_states_only_as_fast_as_the_sinks_use_them(live)
     if live:
         assert np.all(np.diff(walls) >= 1.0 / LIVE_STATE_HZ - 1e-3)
         assert 10 <= len(walls) <= LIVE_STATE_HZ * elapsed + 1
+        assert subscription.events == len(walls)
     else:
         assert np.all(np.diff(sim_times) <= period + step + 1e-9)  # and gets ~30 a simulated second
         assert len(sim_times) >= duration_s * RECORDED_STATE_HZ * 0.9
+        assert subscription.events == int(np.ceil(len(sim_times) / RECORDED_STATE_BATCH))  # one motion

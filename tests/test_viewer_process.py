@@ -27,7 +27,14 @@ from rerun.chunk import RrdReader
 
 from twin.config import load_cell_config
 from twin.errors import TwinError
-from twin.events import RECORDED_STATE_HZ, DecisionEvent, EventBus, JointStateEvent, OutcomeEvent
+from twin.events import (
+    RECORDED_STATE_HZ,
+    DecisionEvent,
+    EventBus,
+    JointStateColumns,
+    JointStateEvent,
+    OutcomeEvent,
+)
 from twin.runtime import RunControl
 from twin.sim.world import SimWorld
 from twin.types import Outcome, Primitive
@@ -253,14 +260,49 @@ def test_joint_states_skip_the_forwarder_and_keep_their_place_among_the_steps(tm
     finally:
         host.close()
     assert sent.count("events") == 1, sent  # the outcome's
+    assert _recorded_joint_steps(record) == [0] * 30 + [7] * 30
+
+
+def _recorded_joint_steps(record: Path) -> list[int]:
+    """The step of each recorded arm state, in simulated-time order."""
     rows = []
     for chunk in RrdReader(record).stream():
         if chunk.entity_path == "/joints/measured_deg":
             batch = chunk.to_record_batch()
             times = batch.column("sim_time").cast("int64").to_pylist()  # nanoseconds
             rows.extend(zip(times, batch.column("step").to_pylist(), strict=True))
-    steps = [step for _, step in sorted(rows)]
-    assert steps == [0] * 30 + [7] * 30, steps
+    return [step for _, step in sorted(rows)]
+
+
+def test_batched_joint_states_take_the_ring_in_one_write_and_keep_their_place(tmp_path):
+    """A run that only records publishes its arm's states in batches (JointStateColumns, one per
+    motion): each goes into the shared ring whole, the forwarder sends none of them, and every state
+    of a batch lands on the step of the event published before the batch."""
+    config = load_cell_config()
+    world = SimWorld(config, seed=1)
+    world.reset("static-easy", seed=1)
+    record = tmp_path / "run.rrd"
+    bus = EventBus()
+    (host,) = start_sinks(_args(record=str(record)), bus, RunControl(), world)
+    park = np.radians(config.robot.park_deg)
+    primitive = Primitive("grasp", (0.0, 0.4, -0.36), 0.0)
+    sent: list[str] = []
+    try:
+        original = host.send
+        host.send = lambda message, wait_s=-1: (sent.append(message[0]), original(message, wait_s))
+        for batch in range(6):
+            if batch == 3:
+                bus.publish(OutcomeEvent(step=7, episode=0, outcome=Outcome(primitive, True, 1.0)))
+            states = [JointStateEvent(time=2 * i / RECORDED_STATE_HZ, measured=park + 0.001 * i,
+                                      commanded=park, gripper_width=0.03, object_poses=world.object_poses())
+                      for i in range(10 * batch, 10 * batch + 10)]
+            bus.publish(JointStateColumns.pack(states))
+        assert host.wait_idle()
+        host.send = original
+    finally:
+        host.close()
+    assert sent.count("events") == 1, sent  # the outcome's
+    assert _recorded_joint_steps(record) == [0] * 30 + [7] * 30
 
 
 @pytest.mark.browser

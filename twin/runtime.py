@@ -34,6 +34,8 @@ ROLLING_GRASPS = 200  # the learning curve's window (method notes)
 # a second (viewer.viser_viewer.JOINT_RATE_HZ), and states a little faster than that give every
 # redraw a new one.
 LIVE_STATE_HZ = 45.0
+# States per batch while only recording: one event per motion command, as a rule (twin.sim.arm).
+RECORDED_STATE_BATCH = 64
 
 
 class RunControl:
@@ -253,13 +255,16 @@ def publishing_arm(world: Any, bus: EventBus, live: bool, recording: bool) -> An
     """The sim arm, publishing joint states on `bus` only as fast as the sinks use them: a recording
     keeps RECORDED_STATE_HZ of simulated time, a live page redraws ~36 times a wall second. Unbounded,
     the sim (~20x real time) published ~1000 a wall second, ~0.1 ms of the loop's time each, most of
-    them dropped in the sinks' process (recording only: +7 % wall per action)."""
+    them dropped in the sinks' process (recording only: +7 % wall per action). Without a live
+    viewer they go in batches (nobody needs them before the motion ends): ~140 states an action
+    cost the loop ~20 ms one event each."""
     from twin.sim.arm import SimArm
 
     if not (live or recording):
         return SimArm(world)
     return SimArm(world, on_state=bus.publish, state_rate_hz=RECORDED_STATE_HZ,
-                  max_state_wall_hz=LIVE_STATE_HZ if live else None)
+                  max_state_wall_hz=LIVE_STATE_HZ if live else None,
+                  state_batch=1 if live else RECORDED_STATE_BATCH)
 
 
 def run_summary(trials: list[TrialRecord], started: float, mode: str, args: argparse.Namespace,

@@ -9,51 +9,8 @@ tuple of names, whatever its length; the child unpacks them into the same events
 from __future__ import annotations
 
 from collections.abc import Iterable
-from dataclasses import dataclass
 
-import numpy as np
-
-from twin.events import Event, JointStateEvent
-
-
-@dataclass(frozen=True)
-class JointStateColumns:
-    """Consecutive joint states with the same fields present and the same objects."""
-
-    times: np.ndarray  # (n,) seconds
-    measured: np.ndarray  # (n, 6) radians
-    commanded: np.ndarray | None  # (n, 6) radians, or None when no state had a ghost
-    gripper_widths: np.ndarray | None  # (n,) metres, or None
-    object_names: tuple[str, ...]
-    object_poses: np.ndarray  # (n, objects, 4, 4)
-
-    @classmethod
-    def pack(cls, states: list[JointStateEvent]) -> JointStateColumns:
-        """`states` must share a layout (see `layout`)."""
-        first = states[0]
-        names = tuple(first.object_poses)
-        return cls(
-            times=np.array([state.time for state in states], dtype=float),
-            measured=np.stack([state.measured for state in states]),
-            commanded=None if first.commanded is None else np.stack([state.commanded for state in states]),
-            gripper_widths=(None if first.gripper_width is None
-                            else np.array([state.gripper_width for state in states], dtype=float)),
-            object_names=names,
-            object_poses=np.stack([np.stack([state.object_poses[name] for name in names])
-                                   if names else np.zeros((0, 4, 4)) for state in states]),
-        )
-
-    def unpack(self) -> list[JointStateEvent]:
-        return [
-            JointStateEvent(
-                time=float(self.times[i]),
-                measured=self.measured[i],
-                commanded=None if self.commanded is None else self.commanded[i],
-                gripper_width=None if self.gripper_widths is None else float(self.gripper_widths[i]),
-                object_poses=dict(zip(self.object_names, self.object_poses[i], strict=True)),
-            )
-            for i in range(len(self.times))
-        ]
+from twin.events import Event, JointStateColumns, JointStateEvent
 
 
 def layout(state: JointStateEvent) -> tuple:

@@ -23,8 +23,7 @@ import threading
 
 import numpy as np
 
-from twin.events import JointStateEvent
-from viewer.joint_columns import JointStateColumns
+from twin.events import JointStateColumns, JointStateEvent
 
 SLOTS = 1024  # ~23 s of states at 45 Hz: the reader looks at least every CHECK_S
 MAX_OBJECTS = 32  # more objects than this and a state goes the forwarder's way
@@ -71,10 +70,13 @@ class JointStateRing:
         """How many states were ever written."""
         return int(self.count[0])
 
-    def write(self, state: JointStateEvent, stamp: int) -> bool:
-        """Put `state` in the next slot; False (nothing written) when it does not fit one."""
-        names = tuple(state.object_poses)
-        if len(names) > MAX_OBJECTS or len(encoded := "\0".join(names).encode()) > NAME_BYTES:
+    def write(self, state: JointStateEvent | JointStateColumns, stamp: int) -> bool:
+        """Put `state` (one, or a batch of consecutive ones) in the next slots; False (nothing
+        written) when it does not fit."""
+        batch = state if isinstance(state, JointStateColumns) else None
+        names = batch.object_names if batch is not None else tuple(state.object_poses)
+        if (len(names) > MAX_OBJECTS or len(encoded := "\0".join(names).encode()) > NAME_BYTES
+                or (batch is not None and len(batch.times) > SLOTS)):
             return False
         with self._lock:
             if self._closed:  # the run is closing its viewer: nobody reads any more
@@ -87,6 +89,10 @@ class JointStateRing:
                 entry["number"] = self._names_number
                 self._last_names = names
             written = int(self.count[0])
+            if batch is not None:
+                self._write_batch(batch, written, stamp)
+                self.count[0] = written + len(batch.times)
+                return True
             slot = self.slots[written % SLOTS]
             slot["time"] = state.time
             slot["stamp"] = stamp
@@ -99,6 +105,19 @@ class JointStateRing:
                 np.stack(list(state.object_poses.values()), out=slot["poses"][:len(names)])
             self.count[0] = written + 1
         return True
+
+    def _write_batch(self, batch: JointStateColumns, written: int, stamp: int) -> None:
+        """Fill the slots after the first `written` with `batch`, a field at a time (under the lock)."""
+        rows = (written + np.arange(len(batch.times))) % SLOTS
+        slots = self.slots
+        slots["time"][rows] = batch.times
+        slots["stamp"][rows] = stamp
+        slots["names"][rows] = self._names_number
+        slots["objects"][rows] = len(batch.object_names)
+        slots["measured"][rows] = batch.measured
+        slots["commanded"][rows] = np.nan if batch.commanded is None else batch.commanded
+        slots["gripper_width"][rows] = np.nan if batch.gripper_widths is None else batch.gripper_widths
+        slots["poses"][rows, :len(batch.object_names)] = batch.object_poses
 
     def close(self) -> None:
         """Unmap and close; a `write` racing with this (another thread publishing) writes nothing."""

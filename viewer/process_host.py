@@ -28,9 +28,17 @@ from typing import Any
 import numpy as np
 
 from twin.errors import TwinError
-from twin.events import DecisionEvent, Event, EventBus, JointStateEvent, ObservationEvent, Subscription
+from twin.events import (
+    DecisionEvent,
+    Event,
+    EventBus,
+    JointStateColumns,
+    JointStateEvent,
+    ObservationEvent,
+    Subscription,
+)
 from viewer.channel import ChannelSender, ReceiverGone, SharedRing
-from viewer.joint_columns import JointStateColumns, pack_joint_states
+from viewer.joint_columns import pack_joint_states
 from viewer.joint_ring import JointStateRing
 from viewer.sinks import Sink, SinkRequest
 
@@ -59,10 +67,10 @@ def model_message(world: Any) -> tuple[Any, np.ndarray | None] | None:
 
 
 class _JointStateDivert(Subscription):
-    """The forwarder's subscription. A joint state goes straight into the ring, in the publishing
-    thread, once the child has the model of the scene it shows; anything else (and a joint state of
-    a scene whose model is not sent yet, which wakes the forwarder to send it) queues as
-    (ring count now, event)."""
+    """The forwarder's subscription. A joint state (or a batch of them) goes straight into the
+    ring, in the publishing thread, once the child has the model of the scene it shows; anything
+    else (and a joint state of a scene whose model is not sent yet, which wakes the forwarder to
+    send it) queues as (ring count now, event)."""
 
     def __init__(self, maxsize: int, forwarder: _Forwarder) -> None:
         super().__init__(maxsize)
@@ -70,10 +78,12 @@ class _JointStateDivert(Subscription):
 
     def offer(self, event: Event) -> None:
         forwarder = self._forwarder
-        if (isinstance(event, JointStateEvent) and forwarder.scene_sent()
+        if (isinstance(event, JointStateEvent | JointStateColumns) and forwarder.scene_sent()
                 and forwarder.ring.write(event, stamp=forwarder.models_sent)):
             return
-        super().offer((forwarder.ring.written, event))  # type: ignore[arg-type]
+        # the queue holds single states: the forwarder packs its own runs of them
+        for item in event.unpack() if isinstance(event, JointStateColumns) else [event]:
+            super().offer((forwarder.ring.written, item))  # type: ignore[arg-type]
 
 
 class _Forwarder(Sink):

@@ -6,7 +6,10 @@ actuators' gains and force limits. The jaws close with the gripper actuator's fo
 the force level) and stop on whatever they hold, so the measured gap is the grasp sensor, as on the
 real XEG-32. While anything moves, `on_state` receives a JointStateEvent at `state_rate_hz` of
 simulated time and at most `max_state_wall_hz` of wall-clock time (measured and commanded joints,
-jaw gap, object poses) so viewers can animate it.
+jaw gap, object poses) so viewers can animate it; with `state_batch` > 1 it receives them as
+JointStateColumns of up to that many instead, each motion command's before it returns (for a
+recording, which needs them in order but not at once: a state costs the loop ~0.1 ms as an event
+of its own, a few microseconds as a row of a batch).
 
 While the jaws hold something, MuJoCo's no-slip solver runs (HOLD_NOSLIP_ITERATIONS): with soft
 contacts alone a held block crept between the pads and, at the start of the carry, shot out of them
@@ -16,6 +19,7 @@ runs only then because it doubles the cost of every physics step.
 
 from __future__ import annotations
 
+import functools
 import threading
 import time
 from collections.abc import Callable
@@ -26,7 +30,7 @@ import numpy as np
 
 from twin.description import JAW_JOINTS, jaw_gap
 from twin.errors import TwinError
-from twin.events import JointStateEvent
+from twin.events import JointStateColumns, JointStateEvent
 
 HOLD_NOSLIP_ITERATIONS = 3
 HELD_GAP_M = 1e-3  # jaws stopped at least this much short of closed: something is between them
@@ -47,6 +51,60 @@ class _ModelIndex:
         self.gripper_forcerange = model.actuator_forcerange[self.gripper_actuator].copy()
         self.gripper_open_ctrl = float(model.actuator_ctrlrange[self.gripper_actuator, 1])
         self.gripper_closed_ctrl = float(model.actuator_ctrlrange[self.gripper_actuator, 0])
+        self.object_names = tuple(world.object_body_ids)
+        self.object_bodies = np.array(list(world.object_body_ids.values()), dtype=int)
+
+
+class _StateBatch:
+    """Rows for up to `size` states of one scene, filled in place between physics steps (a few
+    array copies each) and sent as one JointStateColumns."""
+
+    def __init__(self, size: int, index: _ModelIndex) -> None:
+        self.index = index
+        self.count = 0
+        objects = len(index.object_bodies)
+        self.times, self.gaps = np.empty(size), np.empty(size)
+        self.measured, self.commanded = np.empty((size, 6)), np.empty((size, 6))
+        self.xpos, self.xmat = np.empty((size, objects, 3)), np.empty((size, objects, 9))
+
+    @property
+    def full(self) -> bool:
+        return self.count == len(self.times)
+
+    def add(self, data: mujoco.MjData, gap: float) -> None:
+        row, ids = self.count, self.index
+        self.times[row], self.gaps[row] = data.time, gap
+        np.take(data.qpos, ids.arm_qpos, out=self.measured[row])
+        np.take(data.ctrl, ids.arm_actuators, out=self.commanded[row])
+        np.take(data.xpos, ids.object_bodies, axis=0, out=self.xpos[row])
+        np.take(data.xmat, ids.object_bodies, axis=0, out=self.xmat[row])
+        self.count += 1
+
+    def take_columns(self) -> JointStateColumns:
+        """The rows so far, as columns of their own; the batch starts empty again."""
+        count, objects = self.count, self.xpos.shape[1]
+        self.count = 0
+        poses = np.zeros((count, objects, 4, 4))
+        poses[:, :, :3, :3] = self.xmat[:count].reshape(count, objects, 3, 3)
+        poses[:, :, :3, 3] = self.xpos[:count]
+        poses[:, :, 3, 3] = 1.0
+        return JointStateColumns(times=self.times[:count].copy(), measured=self.measured[:count].copy(),
+                                 commanded=self.commanded[:count].copy(),
+                                 gripper_widths=self.gaps[:count].copy(),
+                                 object_names=self.index.object_names, object_poses=poses)
+
+
+def _sends_batched_states(command: Callable) -> Callable:
+    """A motion command: the states batched while it ran are sent before it returns."""
+
+    @functools.wraps(command)
+    def run_and_send(self: SimArm, *args: Any, **kwargs: Any) -> Any:
+        try:
+            return command(self, *args, **kwargs)
+        finally:
+            self.send_batched_states()
+
+    return run_and_send
 
 
 class SimArm:
@@ -55,9 +113,10 @@ class SimArm:
     def __init__(
         self,
         world: Any,
-        on_state: Callable[[JointStateEvent], None] | None = None,
+        on_state: Callable[[JointStateEvent | JointStateColumns], None] | None = None,
         state_rate_hz: float = 50.0,
         max_state_wall_hz: float | None = None,
+        state_batch: int = 1,
         settle_tolerance: float = 2e-3,
         max_settle_s: float = 1.0,
         gripper_timeout_s: float = 1.5,
@@ -67,6 +126,8 @@ class SimArm:
         self.state_period = 1.0 / state_rate_hz
         self.state_wall_period = 0.0 if max_state_wall_hz is None else 1.0 / max_state_wall_hz
         self._next_state_wall = 0.0
+        self.state_batch = state_batch
+        self._batch: _StateBatch | None = None
         self.settle_tolerance = settle_tolerance
         self.max_settle_s = max_settle_s
         self.gripper_timeout_s = gripper_timeout_s
@@ -80,6 +141,7 @@ class SimArm:
     def joint_positions(self) -> np.ndarray:
         return self.world.data.qpos[self._ids.arm_qpos].copy()
 
+    @_sends_batched_states
     def follow_trajectory(self, times: np.ndarray, positions: np.ndarray) -> None:
         """Track positions (K, 6) at times (K,) s from now; returns after the arm settles on the end.
 
@@ -110,12 +172,14 @@ class SimArm:
         """Abort the motion in progress (the arm holds where it is); the next command moves again."""
         self._stop.set()
 
+    @_sends_batched_states
     def gripper_open(self) -> None:
         ids = self._ids
         self.world.model.actuator_forcerange[ids.gripper_actuator] = ids.gripper_forcerange
         self.world.model.opt.noslip_iterations = 0
         self._drive_jaws(ids.gripper_open_ctrl)
 
+    @_sends_batched_states
     def gripper_close(self, force: float = 1.0) -> float:
         if not 0.0 < force <= 1.0:
             raise TwinError(f"gripper force level {force!r} is not in (0, 1]")
@@ -160,8 +224,11 @@ class SimArm:
                 self.publish_state()
 
     def publish_state(self) -> None:
-        """Send one JointStateEvent now (also used by the runtime after a reset)."""
+        """Send one JointStateEvent now, or add the state to the batch (state_batch > 1)."""
         if self.on_state is None:
+            return
+        if self.state_batch > 1:
+            self._add_to_batch()
             return
         self.on_state(
             JointStateEvent(
@@ -172,6 +239,21 @@ class SimArm:
                 object_poses=self.world.object_poses(),
             )
         )
+
+    def _add_to_batch(self) -> None:
+        ids = self._ids
+        if self._batch is None or self._batch.index is not ids:  # a new scene: a batch of its own
+            self.send_batched_states()
+            self._batch = _StateBatch(self.state_batch, ids)
+        self._batch.add(self.world.data, self.gripper_width())
+        if self._batch.full:
+            self.send_batched_states()
+
+    def send_batched_states(self) -> None:
+        """Send the states batched so far as one JointStateColumns (nothing when there are none)."""
+        if self._batch is None or self._batch.count == 0 or self.on_state is None:
+            return
+        self.on_state(self._batch.take_columns())
 
     def _settle(self, target: np.ndarray) -> None:
         """Hold the final target until the joints are within tolerance and nearly still."""
