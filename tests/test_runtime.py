@@ -286,6 +286,6 @@ def test_the_arm_publishes_joint_states_only_as_fast_as_the_sinks_use_them(live)
         assert 10 <= len(walls) <= LIVE_STATE_HZ * elapsed + 1
         assert subscription.events == len(walls)
     else:
-        assert np.all(np.diff(sim_times) <= period + step + 1e-9)  # and gets ~30 a simulated second
+        assert np.all(np.diff(sim_times) <= period + step + 1e-9)  # and every period gets one
         assert len(sim_times) >= duration_s * RECORDED_STATE_HZ * 0.9
         assert subscription.events == int(np.ceil(len(sim_times) / RECORDED_STATE_BATCH))  # one motion

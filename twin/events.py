@@ -45,9 +45,9 @@ class OutcomeEvent:
     loss: float | None = None
 
 
-# Joint states per simulated second that a recording keeps (viewer.rerun_recorder): smooth when
+# Joint states per simulated second that a recording keeps (viewer.rerun_recorder): smooth enough
 # played back at the sim's own speed. A run that only records publishes no more than that.
-RECORDED_STATE_HZ = 30.0
+RECORDED_STATE_HZ = 25.0
 
 
 @dataclass

@@ -6,8 +6,9 @@ view back-projects the point cloud; those two are logged again only when they ch
 Q-maps (all rotations as a tensor, the max as a colour-mapped image), the chosen pixel and
 rotation drawn on the heightmap and Q-map, the primitive in 3D, Q and epsilon. Per outcome: the
 reward, rolling grasp success, loss and a text line. Joint states move the twin's bodies (meshes
-of the twin's own MuJoCo model) on the `step` and `sim_time` timelines, at most `RECORDED_STATE_HZ`
-per simulated second, sent as columns every MOTION_FLUSH_S. A blueprint (viewer/blueprint.py) lays
+of the twin's own MuJoCo model) on the `step` and `sim_time` timelines, at most
+`RECORDED_STATE_HZ` per simulated second, sent as columns every MOTION_FLUSH_S, like the plots'
+points. A blueprint (viewer/blueprint.py) lays
 it out.
 
 `RerunRecorder` logs on the caller's thread (e.g. `twin train` can call `log(event)` itself);
@@ -110,6 +111,7 @@ class RerunRecorder:
         self._last_joint_time = -math.inf
         self._logged: dict[int, np.ndarray] = {}  # body -> last pose sent (xyz, wxyz)
         self._motion: list[tuple[int, float, np.ndarray, np.ndarray]] = []
+        self._metrics: dict[str, list[tuple[int, float]]] = {}  # plot -> (step, value) not sent yet
         self._motion_sent = time.monotonic()
         self._tracked: list[int] = []
         self._decision: DecisionEvent | None = None
@@ -235,8 +237,18 @@ class RerunRecorder:
         if len(self._motion) >= MOTION_BUFFER:
             self._flush_motion()
 
+    def _log_metric(self, name: str, value: float) -> None:
+        """Buffer a point of a plot; `_flush_motion` sends each plot's points as one column (each
+        rr.log call costs this process ~0.5-1 ms, and an action has five points)."""
+        self._metrics.setdefault(name, []).append((self._step, float(value)))
+
     def _flush_motion(self) -> None:
         self._motion_sent = time.monotonic()
+        for name, points in self._metrics.items():
+            steps, values = zip(*points, strict=True)
+            self.stream.send_columns(bp.metric_path(name), indexes=[rr.TimeColumn("step", sequence=steps)],
+                                     columns=rr.Scalars.columns(scalars=values))
+        self._metrics.clear()
         if not self._motion:
             return
         steps = np.array([sample[0] for sample in self._motion], dtype=np.int64)
@@ -288,8 +300,8 @@ class RerunRecorder:
     def _log_decision(self, event: DecisionEvent) -> None:
         self._decision = event
         primitive = event.primitive
-        self.stream.log(bp.metric_path("q_value"), rr.Scalars(float(event.q_value)))
-        self.stream.log(bp.metric_path("epsilon"), rr.Scalars(float(event.epsilon)))
+        self._log_metric("q_value", event.q_value)
+        self._log_metric("epsilon", event.epsilon)
         classes = segmentation_of_masks(event.masks)
         if classes is not None:
             image, labels = classes
@@ -347,12 +359,11 @@ class RerunRecorder:
     def _log_outcome(self, event: OutcomeEvent) -> None:
         outcome = event.outcome
         verdict = "refused" if outcome.refused else ("success" if outcome.success else "failure")
-        self.stream.log(bp.metric_path("reward"), rr.Scalars(float(outcome.reward)))
+        self._log_metric("reward", outcome.reward)
         if event.rolling_grasp_success is not None:
-            rolling = float(event.rolling_grasp_success)
-            self.stream.log(bp.metric_path("grasp_success_rolling"), rr.Scalars(rolling))
+            self._log_metric("grasp_success_rolling", event.rolling_grasp_success)
         if event.loss is not None:
-            self.stream.log(bp.metric_path("loss"), rr.Scalars(float(event.loss)))
+            self._log_metric("loss", event.loss)
         color = COLORS["success" if outcome.success else "failure"]
         self._log_primitive(outcome.primitive, color, label=f"{outcome.primitive.kind}: {verdict}, "
                                                             f"reward {outcome.reward:g}")
