@@ -77,7 +77,7 @@ class JointStateColumns:
 
     @classmethod
     def pack(cls, states: list[JointStateEvent]) -> JointStateColumns:
-        """`states` must share a layout (see `layout`)."""
+        """`states` must share a layout (see viewer.joint_columns.layout)."""
         first = states[0]
         names = tuple(first.object_poses)
         return cls(

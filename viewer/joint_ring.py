@@ -1,11 +1,12 @@
 """Joint states to the sinks' process through shared memory, with no other thread of the run's involved.
 
-The arm publishes a JointStateEvent up to 45 times a second while a viewer is open (every 20 ms of
-simulated time while only recording). Shipped by the forwarder thread, each batch woke that thread
-and took the GIL from the loop: at 40 sends a second ~14 ms CPU per action and ~+10 % wall per action
-(bench_viewer_overhead, watched). Here the publishing thread writes each state into the next slot of
-a ring in shared memory (a few numpy copies) and the sinks' process reads the new slots when it
-likes. A reader that falls a whole ring behind loses the oldest states, never blocks the writer.
+The arm publishes a JointStateEvent up to 45 times a second while a viewer is open (while only
+recording, 25 per simulated second in batches: JointStateColumns, written here in one go). Shipped
+by the forwarder thread, each batch woke that thread and took the GIL from the loop: at 40 sends a
+second ~14 ms CPU per action and ~+10 % wall per action (bench_viewer_overhead, watched). Here the
+publishing thread writes each state into the next slot of a ring in shared memory (a few numpy
+copies) and the sinks' process reads the new slots when it likes. A reader that falls a whole ring
+behind loses the oldest states, never blocks the writer.
 
 A slot holds the time, the measured and commanded joints (NaN: no ghost), the gripper width (NaN:
 none), up to MAX_OBJECTS object poses, the number of the names table entry that names them, and a
