@@ -282,7 +282,8 @@ def test_the_arm_publishes_joint_states_only_as_fast_as_the_sinks_use_them(live)
     period, step = 1.0 / RECORDED_STATE_HZ, world.model.opt.timestep
     assert np.all(np.diff(sim_times) >= period - 1e-9)  # the recorder keeps every one
     if live:
-        assert np.all(np.diff(walls) >= 1.0 / LIVE_STATE_HZ - 1e-3)
+        # (the gaps as seen here, not at the arm's gate: a state delayed on its way shortens the next)
+        assert np.median(np.diff(walls)) >= 1.0 / LIVE_STATE_HZ - 1e-3
         assert 10 <= len(walls) <= LIVE_STATE_HZ * elapsed + 1
         assert subscription.events == len(walls)
     else:
