@@ -97,14 +97,20 @@ def _index(path: Path) -> set[str]:
     return {chunk.entity_path for chunk in RrdReader(path).stream()}
 
 
-def test_the_child_redraws_the_new_scene_after_a_reset(tmp_path):
-    """static-easy has 4 objects, static-hard 10: obj_09 can only come from the re-sent model."""
+def _recording_a_scene(tmp_path: Path):
+    """A static-easy scene (seed 1) and a sinks' process recording it to tmp_path / run.rrd."""
     config = load_cell_config()
     world = SimWorld(config, seed=1)
     world.reset("static-easy", seed=1)
     record = tmp_path / "run.rrd"
     bus = EventBus()
     (host,) = start_sinks(_args(record=str(record)), bus, RunControl(), world)
+    return config, world, record, bus, host
+
+
+def test_the_child_redraws_the_new_scene_after_a_reset(tmp_path):
+    """static-easy has 4 objects, static-hard 10: obj_09 can only come from the re-sent model."""
+    config, world, record, bus, host = _recording_a_scene(tmp_path)
     assert host.pid != os.getpid() and "viewer.sink_child" in _child_cmdline(host.pid)
     park = np.radians(config.robot.park_deg)
     bus.publish(JointStateEvent(time=0.0, measured=park, object_poses=world.object_poses()))
@@ -278,12 +284,7 @@ def test_batched_joint_states_take_the_ring_in_one_write_and_keep_their_place(tm
     """A run that only records publishes its arm's states in batches (JointStateColumns, one per
     motion): each goes into the shared ring whole, the forwarder sends none of them, and every state
     of a batch lands on the step of the event published before the batch."""
-    config = load_cell_config()
-    world = SimWorld(config, seed=1)
-    world.reset("static-easy", seed=1)
-    record = tmp_path / "run.rrd"
-    bus = EventBus()
-    (host,) = start_sinks(_args(record=str(record)), bus, RunControl(), world)
+    config, world, record, bus, host = _recording_a_scene(tmp_path)
     park = np.radians(config.robot.park_deg)
     primitive = Primitive("grasp", (0.0, 0.4, -0.36), 0.0)
     sent: list[str] = []
