@@ -14,7 +14,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from twin.env import CellEnv, StepResult
 from twin.errors import TwinError
@@ -28,6 +28,10 @@ from twin.events import (
 )
 from twin.metrics import ACTION_LIMIT_REASON, TrialRecord, action_limit, summarize
 from twin.policies import Decision, Policy
+
+if TYPE_CHECKING:  # MuJoCo is imported only when a sim run starts
+    from twin.sim.arm import SimArm
+    from twin.sim.world import SimWorld
 
 ROLLING_GRASPS = 200  # the learning curve's window (method notes)
 # Joint states per wall second while a live viewer is open: the Viser page redraws the arm 36 times
@@ -251,7 +255,7 @@ def run_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def publishing_arm(world: Any, bus: EventBus, live: bool, recording: bool) -> Any:
+def publishing_arm(world: SimWorld, bus: EventBus, live: bool, recording: bool) -> SimArm:
     """The sim arm, publishing joint states on `bus` only as fast as the sinks use them: a recording
     keeps RECORDED_STATE_HZ of simulated time, a live page redraws ~36 times a wall second. Unbounded,
     the sim (~20x real time) published ~1000 a wall second, ~0.1 ms of the loop's time each, most of
