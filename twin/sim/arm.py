@@ -102,7 +102,7 @@ def _sends_batched_states(command: Callable) -> Callable:
         try:
             return command(self, *args, **kwargs)
         finally:
-            self.send_batched_states()
+            self._send_batched_states()
 
     return run_and_send
 
@@ -221,9 +221,9 @@ class SimArm:
             if now >= self._next_state_wall:  # a live viewer needs ~45 Hz, not the sim's ~1000 Hz
                 self._next_state_time = self.world.data.time + self.state_period
                 self._next_state_wall = now + self.state_wall_period
-                self.publish_state()
+                self._publish_state()
 
-    def publish_state(self) -> None:
+    def _publish_state(self) -> None:
         """Send one JointStateEvent now, or add the state to the batch (state_batch > 1)."""
         if self.on_state is None:
             return
@@ -243,13 +243,13 @@ class SimArm:
     def _add_to_batch(self) -> None:
         ids = self._ids
         if self._batch is None or self._batch.index is not ids:  # a new scene: a batch of its own
-            self.send_batched_states()
+            self._send_batched_states()
             self._batch = _StateBatch(self.state_batch, ids)
         self._batch.add(self.world.data, self.gripper_width())
         if self._batch.full:
-            self.send_batched_states()
+            self._send_batched_states()
 
-    def send_batched_states(self) -> None:
+    def _send_batched_states(self) -> None:
         """Send the states batched so far as one JointStateColumns (nothing when there are none)."""
         if self._batch is None or self._batch.count == 0 or self.on_state is None:
             return
