@@ -52,6 +52,7 @@ CLOSE_TIMEOUT_S = 30.0  # for the child to drain its queues and finish the .rrd
 BATCH_HZ = 10.0
 UNWATCHED_BATCH_HZ = 4.0  # ... while nobody watches live (only a recording): each send costs the loop
 PAUSED_POLL_S = 0.1  # how soon the page shows that the run was paused, when nothing else happens
+DECISION_WAIT_S = 0.5  # how long an observation may wait for the decision taken on it (see _gather)
 LARGE_EVENTS = (ObservationEvent, DecisionEvent)  # megabytes each: camera frames, Q-maps
 CONTROL_ACTIONS = frozenset({"pause", "resume", "single_step", "request_stop"})
 
@@ -128,17 +129,37 @@ class _Forwarder(Sink):
             started = time.monotonic()
             first = self._subscription.get(timeout=PAUSED_POLL_S)
             if first is not None:
-                batch = [first]
-                while len(batch) < self.queue_size:  # a batch holds at most what the queue does
-                    if (event := self._subscription.get(timeout=0)) is None:
-                        break
-                    batch.append(event)
-                self._guarded(self._forward, batch)
+                self._guarded(self._forward, self._gather(first))
             self._guarded(self._send_paused)
             if self._drained():
                 self._idle.set()
             if first is not None:  # let the next batch gather
                 time.sleep(max(0.0, self.tick_interval - (time.monotonic() - started)))
+
+    def _gather(self, first: tuple[int, Event]) -> list[tuple[int, Event]]:
+        """`first` and what queued up behind it (at most what the queue holds). A batch that ends
+        with an observation waits, up to DECISION_WAIT_S, for the event after it: normally the
+        decision taken on it, so that the child's heavy work for both (images, Q-maps: most of its
+        CPU) runs while the arm moves on one core, not while the policy's torch threads take both
+        (a busy second core slowed a decision ~20 %). A paused run's observation goes at once."""
+        batch = [first]
+        deadline = time.monotonic() + DECISION_WAIT_S
+        while len(batch) < self.queue_size:
+            event = self._subscription.get(timeout=0)
+            if event is None and self._awaits_decision(batch[-1][1]):
+                remaining = deadline - time.monotonic()
+                if remaining > 0:
+                    event = self._subscription.get(timeout=min(PAUSED_POLL_S, remaining))
+                    if event is None:
+                        continue  # look again whether the run was paused meanwhile
+            if event is None:
+                break
+            batch.append(event)
+        return batch
+
+    def _awaits_decision(self, event: Event) -> bool:
+        paused = self._control is not None and self._control.is_paused
+        return isinstance(event, ObservationEvent) and not paused and not self._stop.is_set()
 
     def _forward(self, batch: list[tuple[int, Event]]) -> None:
         if not self.scene_sent():
