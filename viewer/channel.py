@@ -4,12 +4,14 @@ Objects are pickled with protocol 5: the big array buffers stay out of the pickl
 (by numpy, which releases the GIL while it copies) into a ring of shared memory, and only the
 small pickle header and the buffers' places in the ring go through the pipe. So shipping a
 2 x 16 x 224 x 224 Q-map costs the sender a ~2 ms memcpy, not a pickle copy plus a hundred 64 KB
-pipe writes. The receiver copies the buffers out at once and tells the sender (through whatever
-back-channel it has) up to where the ring is free again.
+pipe writes. An array that is not contiguous (numpy would pickle its data in-band: the learned
+policy's Q-maps are views) is made contiguous first. The receiver copies the buffers out at once
+and tells the sender (through whatever back-channel it has) up to where the ring is free again.
 """
 
 from __future__ import annotations
 
+import io
 import mmap
 import os
 import pickle
@@ -108,6 +110,24 @@ class SharedRing:
         os.close(self._fd)
 
 
+class _OutOfBandPickler(pickle.Pickler):
+    """Pickles a big non-contiguous array as a contiguous copy of it, so that its data goes out of
+    band too. numpy pickles such an array in-band: the learned policy's Q-maps (views, 6.4 MB) cost
+    the sender ~8 ms of CPU, 3 ms of it holding the GIL, and ~25 ms of pipe writes per decision."""
+
+    def reducer_override(self, obj: Any) -> Any:
+        if (isinstance(obj, np.ndarray) and obj.nbytes >= INLINE_BYTES
+                and not (obj.flags.c_contiguous or obj.flags.f_contiguous)):
+            return np.ascontiguousarray(obj).__reduce_ex__(5)
+        return NotImplemented
+
+
+def _pickle(message: Any, buffer_callback: Callable[[pickle.PickleBuffer], bool]) -> bytes:
+    header = io.BytesIO()
+    _OutOfBandPickler(header, protocol=5, buffer_callback=buffer_callback).dump(message)
+    return header.getvalue()
+
+
 class ChannelSender:
     """Sends objects through `connection`, their big buffers through `ring`; thread-safe."""
 
@@ -128,7 +148,7 @@ class ChannelSender:
             buffers.append(raw)
             return False
 
-        header = pickle.dumps(message, protocol=5, buffer_callback=out_of_band)
+        header = _pickle(message, out_of_band)
         if not self._lock.acquire(timeout=wait_s):
             raise ReceiverGone(f"the channel is still busy after {wait_s:g} s")
         try:  # spans are taken and announced in the same order

@@ -1,0 +1,94 @@
+"""viewer.channel: objects with numpy arrays arrive whole and equal, big buffers go through the shared
+ring (non-contiguous views too) so the pipe carries only a small header, the ring is freed as the
+receiver reads, and a sender waiting for room fails once the receiver is gone."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from viewer.channel import INLINE_BYTES, ChannelReceiver, ChannelSender, ReceiverGone, SharedRing
+
+
+class _Pipe:
+    """Both ends of a pipe in one process, keeping what went through it."""
+
+    def __init__(self) -> None:
+        self.sent: list[tuple[bytes, list]] = []
+
+    def send(self, item: tuple[bytes, list]) -> None:
+        self.sent.append(item)
+
+    def recv(self) -> tuple[bytes, list]:
+        return self.sent.pop(0)
+
+
+@pytest.fixture
+def channel():
+    ring = SharedRing.create(size=8 * 1024 * 1024)
+    pipe, freed = _Pipe(), []
+    yield ChannelSender(pipe, ring), ChannelReceiver(pipe, ring, freed.append), pipe, ring, freed  # type: ignore[arg-type]
+    ring.close()
+
+
+def test_arrays_of_every_layout_arrive_equal_and_big_ones_skip_the_pipe(channel):
+    sender, receiver, pipe, _, freed = channel
+    rng = np.random.default_rng(0)
+    q_maps = rng.random((16, 240, 240), dtype=np.float32)[:, 8:-8, 8:-8]  # a cropped view, like the policy's
+    message = {"q": q_maps, "fortran": np.asfortranarray(rng.random((300, 200))),
+               "small": np.arange(10), "strided": rng.random((1000, 4))[:, 1], "text": "step 3"}
+    assert not q_maps.flags.c_contiguous
+    sender.send(message)
+    header, spans = pipe.sent[0]
+    assert len(header) < 4 * INLINE_BYTES  # only the pickle's skeleton and the small arrays
+    assert len(spans) == 2  # q and fortran; "small" and "strided" (8000 bytes) travel in the pickle
+    received = receiver.receive()
+    for key, value in message.items():
+        np.testing.assert_array_equal(received[key], value)
+    assert received["q"].dtype == np.float32 and received["q"].shape == (16, 224, 224)
+    position, size = spans[-1]
+    assert freed == [position + (size + 63) // 64 * 64]  # the reader frees the ring up to its last span
+
+
+def test_a_sender_waits_for_room_and_goes_on_once_the_reader_frees_it(channel):
+    sender, _, pipe, ring, _ = channel
+    receiver = ChannelReceiver(pipe, ring, ring.release)  # frees at once, as the parent does on "freed"
+    big = np.ones((3 * 1024 * 1024,), dtype=np.uint8)  # three of these do not fit an 8 MB ring
+    sender.send(big)
+    sender.send(big)
+    done = threading.Event()
+    threading.Thread(target=lambda: (sender.send(2 * big), done.set()), daemon=True).start()
+    assert not done.wait(0.3)  # the third waits for room
+    assert receiver.receive().sum() == big.size
+    assert done.wait(5.0)
+    assert receiver.receive().sum() == big.size and receiver.receive().sum() == 2 * big.size
+
+
+def test_a_sender_waiting_for_room_fails_once_the_receiver_is_gone(channel):
+    sender, _, _, ring, _ = channel
+    big = np.ones((5 * 1024 * 1024,), dtype=np.uint8)
+    sender.send(big)
+    outcome = []
+
+    def send_again() -> None:
+        try:
+            sender.send(big)
+        except ReceiverGone as error:
+            outcome.append(str(error))
+
+    thread = threading.Thread(target=send_again, daemon=True)
+    thread.start()
+    time.sleep(0.2)
+    ring.abandon()
+    thread.join(timeout=5.0)
+    assert outcome == ["the ring's reader is gone"]
+
+
+def test_a_message_bigger_than_the_ring_is_refused(channel):
+    sender, _, pipe, _, _ = channel
+    with pytest.raises(ValueError, match="do not fit"):
+        sender.send(np.ones((9 * 1024 * 1024,), dtype=np.uint8))
+    assert pipe.sent == []
