@@ -92,3 +92,11 @@ def test_a_message_bigger_than_the_ring_is_refused(channel):
     with pytest.raises(ValueError, match="do not fit"):
         sender.send(np.ones((9 * 1024 * 1024,), dtype=np.uint8))
     assert pipe.sent == []
+
+
+def test_a_message_whose_buffers_do_not_fit_the_ring_together_is_refused_not_stuck(channel):
+    sender, _, pipe, _, _ = channel
+    half = np.ones((5 * 1024 * 1024,), dtype=np.uint8)  # each fits the 8 MB ring, both do not
+    with pytest.raises(ValueError, match="do not fit"):
+        sender.send({"a": half, "b": half.copy()})
+    assert pipe.sent == []

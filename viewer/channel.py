@@ -67,9 +67,11 @@ class SharedRing:
         """The descriptor to hand to the reader's process."""
         return self._fd
 
-    def reserve(self, size: int, poll_s: float = 0.5) -> int:
+    def reserve(self, size: int, since: int | None = None, poll_s: float = 0.5) -> int:
         """The start of `size` free bytes, waiting for the reader to free them if need be.
-        Raises ReceiverGone once `abandon()` was called, ValueError for more than the ring holds."""
+        Raises ReceiverGone once `abandon()` was called, ValueError for more than the ring holds
+        from position `since` on (the start of the message's first span: the reader frees none of
+        its spans before all are taken)."""
         if size > self.size:
             raise ValueError(f"{size} bytes do not fit a {self.size}-byte ring")
         with self._room:
@@ -77,6 +79,8 @@ class SharedRing:
             if start % self.size + size > self.size:
                 start += self.size - start % self.size
             end = start + size
+            if since is not None and end - since > self.size:
+                raise ValueError(f"{end - since} bytes do not fit a {self.size}-byte ring")
             while end - self._tail > self.size and not self._abandoned:
                 self._room.wait(timeout=poll_s)
             if self._abandoned:
@@ -110,22 +114,48 @@ class SharedRing:
         os.close(self._fd)
 
 
-class _OutOfBandPickler(pickle.Pickler):
-    """Pickles a big non-contiguous array as a contiguous copy of it, so that its data goes out of
-    band too. numpy pickles such an array in-band: the learned policy's Q-maps (views, 6.4 MB) cost
-    the sender ~8 ms of CPU, 3 ms of it holding the GIL, and ~25 ms of pipe writes per decision."""
+def _array_from_buffer(buffer: Any, dtype: np.dtype, shape: tuple[int, ...]) -> np.ndarray:
+    """Rebuilds, in the receiver, an array that _RingPickler gathered into the ring."""
+    return np.frombuffer(buffer, dtype=dtype).reshape(shape)
+
+
+class _RingPickler(pickle.Pickler):
+    """Pickles with the big buffers copied straight into `ring` as they come, each in its span
+    (`spans`, in order). A big array that is not contiguous is gathered into its span by numpy:
+    numpy itself pickles such an array in-band, so the learned policy's Q-maps (views, 6.4 MB per
+    decision) went through the pipe (~8 ms of the sender's CPU, 3 of them holding the GIL); a
+    contiguous copy first costs ~1600 fresh pages per decision."""
+
+    def __init__(self, file: io.BytesIO, ring: SharedRing) -> None:
+        super().__init__(file, protocol=5, buffer_callback=self._out_of_band)
+        self._ring = ring
+        self.spans: list[tuple[int, int]] = []
+        self._gathered: int | None = None  # address of the span reducer_override just filled
 
     def reducer_override(self, obj: Any) -> Any:
-        if (isinstance(obj, np.ndarray) and obj.nbytes >= INLINE_BYTES
+        if (isinstance(obj, np.ndarray) and obj.nbytes >= INLINE_BYTES and not obj.dtype.hasobject
                 and not (obj.flags.c_contiguous or obj.flags.f_contiguous)):
-            return np.ascontiguousarray(obj).__reduce_ex__(5)
+            span = self._take(obj.nbytes)
+            np.copyto(span.view(obj.dtype).reshape(obj.shape), obj)
+            self._gathered = span.ctypes.data
+            return _array_from_buffer, (pickle.PickleBuffer(span), obj.dtype, obj.shape)
         return NotImplemented
 
+    def _out_of_band(self, buffer: pickle.PickleBuffer) -> bool:
+        raw = buffer.raw()
+        if raw.nbytes < INLINE_BYTES:
+            return True  # in the pickle
+        source = np.frombuffer(raw, dtype=np.uint8)
+        if source.ctypes.data != self._gathered:  # not already in the ring
+            np.copyto(self._take(raw.nbytes), source)
+        self._gathered = None
+        return False
 
-def _pickle(message: Any, buffer_callback: Callable[[pickle.PickleBuffer], bool]) -> bytes:
-    header = io.BytesIO()
-    _OutOfBandPickler(header, protocol=5, buffer_callback=buffer_callback).dump(message)
-    return header.getvalue()
+    def _take(self, size: int) -> np.ndarray:
+        since = self.spans[0][0] if self.spans else None
+        position = self._ring.reserve(_aligned(size), since=since)
+        self.spans.append((position, size))
+        return np.frombuffer(self._ring.view(position, size), dtype=np.uint8)
 
 
 class ChannelSender:
@@ -138,31 +168,16 @@ class ChannelSender:
 
     def send(self, message: Any, wait_s: float = -1) -> None:
         """Raises ReceiverGone when the receiver has gone away, or when another send still holds
-        the channel after `wait_s` seconds (default: wait as long as it takes); the message is lost."""
-        buffers: list[memoryview] = []
-
-        def out_of_band(buffer: pickle.PickleBuffer) -> bool:
-            raw = buffer.raw()
-            if raw.nbytes < INLINE_BYTES:
-                return True  # in the pickle
-            buffers.append(raw)
-            return False
-
-        header = _pickle(message, out_of_band)
+        the channel after `wait_s` seconds (default: wait as long as it takes); the message is lost.
+        ValueError for a message whose buffers do not fit the ring together."""
         if not self._lock.acquire(timeout=wait_s):
             raise ReceiverGone(f"the channel is still busy after {wait_s:g} s")
         try:  # spans are taken and announced in the same order
-            spans = []
-            if buffers:
-                position = self._ring.reserve(sum(_aligned(b.nbytes) for b in buffers))
-                for raw in buffers:
-                    target = np.frombuffer(self._ring.view(position, raw.nbytes), dtype=np.uint8)
-                    np.copyto(target, np.frombuffer(raw, dtype=np.uint8))
-                    spans.append((position, raw.nbytes))
-                    position += _aligned(raw.nbytes)
-                del target
+            header = io.BytesIO()
+            pickler = _RingPickler(header, self._ring)
+            pickler.dump(message)
             try:
-                self._connection.send((header, spans))
+                self._connection.send((header.getvalue(), pickler.spans))
             except (OSError, ValueError) as error:  # broken pipe, or closed here
                 raise ReceiverGone(str(error)) from None
         finally:
