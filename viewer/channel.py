@@ -5,8 +5,9 @@ Objects are pickled with protocol 5: the big array buffers stay out of the pickl
 small pickle header and the buffers' places in the ring go through the pipe. So shipping a
 2 x 16 x 224 x 224 Q-map costs the sender a ~2 ms memcpy, not a pickle copy plus a hundred 64 KB
 pipe writes. An array that is not contiguous (numpy would pickle its data in-band: the learned
-policy's Q-maps are views) is made contiguous first. The receiver copies the buffers out at once
-and tells the sender (through whatever back-channel it has) up to where the ring is free again.
+policy's Q-maps are views) is gathered into its ring span by numpy. The receiver copies the
+buffers out at once and tells the sender (through whatever back-channel it has) up to where the
+ring is free again.
 """
 
 from __future__ import annotations

@@ -90,10 +90,11 @@ class _JointStateDivert(Subscription):
 class _Forwarder(Sink):
     """Bus -> channel on its own thread, in batches: whatever queued up since the last send goes in
     one message, BATCH_HZ times a second while someone may watch live, UNWATCHED_BATCH_HZ times
-    otherwise. Each wake-up of this thread takes the GIL, and the core, from the loop: with the
-    same events, sending 40 times a second made the loop's actions ~7 % slower on 2 cores than
-    sending 4 times a second (hence also the joint states' ring). The model and the paused flag go
-    along when they change; `models_sent` counts the models sent after the start."""
+    otherwise; an observation waits for the decision taken on it (see _gather). Each wake-up of
+    this thread takes the GIL, and the core, from the loop: with the same events, sending 40 times
+    a second made the loop's actions ~7 % slower on 2 cores than sending 4 times a second (hence
+    also the joint states' ring). The model and the paused flag go along when they change;
+    `models_sent` counts the models sent after the start."""
 
     queue_size = 256
 
