@@ -1,8 +1,10 @@
 """How much work on one CPU slows the other on this machine: the loop's two kinds of work (a torch
 training step on one thread, MuJoCo stepping of the cell) pinned to CPU 0, while CPU 1 is idle or
 runs one of four neighbours pinned there: pure-Python arithmetic (busy), memory copies 20 % of the
-time (duty), a thread that only wakes every 8 ms (wakes; Rerun's batcher wakes ~100 times a
-second in the sinks' process), and memory copies 4 % of the time (sparse).
+time (duty), a process that only wakes every 8 ms (wakes; Rerun's batcher wakes ~100 times a
+second in the sinks' process while it records), and one that wakes once a second (sparse). The
+neighbours are spawned, not forked: a fork leaves the measuring process's memory copy-on-write,
+which alone slowed its torch step ~10 %.
 
 Why it matters: the viewer's sinks run in their own process so that they use the other core, not
 the loop's. On a machine with independent cores that costs the loop nothing; if the two CPUs share
@@ -25,6 +27,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -35,25 +38,24 @@ NEIGHBOURS = ("idle", "busy", "duty", "wakes", "sparse")
 LOOP_CPU, NEIGHBOUR_CPU = 0, 1
 
 
-def neighbour(kind: str, stop: multiprocessing.synchronize.Event) -> None:
+def neighbour(kind: str, ready: Any, stop: Any) -> None:
     """Runs on NEIGHBOUR_CPU until `stop`: one of the kinds of work the module docstring lists."""
     os.sched_setaffinity(0, {NEIGHBOUR_CPU})
     source = np.random.default_rng(0).random(2_000_000)  # 16 MB: more than a core's L2
     target = np.empty_like(source)
     total = 0
+    ready.set()
     while not stop.is_set():
         if kind == "busy":
             for i in range(10_000):
                 total += i * i
-        elif kind == "wakes":
-            time.sleep(0.008)
+        elif kind in ("wakes", "sparse"):
+            time.sleep(0.008 if kind == "wakes" else 1.0)
         else:
-            busy_s = 0.004
-            period_s = 0.02 if kind == "duty" else 0.1
             started = time.perf_counter()
-            while time.perf_counter() - started < busy_s:
+            while time.perf_counter() - started < 0.004:
                 np.copyto(target, source)
-            time.sleep(period_s - busy_s)
+            time.sleep(0.016)
 
 
 def torch_training_step() -> Callable[[], float]:
@@ -114,6 +116,7 @@ def main() -> int:
     workloads = {"torch_training_step": torch_training_step(), "mujoco_steps": mujoco_steps()}
     for run in workloads.values():
         run()  # warm-up: allocations, kernel selection
+    spawn = multiprocessing.get_context("spawn")
     order_rng = random.Random(args.seed)
     times: dict[str, dict[str, list[float]]] = {name: {kind: [] for kind in NEIGHBOURS} for name in workloads}
     orders = []
@@ -122,11 +125,12 @@ def main() -> int:
         order_rng.shuffle(order)
         orders.append(order)
         for kind in order:
-            stop = multiprocessing.Event()
+            ready, stop = spawn.Event(), spawn.Event()
             process = None
             if kind != "idle":
-                process = multiprocessing.Process(target=neighbour, args=(kind, stop), daemon=True)
+                process = spawn.Process(target=neighbour, args=(kind, ready, stop), daemon=True)
                 process.start()
+                ready.wait(timeout=60)
                 time.sleep(0.3)
             for name, run in workloads.items():
                 times[name][kind].extend(run() for _ in range(args.samples))

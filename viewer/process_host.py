@@ -142,7 +142,8 @@ class _Forwarder(Sink):
         with an observation waits, up to DECISION_WAIT_S, for the event after it: normally the
         decision taken on it, so that the child's heavy work for both (images, Q-maps: most of its
         CPU) runs while the arm moves on one core, not while the policy's torch threads take both
-        (a busy second core slowed a decision ~20 %). A paused run's observation goes at once."""
+        (a neighbour busy 20 % of the time at nice 10 slowed a two-thread decision ~9 %). A paused
+        run's observation goes at once."""
         batch = [first]
         deadline = time.monotonic() + DECISION_WAIT_S
         while len(batch) < self.queue_size:
