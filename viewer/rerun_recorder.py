@@ -7,9 +7,8 @@ Q-maps (all rotations as a tensor, the max as a colour-mapped image), the chosen
 rotation drawn on the heightmap and Q-map, the primitive in 3D, Q and epsilon. Per outcome: the
 reward, rolling grasp success, loss and a text line. Joint states move the twin's bodies (meshes
 of the twin's own MuJoCo model) on the `step` and `sim_time` timelines, at most
-`RECORDED_STATE_HZ` per simulated second, sent as columns every MOTION_FLUSH_S, like the plots'
-points. A blueprint (viewer/blueprint.py) lays
-it out.
+`RECORDED_STATE_HZ` per simulated second; they and the plots' points are sent as columns every
+MOTION_FLUSH_S. A blueprint (viewer/blueprint.py) lays it out.
 
 `RerunRecorder` logs on the caller's thread (e.g. `twin train` can call `log(event)` itself);
 `RerunSink` runs one on its own thread from the event bus.
@@ -216,8 +215,9 @@ class RerunRecorder:
         self.flush_motion_if_due()
 
     def flush_motion_if_due(self) -> None:
-        """Send the buffered motion if MOTION_FLUSH_S have passed since it was last sent (so a live
-        viewer sees the arm within that, while columns of several samples keep the cost down)."""
+        """Send the buffered motion and plot points if MOTION_FLUSH_S have passed since the last
+        send (so a live viewer sees the arm within that, while columns of several samples keep the
+        cost down)."""
         if time.monotonic() - self._motion_sent >= MOTION_FLUSH_S:
             self._flush_motion()
 
