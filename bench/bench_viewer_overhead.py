@@ -72,7 +72,7 @@ class ActionClock(io.StringIO):
     def __init__(self, sinks: bool, browsers: list[subprocess.Popen]) -> None:
         super().__init__()
         self._sinks = sinks
-        self._browsers = browsers  # filled by _connect_stand_in_browser once the viewer listens
+        self._browsers = browsers  # filled by connect_stand_in_browser once the viewer listens
         self._child: str | None = None
         self._forwarder: str | None = None
         self._browser: str | None = None
@@ -89,7 +89,7 @@ class ActionClock(io.StringIO):
         return super().write(text)
 
 
-def _connect_stand_in_browser(port: int, started: list, timeout: float = 120.0) -> None:
+def connect_stand_in_browser(port: int, started: list, timeout: float = 120.0) -> None:
     """Once the viewer listens on `port`, start a stand-in browser process on it (into `started`)."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -122,19 +122,26 @@ def burning(duty: float):
         burner.wait()
 
 
+def run_args(scenario: str, seed: int, viewer: bool, record: bool, record_dir: Path, episodes: int,
+             policy: str) -> argparse.Namespace:
+    """The arguments of `twin run --mode sim --json` with the Viser viewer (on a free port) and the
+    recorder (into `record_dir`) on or off."""
+    return argparse.Namespace(
+        mode="sim", cell=None, policy=policy, checkpoint=None, scenario=scenario, episodes=episodes,
+        seed=seed, json=True, viewer="viser" if viewer else "none", viewer_host="127.0.0.1",
+        viewer_port=free_port(), viewer_optional=False,
+        record=str(record_dir / f"run_{time.monotonic_ns()}.rrd") if record else None,
+    )
+
+
 def run_once(scenario: str, seed: int, viewer: bool, record: bool, record_dir: Path, episodes: int,
              browser: bool = False, policy: str = "heuristic") -> dict:
     """One `twin run`; returns wall and CPU seconds per action between the first and last action."""
-    port = free_port()
-    args = argparse.Namespace(
-        mode="sim", cell=None, policy=policy, checkpoint=None, scenario=scenario, episodes=episodes,
-        seed=seed, json=True, viewer="viser" if viewer else "none", viewer_host="127.0.0.1",
-        viewer_port=port, viewer_optional=False,
-        record=str(record_dir / f"run_{time.monotonic_ns()}.rrd") if record else None,
-    )
+    args = run_args(scenario, seed, viewer, record, record_dir, episodes, policy)
+    port = args.viewer_port
     clients: list[subprocess.Popen] = []
     output = ActionClock(viewer or record, clients)
-    connector = threading.Thread(target=_connect_stand_in_browser, args=(port, clients), daemon=True)
+    connector = threading.Thread(target=connect_stand_in_browser, args=(port, clients), daemon=True)
     if browser:
         connector.start()
     with contextlib.redirect_stdout(output):

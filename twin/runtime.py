@@ -14,6 +14,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from twin.env import CellEnv, StepResult
@@ -210,6 +211,19 @@ def print_progress(episode: int, step: int, result: StepResult, trial: TrialReco
     print(line, flush=True)
 
 
+@dataclass
+class SimRun:
+    """A simulated cell ready to run: the loop, the scenario it draws from, and the sinks to close."""
+
+    runner: Runner
+    scenario: Any
+    sinks: list[Any]
+
+    def close(self) -> None:
+        for sink in self.sinks:
+            sink.close()
+
+
 def run_command(args: argparse.Namespace) -> int:
     """`twin run`: --mode real goes to twin.real.cell; --mode sim builds the twin and runs it here."""
     if args.mode == "real":
@@ -218,6 +232,19 @@ def run_command(args: argparse.Namespace) -> int:
         return run_real(args)
     if args.episodes < 1:
         raise TwinError(f"--episodes {args.episodes}: expected at least 1")
+    run = build_sim_run(args, EventBus(), RunControl())
+    started = time.perf_counter()
+    try:
+        trials = run.runner.run(run.scenario, args.episodes, args.seed)
+    finally:
+        run.close()
+    print_summary(run_summary(trials, started, "sim", args, run.scenario.name), as_json=args.json)
+    return 0
+
+
+def build_sim_run(args: argparse.Namespace, bus: EventBus, control: RunControl) -> SimRun:
+    """The simulated cell that `twin run --mode sim` runs, its events published on `bus` and its
+    sinks (--viewer, --record) started; shared with benchmarks that drive the episodes themselves."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     from twin.config import load_cell_config
     from twin.kinematics import Kinematics
@@ -231,7 +258,6 @@ def run_command(args: argparse.Namespace) -> int:
     policy_options = {"checkpoint": args.checkpoint} if args.checkpoint else {}
     policy = make_policy(args.policy, **policy_options)
     world = SimWorld(config, seed=args.seed)
-    bus, control = EventBus(), RunControl()
     viewing = args.viewer != "none" or bool(args.record)
     arm = publishing_arm(world, bus, live=args.viewer != "none", recording=bool(args.record))
     def camera_for_seed(seed: int) -> SimCamera:
@@ -244,15 +270,8 @@ def run_command(args: argparse.Namespace) -> int:
         from viewer.sinks import start_sinks
 
         sinks = start_sinks(args, bus, control, world)
-    started = time.perf_counter()
-    try:
-        runner = Runner(env, policy, bus, control, progress=print_progress)
-        trials = runner.run(scenario, args.episodes, args.seed)
-    finally:
-        for sink in sinks:
-            sink.close()
-    print_summary(run_summary(trials, started, "sim", args, scenario.name), as_json=args.json)
-    return 0
+    runner = Runner(env, policy, bus, control, progress=print_progress)
+    return SimRun(runner, scenario, sinks)
 
 
 def publishing_arm(world: SimWorld, bus: EventBus, live: bool, recording: bool) -> SimArm:

@@ -1,0 +1,192 @@
+"""What the viewer and recorder cost the loop, measured episode by episode inside one `twin run`:
+the same episode (same seed, so the same scene, actions and outcomes) runs twice in a row, once with
+its events going to the sinks and once with the sinks silent, in an order drawn anew for each pair.
+
+Not a test. bench_viewer_overhead compares whole runs, ~20 s each, and this machine's speed drifts
+by +-10-20 % between them (a pure-Python loop's rate moves ~10 % between 3-s windows with no steal
+reported), which is more than the 5 % target (issue 5). Pairing two ~7-s episodes that follow each
+other cancels the slower part of that drift. Silent means the run's EventBus drops every event at
+`publish` (the loop does nothing for the sinks) and the sinks' child process is stopped (SIGSTOP)
+after it finished the previous episode's work, so it uses no CPU at all; with --idle a third arm
+keeps the child running (Viser's server ticks, nobody fed): what an idle viewer costs.
+
+What it leaves out, and bench_viewer_overhead keeps: the sinks' start (~3 s once per run), and
+an idle forwarder thread (blocked on its queue) present in every arm. Each arm's episode is timed
+from reset to its end (wall and the loop thread's CPU per action); a pair whose arms took
+different actions (the simulation must be deterministic) is reported and left out. Figures: the
+median of the pairs' ratios with a bootstrap 90 % interval, and the ratio of the arms' total times.
+Results in bench/results/viewer_interleaved.json, one entry per sinks setting (and policy).
+
+    MUJOCO_GL=egl .venv/bin/python bench/bench_viewer_interleaved.py --sinks recorded|on|watched \\
+        [--pairs 40] [--policy heuristic|learned] [--idle]
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import random
+import signal
+import statistics
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from bench_viewer_overhead import connect_stand_in_browser, run_args  # noqa: E402
+from benchlib import (  # noqa: E402
+    RESULTS_DIR,
+    bootstrap_median_interval,
+    file_lock,
+    provenance,
+    source_commit,
+    stat_cpu_s,
+)
+from tqdm import tqdm  # noqa: E402
+
+from twin.atomic import write_json_atomic  # noqa: E402
+from twin.events import Event, EventBus  # noqa: E402
+from twin.runtime import RunControl, build_sim_run  # noqa: E402
+
+RESULTS = RESULTS_DIR / "viewer_interleaved.json"
+# After an episode with the sinks fed, time for the child to finish its work on the last events
+# before the next episode starts (its lag is ~0.1 s): that work belongs to the fed episode.
+DRAIN_S = 0.5
+# sinks setting -> (Viser viewer, Rerun recording, stand-in browser on the page)
+SINKS = {"recorded": (False, True, False), "on": (True, True, False), "watched": (True, True, True)}
+
+
+class GatedBus(EventBus):
+    """An EventBus that publishes only while `open`: closed, an event costs one attribute test."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.open = True
+
+    def publish(self, event: Event) -> None:
+        if self.open:
+            super().publish(event)
+
+
+def timed_episode(run, seed: int, episode: int, child_stat: str) -> dict:
+    """Run one episode; its wall and loop-thread CPU per action, the child's CPU, its actions."""
+    wall, loop, child = time.perf_counter(), time.thread_time(), stat_cpu_s(child_stat)
+    trial = run.runner.run_episode(run.scenario, seed, episode)
+    actions = max(1, trial.actions)
+    return {"seed": seed, "actions": trial.actions,
+            "wall_per_action_s": (time.perf_counter() - wall) / actions,
+            "loop_cpu_per_action_s": (time.thread_time() - loop) / actions,
+            "child_cpu_s": stat_cpu_s(child_stat) - child}
+
+
+@contextlib.contextmanager
+def stopped(pid: int):
+    """The process `pid` stopped (SIGSTOP) while the block runs."""
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        yield
+    finally:
+        os.kill(pid, signal.SIGCONT)
+
+
+def arm_episode(run, bus: GatedBus, arm: str, seed: int, episode: int, pid: int) -> dict:
+    """One episode in `arm`: fed (events to the sinks), idle (bus closed) or silent (bus closed and
+    the child stopped)."""
+    bus.open = arm == "fed"
+    with stopped(pid) if arm == "silent" else contextlib.nullcontext():
+        result = timed_episode(run, seed, episode, f"/proc/{pid}/stat")
+    bus.open = True
+    time.sleep(DRAIN_S)
+    return result
+
+
+def paired_figures(pairs: list[dict], arm: str, rng: random.Random) -> dict:
+    """`arm` against silent over the pairs that took the same actions in every arm."""
+    valid = [p for p in pairs if len({p[a]["actions"] for a in p}) == 1]
+    ratios = sorted(p[arm]["wall_per_action_s"] / p["silent"]["wall_per_action_s"] - 1.0 for p in valid)
+    loop = sorted(p[arm]["loop_cpu_per_action_s"] / p["silent"]["loop_cpu_per_action_s"] - 1.0
+                  for p in valid)
+    total = (sum(p[arm]["wall_per_action_s"] * p[arm]["actions"] for p in valid)
+             / sum(p["silent"]["wall_per_action_s"] * p["silent"]["actions"] for p in valid) - 1.0)
+    low, high = bootstrap_median_interval(ratios, rng)
+    return {"pairs": len(valid), "diverged": len(pairs) - len(valid),
+            "median_wall_overhead": statistics.median(ratios), "interval_90": [low, high],
+            "total_wall_overhead": total, "median_loop_cpu_overhead": statistics.median(loop),
+            "child_cpu_per_action_s": statistics.median(p[arm]["child_cpu_s"] / max(1, p[arm]["actions"])
+                                                        for p in valid)}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sinks", choices=list(SINKS), default="on")
+    parser.add_argument("--pairs", type=int, default=40, help="episodes run in every arm")
+    parser.add_argument("--scenario", default="static-medium")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="pair i runs episode seed + i; also seeds the arms' order")
+    parser.add_argument("--policy", choices=["heuristic", "learned"], default="heuristic")
+    parser.add_argument("--idle", action="store_true", help="a third arm: bus closed, the child running")
+    args = parser.parse_args()
+    if args.pairs < 2:
+        parser.error(f"--pairs {args.pairs}: expected at least 2")
+    viewer, record, browser = SINKS[args.sinks]
+    arms = ["fed", "silent", *(["idle"] if args.idle else [])]
+    order_rng = random.Random(args.seed)
+    pairs: list[dict] = []
+    with tempfile.TemporaryDirectory() as folder:
+        run_args_ = run_args(args.scenario, args.seed, viewer, record, Path(folder), 1, args.policy)
+        bus = GatedBus()
+        run = build_sim_run(run_args_, bus, RunControl())
+        clients: list = []
+        try:
+            if browser:
+                connector = threading.Thread(target=connect_stand_in_browser,
+                                             args=(run_args_.viewer_port, clients), daemon=True)
+                connector.start()
+                connector.join()
+            pid = run.sinks[0].pid
+            with open(os.devnull, "w") as devnull, contextlib.redirect_stdout(devnull):  # progress lines
+                arm_episode(run, bus, "fed", args.seed, 0, pid)  # warm caches (GL, meshes, the child)
+                for index in tqdm(range(args.pairs), desc="pairs"):
+                    order = order_rng.sample(arms, len(arms))
+                    pair = {arm: arm_episode(run, bus, arm, args.seed + index, index, pid) for arm in order}
+                    pairs.append({**pair, "order": order})
+        finally:
+            run.close()
+            for client in clients:
+                client.wait(timeout=30)  # it ends when the viewer's server stops
+    measured = [{arm: p[arm] for arm in arms} for p in pairs]
+    figures_rng = random.Random(args.seed)
+    figures = {arm: paired_figures(measured, arm, figures_rng) for arm in arms if arm != "silent"}
+    entry = {
+        "sinks": args.sinks, "policy": args.policy, "scenario": args.scenario, "seed": args.seed,
+        "pairs": args.pairs, "drain_s": DRAIN_S, "figures": figures,
+        "silent_wall_per_action_s": statistics.median(p["silent"]["wall_per_action_s"] for p in measured),
+        "meets_target": max(figures["fed"]["median_wall_overhead"],
+                            figures["fed"]["total_wall_overhead"]) < 0.05,
+        "episodes": pairs, "commit": source_commit(), **provenance(),
+        "time_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    with file_lock(RESULTS):
+        results = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
+        results[f"{args.sinks}/{args.policy}"] = entry
+        write_json_atomic(RESULTS, results)
+    for arm, figure in figures.items():
+        low, high = figure["interval_90"]
+        print(f"{args.sinks} ({args.policy}), {arm} vs silent over {figure['pairs']} pairs "
+              f"({figure['diverged']} diverged): wall per action "
+              f"{100 * figure['median_wall_overhead']:+.1f} %"
+              f" (90 % interval {100 * low:+.1f} .. {100 * high:+.1f}), totals "
+              f"{100 * figure['total_wall_overhead']:+.1f} %, loop CPU "
+              f"{100 * figure['median_loop_cpu_overhead']:+.1f} %, child "
+              f"{1000 * figure['child_cpu_per_action_s']:.0f} ms CPU/action")
+    print(f"silent: {1000 * entry['silent_wall_per_action_s']:.0f} ms per action; wrote {RESULTS}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
