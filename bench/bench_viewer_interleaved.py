@@ -6,8 +6,9 @@ Not a test. bench_viewer_overhead compares whole runs, ~20 s each, and this mach
 by +-10-20 % between them (a pure-Python loop's rate moves ~10 % between 3-s windows with no steal
 reported), which is more than the 5 % target (issue 5). Pairing two ~7-s episodes that follow each
 other cancels the slower part of that drift. Silent means the run's EventBus drops every event at
-`publish` (the loop does nothing for the sinks) and the sinks' child process is stopped (SIGSTOP)
-after it finished the previous episode's work, so it uses no CPU at all; with --idle a third arm
+`publish` and the sim arm builds no joint states (the loop does nothing for the sinks), and the
+sinks' child process is stopped (SIGSTOP) after it finished the previous episode's work, so it
+uses no CPU at all; with --idle a third arm
 keeps the child running (Viser's server ticks, nobody fed): what an idle viewer costs.
 
 What it leaves out, and bench_viewer_overhead keeps: the sinks' start (~3 s once per run), and
@@ -62,25 +63,32 @@ SINKS = {"recorded": (False, True, False), "on": (True, True, False), "watched":
 
 
 class GatedBus(EventBus):
-    """An EventBus that publishes only while `open`: closed, an event costs one attribute test."""
+    """An EventBus that publishes only while `open`, and counts the loop's CPU time spent in
+    `publish` (handing events to the forwarder, writing joint states into their ring)."""
 
     def __init__(self) -> None:
         super().__init__()
         self.open = True
+        self.publish_cpu_s = 0.0
 
     def publish(self, event: Event) -> None:
         if self.open:
+            started = time.thread_time()
             super().publish(event)
+            self.publish_cpu_s += time.thread_time() - started
 
 
-def timed_episode(run, seed: int, episode: int, child_stat: str) -> dict:
-    """Run one episode; its wall and loop-thread CPU per action, the child's CPU, its actions."""
-    wall, loop, child = time.perf_counter(), time.thread_time(), stat_cpu_s(child_stat)
+def timed_episode(run, bus: GatedBus, seed: int, episode: int, child_stat: str) -> dict:
+    """Run one episode; its wall and loop-thread CPU per action (and the CPU of that spent in
+    publishing), the child's CPU, its actions."""
+    wall, loop, publish = time.perf_counter(), time.thread_time(), bus.publish_cpu_s
+    child = stat_cpu_s(child_stat)
     trial = run.runner.run_episode(run.scenario, seed, episode)
     actions = max(1, trial.actions)
     return {"seed": seed, "actions": trial.actions,
             "wall_per_action_s": (time.perf_counter() - wall) / actions,
             "loop_cpu_per_action_s": (time.thread_time() - loop) / actions,
+            "publish_cpu_per_action_s": (bus.publish_cpu_s - publish) / actions,
             "child_cpu_s": stat_cpu_s(child_stat) - child}
 
 
@@ -95,12 +103,14 @@ def stopped(pid: int):
 
 
 def arm_episode(run, bus: GatedBus, arm: str, seed: int, episode: int, pid: int) -> dict:
-    """One episode in `arm`: fed (events to the sinks), idle (bus closed) or silent (bus closed and
-    the child stopped)."""
+    """One episode in `arm`: fed (events to the sinks), idle (nothing published: the bus closed and
+    the sim arm builds no joint states) or silent (idle, and the child stopped)."""
+    robot = run.runner.env.robot
     bus.open = arm == "fed"
+    robot.on_state = bus.publish if bus.open else None
     with stopped(pid) if arm == "silent" else contextlib.nullcontext():
-        result = timed_episode(run, seed, episode, f"/proc/{pid}/stat")
-    bus.open = True
+        result = timed_episode(run, bus, seed, episode, f"/proc/{pid}/stat")
+    bus.open, robot.on_state = True, bus.publish
     time.sleep(DRAIN_S)
     return result
 
@@ -117,6 +127,8 @@ def paired_figures(pairs: list[dict], arm: str, rng: random.Random) -> dict:
     return {"pairs": len(valid), "diverged": len(pairs) - len(valid),
             "median_wall_overhead": statistics.median(ratios), "interval_90": [low, high],
             "total_wall_overhead": total, "median_loop_cpu_overhead": statistics.median(loop),
+            "publish_cpu_share": statistics.median(p[arm]["publish_cpu_per_action_s"]
+                                                   / p["silent"]["wall_per_action_s"] for p in valid),
             "child_cpu_per_action_s": statistics.median(p[arm]["child_cpu_s"] / max(1, p[arm]["actions"])
                                                         for p in valid)}
 
@@ -182,7 +194,8 @@ def main() -> int:
               f"{100 * figure['median_wall_overhead']:+.1f} %"
               f" (90 % interval {100 * low:+.1f} .. {100 * high:+.1f}), totals "
               f"{100 * figure['total_wall_overhead']:+.1f} %, loop CPU "
-              f"{100 * figure['median_loop_cpu_overhead']:+.1f} %, child "
+              f"{100 * figure['median_loop_cpu_overhead']:+.1f} % "
+              f"({100 * figure['publish_cpu_share']:.1f} % of it publishing), child "
               f"{1000 * figure['child_cpu_per_action_s']:.0f} ms CPU/action")
     print(f"silent: {1000 * entry['silent_wall_per_action_s']:.0f} ms per action; wrote {RESULTS}")
     return 0
