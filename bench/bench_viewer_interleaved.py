@@ -8,8 +8,10 @@ reported), which is more than the 5 % target (issue 5). Pairing two ~7-s episode
 other cancels the slower part of that drift. Silent means the run's EventBus drops every event at
 `publish` and the sim arm builds no joint states (the loop does nothing for the sinks), and the
 sinks' child process is stopped (SIGSTOP) after it finished the previous episode's work, so it
-uses no CPU at all; with --idle a third arm
-keeps the child running (Viser's server ticks, nobody fed): what an idle viewer costs.
+uses no CPU at all. Optional arms: --idle keeps the child running, nothing published (Viser's
+server ticks, nobody fed): what an idle viewer costs; --sent publishes and forwards everything
+while the child is stopped (the run's process does all its share, the child none of its work
+until the episode ends; an episode's events fit the channel's ring): which side's work costs.
 
 What it leaves out, and bench_viewer_overhead keeps: the sinks' start (~3 s once per run), and
 an idle forwarder thread (blocked on its queue) present in every arm. Each arm's episode is timed
@@ -19,7 +21,7 @@ median of the pairs' ratios with a bootstrap 90 % interval, and the ratio of the
 Results in bench/results/viewer_interleaved.json, one entry per sinks setting (and policy).
 
     MUJOCO_GL=egl .venv/bin/python bench/bench_viewer_interleaved.py --sinks recorded|on|watched \\
-        [--pairs 40] [--policy heuristic|learned] [--idle]
+        [--pairs 40] [--policy heuristic|learned] [--idle] [--sent]
 """
 
 from __future__ import annotations
@@ -58,8 +60,40 @@ RESULTS = RESULTS_DIR / "viewer_interleaved.json"
 # After an episode with the sinks fed, time for the child to finish its work on the last events
 # before the next episode starts (its lag is ~0.1 s): that work belongs to the fed episode.
 DRAIN_S = 0.5
+SENT_DRAIN_S = 2.0  # ... and after a sent episode, for the child to work through all of it
 # sinks setting -> (Viser viewer, Rerun recording, stand-in browser on the page)
+PHASES = ("decide", "step", "observe")  # the loop's calls timed (observe runs inside step too)
+PHASE_KEYS = [f"{phase}_{clock}_per_action_s" for phase in PHASES for clock in ("wall", "cpu")]
 SINKS = {"recorded": (False, True, False), "on": (True, True, False), "watched": (True, True, True)}
+
+
+class PhaseClocks:
+    """The loop's wall and CPU time inside a few of its calls (decide, step, observe), by name: where
+    a fed episode's extra time goes."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = {}
+
+    def wrap(self, owner: object, method: str) -> None:
+        """Time `owner.method` from now on (an instance attribute shadows the class's method)."""
+        inner = getattr(owner, method)
+
+        def timed(*args, **kwargs):
+            wall, cpu = time.perf_counter(), time.thread_time()
+            try:
+                return inner(*args, **kwargs)
+            finally:
+                for clock, started in (("wall", wall), ("cpu", cpu)):
+                    key = f"{method}_{clock}_s"
+                    now = time.perf_counter() if clock == "wall" else time.thread_time()
+                    self.seconds[key] = self.seconds.get(key, 0.0) + now - started
+
+        setattr(owner, method, timed)
+
+    def since(self, before: dict[str, float], actions: int) -> dict[str, float]:
+        """Seconds per action in each call since the snapshot `before` (a copy of `seconds`)."""
+        return {key.replace("_s", "_per_action_s"): (value - before.get(key, 0.0)) / actions
+                for key, value in self.seconds.items()}
 
 
 class GatedBus(EventBus):
@@ -78,17 +112,18 @@ class GatedBus(EventBus):
             self.publish_cpu_s += time.thread_time() - started
 
 
-def timed_episode(run, bus: GatedBus, seed: int, episode: int, child_stat: str) -> dict:
-    """Run one episode; its wall and loop-thread CPU per action (and the CPU of that spent in
-    publishing), the child's CPU, its actions."""
+def timed_episode(run, bus: GatedBus, phases: PhaseClocks, seed: int, episode: int, child_stat: str) -> dict:
+    """Run one episode; its wall and loop-thread CPU per action (and of that, in publishing and in
+    the loop's main calls), the child's CPU, its actions."""
     wall, loop, publish = time.perf_counter(), time.thread_time(), bus.publish_cpu_s
-    child = stat_cpu_s(child_stat)
+    child, before = stat_cpu_s(child_stat), dict(phases.seconds)
     trial = run.runner.run_episode(run.scenario, seed, episode)
     actions = max(1, trial.actions)
     return {"seed": seed, "actions": trial.actions,
             "wall_per_action_s": (time.perf_counter() - wall) / actions,
             "loop_cpu_per_action_s": (time.thread_time() - loop) / actions,
             "publish_cpu_per_action_s": (bus.publish_cpu_s - publish) / actions,
+            **phases.since(before, actions),
             "child_cpu_s": stat_cpu_s(child_stat) - child}
 
 
@@ -102,16 +137,17 @@ def stopped(pid: int):
         os.kill(pid, signal.SIGCONT)
 
 
-def arm_episode(run, bus: GatedBus, arm: str, seed: int, episode: int, pid: int) -> dict:
+def arm_episode(run, bus: GatedBus, phases: PhaseClocks, arm: str, seed: int, episode: int, pid: int) -> dict:
     """One episode in `arm`: fed (events to the sinks), idle (nothing published: the bus closed and
-    the sim arm builds no joint states) or silent (idle, and the child stopped)."""
+    the sim arm builds no joint states), silent (idle, and the child stopped) or sent (fed, and the
+    child stopped)."""
     robot = run.runner.env.robot
-    bus.open = arm == "fed"
+    bus.open = arm in ("fed", "sent")
     robot.on_state = bus.publish if bus.open else None
-    with stopped(pid) if arm == "silent" else contextlib.nullcontext():
-        result = timed_episode(run, bus, seed, episode, f"/proc/{pid}/stat")
+    with stopped(pid) if arm in ("silent", "sent") else contextlib.nullcontext():
+        result = timed_episode(run, bus, phases, seed, episode, f"/proc/{pid}/stat")
     bus.open, robot.on_state = True, bus.publish
-    time.sleep(DRAIN_S)
+    time.sleep(SENT_DRAIN_S if arm == "sent" else DRAIN_S)
     return result
 
 
@@ -130,7 +166,10 @@ def paired_figures(pairs: list[dict], arm: str, rng: random.Random) -> dict:
             "publish_cpu_share": statistics.median(p[arm]["publish_cpu_per_action_s"]
                                                    / p["silent"]["wall_per_action_s"] for p in valid),
             "child_cpu_per_action_s": statistics.median(p[arm]["child_cpu_s"] / max(1, p[arm]["actions"])
-                                                        for p in valid)}
+                                                        for p in valid),
+            "phase_overhead": {key.removesuffix("_per_action_s"): statistics.median(
+                (p[arm][key] - p["silent"][key]) / p["silent"]["wall_per_action_s"] for p in valid)
+                for key in PHASE_KEYS}}
 
 
 def main() -> int:
@@ -141,18 +180,22 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=0,
                         help="pair i runs episode seed + i; also seeds the arms' order")
     parser.add_argument("--policy", choices=["heuristic", "learned"], default="heuristic")
-    parser.add_argument("--idle", action="store_true", help="a third arm: bus closed, the child running")
+    parser.add_argument("--idle", action="store_true", help="an arm: bus closed, the child running")
+    parser.add_argument("--sent", action="store_true", help="an arm: all published, the child stopped")
     args = parser.parse_args()
     if args.pairs < 2:
         parser.error(f"--pairs {args.pairs}: expected at least 2")
     viewer, record, browser = SINKS[args.sinks]
-    arms = ["fed", "silent", *(["idle"] if args.idle else [])]
+    arms = ["fed", "silent", *(["idle"] if args.idle else []), *(["sent"] if args.sent else [])]
     order_rng = random.Random(args.seed)
     pairs: list[dict] = []
     with tempfile.TemporaryDirectory() as folder:
         run_args_ = run_args(args.scenario, args.seed, viewer, record, Path(folder), 1, args.policy)
-        bus = GatedBus()
+        bus, phases = GatedBus(), PhaseClocks()
         run = build_sim_run(run_args_, bus, RunControl())
+        phases.wrap(run.runner.policy, "decide")
+        for method in ("step", "observe"):
+            phases.wrap(run.runner.env, method)
         clients: list = []
         try:
             if browser:
@@ -162,10 +205,11 @@ def main() -> int:
                 connector.join()
             pid = run.sinks[0].pid
             with open(os.devnull, "w") as devnull, contextlib.redirect_stdout(devnull):  # progress lines
-                arm_episode(run, bus, "fed", args.seed, 0, pid)  # warm caches (GL, meshes, the child)
+                arm_episode(run, bus, phases, "fed", args.seed, 0, pid)  # warm caches (GL, meshes, the child)
                 for index in tqdm(range(args.pairs), desc="pairs"):
                     order = order_rng.sample(arms, len(arms))
-                    pair = {arm: arm_episode(run, bus, arm, args.seed + index, index, pid) for arm in order}
+                    pair = {arm: arm_episode(run, bus, phases, arm, args.seed + index, index, pid)
+                            for arm in order}
                     pairs.append({**pair, "order": order})
         finally:
             run.close()
@@ -197,6 +241,8 @@ def main() -> int:
               f"{100 * figure['median_loop_cpu_overhead']:+.1f} % "
               f"({100 * figure['publish_cpu_share']:.1f} % of it publishing), child "
               f"{1000 * figure['child_cpu_per_action_s']:.0f} ms CPU/action")
+        print("  of silent's wall per action, in: " + ", ".join(
+            f"{key} {100 * value:+.1f} %" for key, value in figure["phase_overhead"].items()))
     print(f"silent: {1000 * entry['silent_wall_per_action_s']:.0f} ms per action; wrote {RESULTS}")
     return 0
 
