@@ -18,7 +18,8 @@ an idle forwarder thread (blocked on its queue) present in every arm. Each arm's
 from reset to its end (wall and the loop thread's CPU per action); a pair whose arms took
 different actions (the simulation must be deterministic) is reported and left out. Figures: the
 median of the pairs' ratios with a bootstrap 90 % interval, and the ratio of the arms' total times.
-Results in bench/results/viewer_interleaved.json, one entry per sinks setting (and policy).
+Results in bench/results/viewer_interleaved.json: every run, listed by sinks setting and policy
+(the figures move by a few % between runs, so quote several).
 
     MUJOCO_GL=egl .venv/bin/python bench/bench_viewer_interleaved.py --sinks recorded|on|watched \\
         [--pairs 40] [--policy heuristic|learned] [--idle] [--sent]
@@ -227,10 +228,13 @@ def main() -> int:
         "episodes": pairs, "commit": source_commit(), **provenance(),
         "time_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
-    with file_lock(RESULTS):
+    with file_lock(RESULTS):  # every run is kept: this machine's figures move between runs
         results = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
-        results[f"{args.sinks}/{args.policy}"] = entry
+        runs = results.setdefault(f"{args.sinks}/{args.policy}", [])
+        runs.append(entry)
         write_json_atomic(RESULTS, results)
+    same_code = [run["figures"]["fed"]["median_wall_overhead"] for run in runs
+                 if run["commit"] == entry["commit"]]
     for arm, figure in figures.items():
         low, high = figure["interval_90"]
         print(f"{args.sinks} ({args.policy}), {arm} vs silent over {figure['pairs']} pairs "
@@ -243,7 +247,10 @@ def main() -> int:
               f"{1000 * figure['child_cpu_per_action_s']:.0f} ms CPU/action")
         print("  of silent's wall per action, in: " + ", ".join(
             f"{key} {100 * value:+.1f} %" for key, value in figure["phase_overhead"].items()))
-    print(f"silent: {1000 * entry['silent_wall_per_action_s']:.0f} ms per action; wrote {RESULTS}")
+    listed = ", ".join(f"{100 * value:+.1f} %" for value in same_code)
+    print(f"silent: {1000 * entry['silent_wall_per_action_s']:.0f} ms per action; fed vs silent in the "
+          f"{len(same_code)} runs at this commit: {listed} "
+          f"(median {100 * statistics.median(same_code):+.1f} %); wrote {RESULTS}")
     return 0
 
 
