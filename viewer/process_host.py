@@ -40,6 +40,7 @@ from twin.events import (
 from viewer.channel import ChannelSender, ReceiverGone, SharedRing
 from viewer.joint_columns import pack_joint_states
 from viewer.joint_ring import JointStateRing
+from viewer.placement import confine_this_thread, sinks_cpus
 from viewer.sinks import Sink, SinkRequest
 
 log = logging.getLogger(__name__)
@@ -126,6 +127,7 @@ class _Forwarder(Sink):
         self.tick_interval = 1.0 / (BATCH_HZ if watched else UNWATCHED_BATCH_HZ)
 
     def _loop(self) -> None:
+        confine_this_thread(sinks_cpus())  # beside the sinks' process (viewer.placement)
         while not self._stop.is_set():
             started = time.monotonic()
             first = self._subscription.get(timeout=PAUSED_POLL_S)
@@ -309,6 +311,7 @@ class SinkProcess:
 
     def _listen(self) -> None:
         """Apply the child's replies: buttons to the RunControl, freed ring space, sync answers."""
+        confine_this_thread(sinks_cpus())
         while True:
             try:
                 reply = self._replies.recv()

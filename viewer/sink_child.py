@@ -16,8 +16,9 @@ anyone may be watching live changes (the parent then forwards 10 or 4 times a se
 and ("closed", CPU s).
 
 Once started, the child runs at a lower priority (nice +10), so on busy cores the scheduler
-favours the run; it ignores Ctrl-C (the parent closes it in order, so the .rrd is finished) and exits when the
-parent's end of the channel closes: no orphan server keeps the port.
+favours the run, and on one CPU only (viewer.placement); it ignores Ctrl-C (the parent closes it
+in order, so the .rrd is finished) and exits when the parent's end of the channel closes: no orphan
+server keeps the port.
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ from twin.events import EventBus
 from viewer.channel import ChannelReceiver, SharedRing
 from viewer.joint_columns import unpack_joint_states
 from viewer.joint_ring import JointStateReader, JointStateRing
+from viewer.placement import confine_this_process, sinks_cpus
 from viewer.sinks import open_sinks
 
 CHECK_S = 0.25  # how often the child looks whether its parent is still there and a browser came or went
@@ -143,6 +145,7 @@ def main(events_fd: int, replies_fd: int, ring_fd: int, joints_fd: int) -> None:
         return
     replies.send("ready", lines, len(sinks))
     lower_priority(NICENESS)
+    confine_this_process(sinks_cpus())  # the CPU the parent's forwarder keeps to (viewer.placement)
     joint_ring = JointStateRing(joints_fd)
     try:
         _serve(channel, JointStates(joint_ring, bus), bus, sinks, world, control, replies, parent)

@@ -1,0 +1,71 @@
+"""Where the viewer's work runs (viewer.placement): with two CPUs or more, the sinks' process and the
+run's forwarder and listener threads keep to the last CPU, and the loop's thread stays free (its
+mask is what torch's worker threads inherit: confined, they would share one CPU)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from twin.events import EventBus
+from twin.runtime import RunControl
+from viewer.placement import confine_this_thread, sinks_cpus
+from viewer.sinks import free_port, start_sinks
+
+TWO_CPUS = pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two CPUs")
+
+
+def test_the_sinks_take_the_last_allowed_cpu_and_one_cpu_is_left_alone() -> None:
+    assert sinks_cpus({0, 1}) == {1}
+    assert sinks_cpus({0, 2, 5}) == {5}
+    assert sinks_cpus({3}) is None
+
+
+@TWO_CPUS
+def test_a_confined_thread_keeps_to_its_cpu_and_leaves_its_starter_alone() -> None:
+    before = os.sched_getaffinity(0)
+    seen: list[set[int]] = []
+
+    def confined() -> None:
+        confine_this_thread({max(before)})
+        seen.append(os.sched_getaffinity(0))
+
+    thread = threading.Thread(target=confined)
+    thread.start()
+    thread.join()
+    assert seen == [{max(before)}]
+    assert os.sched_getaffinity(0) == before
+
+
+def _thread_cpus(pid: int) -> dict[str, set[int]]:
+    """Each thread of process `pid` (its name and id), and the CPUs it may run on."""
+    cpus = {}
+    for task in os.listdir(f"/proc/{pid}/task"):
+        name = Path(f"/proc/{pid}/task/{task}/comm").read_text().strip()
+        cpus[f"{name}/{task}"] = os.sched_getaffinity(int(task))
+    return cpus
+
+
+@TWO_CPUS
+def test_the_sinks_process_and_the_forwarder_keep_to_one_cpu_and_the_loop_stays_free() -> None:
+    loop_cpus = os.sched_getaffinity(0)
+    args = argparse.Namespace(viewer="viser", viewer_host="127.0.0.1", viewer_port=free_port(),
+                              viewer_optional=False, record=None, cell=None)
+    (host,) = start_sinks(args, EventBus(), RunControl(), None)
+    try:
+        deadline = time.monotonic() + 10.0  # the child confines itself once its sinks have started
+        while set().union(*_thread_cpus(host.pid).values()) != sinks_cpus() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        child = _thread_cpus(host.pid)
+        assert all(cpus == sinks_cpus() for cpus in child.values()), child
+        helpers = {thread.name: os.sched_getaffinity(thread.native_id) for thread in threading.enumerate()
+                   if thread.name in ("viewer-forwarder", "viewer-listener")}
+        assert helpers == {"viewer-forwarder": sinks_cpus(), "viewer-listener": sinks_cpus()}
+        assert os.sched_getaffinity(0) == loop_cpus
+    finally:
+        host.close()

@@ -1,0 +1,41 @@
+"""Which CPU the viewer's work runs on. With two CPUs or more, the sinks' process and the run's
+forwarder and listener threads keep to the last CPU this process may use; the loop then keeps the
+others to itself, and with them its caches.
+
+Why (bench/bench_viewer_interleaved.py, viewer on, 2 CPUs, 30-36 paired episodes): with the
+scheduler free to put any thread anywhere, the loop's actions took +5.4 % (heuristic policy) and
++6.7 to +7.2 % (learned) longer, and the loop's own CPU time rose by about as much: the same work,
+run slower on a CPU it shared with the sinks or had just moved to. With the sinks kept to one CPU:
++2.4 % and +4.6 %. Keeping the loop off that CPU as well gave +0.8 % (heuristic), but the loop's
+CPU mask is inherited by every thread it starts later: torch's worker threads, started at the
+first decision, then shared one CPU and each decision took three times as long; so the loop is
+left free.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+
+
+def sinks_cpus(allowed: set[int] | None = None) -> set[int] | None:
+    """The CPUs for the viewer's work: the highest of `allowed` (default: those the calling thread
+    may use), or None (leave them all) when there are fewer than two."""
+    allowed = os.sched_getaffinity(0) if allowed is None else allowed
+    return {max(allowed)} if len(allowed) >= 2 else None
+
+
+def confine_this_thread(cpus: set[int] | None) -> None:
+    """Keep the calling thread to `cpus` (None: leave it where it may run)."""
+    if cpus:
+        with contextlib.suppress(OSError):  # a container that forbids it: run unconfined
+            os.sched_setaffinity(0, cpus)
+
+
+def confine_this_process(cpus: set[int] | None) -> None:
+    """Keep every thread of this process to `cpus`; threads started later inherit their starter's."""
+    if not cpus:
+        return
+    for task in os.listdir("/proc/self/task"):
+        with contextlib.suppress(OSError):  # a thread that just ended, or a forbidding container
+            os.sched_setaffinity(int(task), cpus)
