@@ -1,6 +1,7 @@
 """Where the viewer's work runs (viewer.placement): with two CPUs or more, the sinks' process and the
-run's forwarder and listener threads keep to the last CPU, and the loop's thread stays free (its
-mask is what torch's worker threads inherit: confined, they would share one CPU)."""
+run's forwarder and listener threads keep to the last CPU, and the loop keeps off it only inside
+off_sinks_cpus (its own mask is what torch's worker threads inherit: narrowed for good, they would
+share one CPU)."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ import pytest
 
 from twin.events import EventBus
 from twin.runtime import RunControl
-from viewer.placement import confine_this_thread, sinks_cpus
+from viewer.placement import confine_this_thread, off_sinks_cpus, sinks_cpus
 from viewer.sinks import free_port, start_sinks
 
 TWO_CPUS = pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two CPUs")
@@ -40,6 +41,18 @@ def test_a_confined_thread_keeps_to_its_cpu_and_leaves_its_starter_alone() -> No
     thread.join()
     assert seen == [{max(before)}]
     assert os.sched_getaffinity(0) == before
+
+
+@TWO_CPUS
+def test_the_loop_keeps_off_the_sinks_cpu_only_inside_the_block() -> None:
+    before = os.sched_getaffinity(0)
+    with off_sinks_cpus():
+        inside = os.sched_getaffinity(0)
+    assert inside == before - sinks_cpus() and inside
+    assert os.sched_getaffinity(0) == before
+    with pytest.raises(RuntimeError), off_sinks_cpus():
+        raise RuntimeError("a failed step")
+    assert os.sched_getaffinity(0) == before  # restored on the way out of a failure too
 
 
 def _thread_cpus(pid: int) -> dict[str, set[int]]:

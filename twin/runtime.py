@@ -8,12 +8,14 @@ drop-oldest queues), so they can never slow the arm; they steer the loop only th
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import threading
 import time
 from collections import deque
 from collections.abc import Callable
+from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -133,6 +135,7 @@ class Runner:
         control: RunControl | None = None,
         progress: ProgressFn | None = None,
         max_actions: int | None = None,
+        while_stepping: Callable[[], AbstractContextManager[Any]] = contextlib.nullcontext,
     ) -> None:
         self.env = env
         self.policy = policy
@@ -140,6 +143,7 @@ class Runner:
         self.control = control if control is not None else RunControl()
         self.progress = progress
         self.max_actions = max_actions  # per trial; None: twin.metrics.action_limit of its objects
+        self.while_stepping = while_stepping  # entered around each env.step (viewer.placement)
         self._grasp_results: deque[bool] = deque(maxlen=ROLLING_GRASPS)
 
     def run(self, scenario: Any, episodes: int, seed: int) -> list[TrialRecord]:
@@ -163,7 +167,8 @@ class Runner:
                 break
             decision = self.policy.decide(observation.heightmaps)
             self._publish_decision(decision, episode)
-            result = self.env.step(decision.primitive)
+            with self.while_stepping():
+                result = self.env.step(decision.primitive)
             self.policy.observe_outcome(decision, result.outcome, result.observation.heightmaps,
                                         terminal=result.done)
             trial.add(result.outcome)
@@ -265,12 +270,14 @@ def build_sim_run(args: argparse.Namespace, bus: EventBus, control: RunControl) 
 
     env = CellEnv(arm, camera_for_seed(args.seed), config, Kinematics(config.robot.tcp_offset), world,
                   camera_for_seed=camera_for_seed)
-    sinks = []
+    sinks, while_stepping = [], contextlib.nullcontext
     if viewing:
+        from viewer.placement import off_sinks_cpus
         from viewer.sinks import start_sinks
 
         sinks = start_sinks(args, bus, control, world)
-    runner = Runner(env, policy, bus, control, progress=print_progress)
+        while_stepping = off_sinks_cpus if sinks else while_stepping
+    runner = Runner(env, policy, bus, control, progress=print_progress, while_stepping=while_stepping)
     return SimRun(runner, scenario, sinks)
 
 

@@ -1,21 +1,23 @@
 """Which CPU the viewer's work runs on. With two CPUs or more, the sinks' process and the run's
-forwarder and listener threads keep to the last CPU this process may use; the loop then keeps the
-others to itself, and with them its caches.
+forwarder and listener threads keep to the last CPU this process may use, and the loop keeps off
+it while it moves the arm (`off_sinks_cpus`), so that the loop keeps its CPU, and its caches.
 
 Why (bench/bench_viewer_interleaved.py, viewer on, 2 CPUs, 30-36 paired episodes): with the
 scheduler free to put any thread anywhere, the loop's actions took +5.4 % (heuristic policy) and
-+6.7 to +7.2 % (learned) longer, and the loop's own CPU time rose by about as much: the same work,
-run slower on a CPU it shared with the sinks or had just moved to. With the sinks kept to one CPU:
-+2.4 % and +4.6 %. Keeping the loop off that CPU as well gave +0.8 % (heuristic), but the loop's
-CPU mask is inherited by every thread it starts later: torch's worker threads, started at the
-first decision, then shared one CPU and each decision took three times as long; so the loop is
-left free.
++6.7 to +7.2 % (learned) longer, and the loop's own CPU time rose by about as much, nearly all of
+it while the arm moved: the same work, run slower on a CPU it shared with the sinks or had just
+moved to. With the sinks kept to one CPU: +2.4 % and +4.6 % (up to +9 % in other runs). Keeping
+the loop off that CPU for good gave +0.8 / +0.5 %, but a thread's CPU mask is inherited by every
+thread it starts: torch's worker threads, started at the first decision, then shared one CPU and
+each decision took three times as long. So the loop keeps off only while it moves the arm
+(MuJoCo, rendering: one thread), and decides wherever the scheduler puts it.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+from collections.abc import Iterator
 
 
 def sinks_cpus(allowed: set[int] | None = None) -> set[int] | None:
@@ -39,3 +41,23 @@ def confine_this_process(cpus: set[int] | None) -> None:
     for task in os.listdir("/proc/self/task"):
         with contextlib.suppress(OSError):  # a thread that just ended, or a forbidding container
             os.sched_setaffinity(int(task), cpus)
+
+
+@contextlib.contextmanager
+def off_sinks_cpus() -> Iterator[None]:
+    """The calling thread kept off the sinks' CPU (`sinks_cpus`) while the block runs, its own CPU
+    mask restored after: for the loop's single-threaded work only, since threads started inside
+    the block would inherit the narrower mask."""
+    before = os.sched_getaffinity(0)
+    rest = before - (sinks_cpus(before) or before)
+    confined = False
+    if rest:
+        with contextlib.suppress(OSError):
+            os.sched_setaffinity(0, rest)
+            confined = True
+    try:
+        yield
+    finally:
+        if confined:
+            with contextlib.suppress(OSError):
+                os.sched_setaffinity(0, before)
