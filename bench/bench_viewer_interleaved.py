@@ -4,14 +4,15 @@ its events going to the sinks and once with the sinks silent, in an order drawn 
 
 Not a test. bench_viewer_overhead compares whole runs, ~20 s each, and this machine's speed drifts
 by +-10-20 % between them (a pure-Python loop's rate moves ~10 % between 3-s windows with no steal
-reported), which is more than the 5 % target (issue 5). Pairing two ~7-s episodes that follow each
-other cancels the slower part of that drift. Silent means the run's EventBus drops every event at
-`publish` and the sim arm builds no joint states (the loop does nothing for the sinks), and the
-sinks' child process is stopped (SIGSTOP) after it finished the previous episode's work, so it
-uses no CPU at all. Optional arms: --idle keeps the child running, nothing published (Viser's
-server ticks, nobody fed): what an idle viewer costs; --sent publishes and forwards everything
-while the child is stopped (the run's process does all its share, the child none of its work
-until the episode ends; an episode's events fit the channel's ring): which side's work costs.
+reported), which is more than the 5 % target (issue 5). Pairing two episodes that follow each
+other (static-medium: ~6 actions, ~2 s each) cancels the slower part of that drift. Silent means
+the run's EventBus drops every event at `publish` and the sim arm builds no joint states (the loop
+does nothing for the sinks), and the sinks' child process is stopped (SIGSTOP) after it finished
+the previous episode's work, so it uses no CPU at all. Optional arms: --idle keeps the child
+running, nothing published (Viser's server ticks, nobody fed): what an idle viewer costs; --sent
+publishes and forwards everything while the child is stopped (the run's process does all its
+share, the child none of its work until the episode ends; an episode's events fit the channel's
+ring): which side's work costs.
 
 What it leaves out, and bench_viewer_overhead keeps: the sinks' start (~3 s once per run), and
 an idle forwarder thread (blocked on its queue) present in every arm. Each arm's episode is timed
@@ -62,9 +63,9 @@ RESULTS = RESULTS_DIR / "viewer_interleaved.json"
 # before the next episode starts (its lag is ~0.1 s): that work belongs to the fed episode.
 DRAIN_S = 0.5
 SENT_DRAIN_S = 2.0  # ... and after a sent episode, for the child to work through all of it
-# sinks setting -> (Viser viewer, Rerun recording, stand-in browser on the page)
 PHASES = ("decide", "step", "observe")  # the loop's calls timed (observe runs inside step too)
 PHASE_KEYS = [f"{phase}_{clock}_per_action_s" for phase in PHASES for clock in ("wall", "cpu")]
+# sinks setting -> (Viser viewer, Rerun recording, stand-in browser on the page)
 SINKS = {"recorded": (False, True, False), "on": (True, True, False), "watched": (True, True, True)}
 
 
@@ -93,7 +94,7 @@ class PhaseClocks:
 
     def since(self, before: dict[str, float], actions: int) -> dict[str, float]:
         """Seconds per action in each call since the snapshot `before` (a copy of `seconds`)."""
-        return {key.replace("_s", "_per_action_s"): (value - before.get(key, 0.0)) / actions
+        return {key.removesuffix("_s") + "_per_action_s": (value - before.get(key, 0.0)) / actions
                 for key, value in self.seconds.items()}
 
 
@@ -195,7 +196,7 @@ def main() -> int:
         bus, phases = GatedBus(), PhaseClocks()
         run = build_sim_run(run_args_, bus, RunControl())
         phases.wrap(run.runner.policy, "decide")
-        for method in ("step", "observe"):
+        for method in PHASES[1:]:
             phases.wrap(run.runner.env, method)
         clients: list = []
         try:

@@ -15,6 +15,7 @@ import pytest
 
 from twin.events import EventBus
 from twin.runtime import RunControl
+from viewer import placement
 from viewer.placement import confine_this_thread, off_sinks_cpus, sinks_cpus
 from viewer.sinks import free_port, start_sinks
 
@@ -25,6 +26,20 @@ def test_the_sinks_take_the_last_allowed_cpu_and_one_cpu_is_left_alone() -> None
     assert sinks_cpus({0, 1}) == {1}
     assert sinks_cpus({0, 2, 5}) == {5}
     assert sinks_cpus({3}) is None
+
+
+def test_idle_openmp_workers_are_calmed_only_before_torch_loads_and_never_against_the_user(monkeypatch):
+    monkeypatch.delenv("GOMP_SPINCOUNT", raising=False)
+    monkeypatch.delitem(placement.sys.modules, "torch", raising=False)
+    placement.calm_idle_openmp_workers()
+    assert os.environ["GOMP_SPINCOUNT"] == placement.OPENMP_SPIN_COUNT
+    monkeypatch.setenv("GOMP_SPINCOUNT", "123")
+    placement.calm_idle_openmp_workers()
+    assert os.environ["GOMP_SPINCOUNT"] == "123"
+    monkeypatch.delenv("GOMP_SPINCOUNT")
+    monkeypatch.setitem(placement.sys.modules, "torch", object())  # libgomp has read it already
+    placement.calm_idle_openmp_workers()
+    assert "GOMP_SPINCOUNT" not in os.environ
 
 
 @TWO_CPUS

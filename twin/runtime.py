@@ -260,10 +260,14 @@ def build_sim_run(args: argparse.Namespace, bus: EventBus, control: RunControl) 
 
     config = load_cell_config(args.cell)
     scenario = get_scenario(args.scenario)
+    viewing = args.viewer != "none" or bool(args.record)
+    if viewing:
+        from viewer.placement import calm_idle_openmp_workers
+
+        calm_idle_openmp_workers()  # before the policy loads torch
     policy_options = {"checkpoint": args.checkpoint} if args.checkpoint else {}
     policy = make_policy(args.policy, **policy_options)
     world = SimWorld(config, seed=args.seed)
-    viewing = args.viewer != "none" or bool(args.record)
     arm = publishing_arm(world, bus, live=args.viewer != "none", recording=bool(args.record))
     def camera_for_seed(seed: int) -> SimCamera:
         return SimCamera(world, noise=True, seed=seed)

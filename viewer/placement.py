@@ -17,7 +17,15 @@ from __future__ import annotations
 
 import contextlib
 import os
+import sys
 from collections.abc import Iterator
+
+# Spins of an idle OpenMP worker (torch's, libgomp) before it sleeps: libgomp's default, 300000,
+# is ~15 ms on this machine, after every decision, on whichever CPU the worker sat; with the sinks
+# busy on theirs, that was the loop's (recording only, learned policy, 30 paired episodes: +11.0 %
+# per action; every worker passive: +3.1 %, but decisions 51 -> 59 ms). Within a decision the gaps
+# between parallel regions are far shorter than this.
+OPENMP_SPIN_COUNT = "10000"
 
 
 def sinks_cpus(allowed: set[int] | None = None) -> set[int] | None:
@@ -61,3 +69,10 @@ def off_sinks_cpus() -> Iterator[None]:
         if confined:
             with contextlib.suppress(OSError):
                 os.sched_setaffinity(0, before)
+
+
+def calm_idle_openmp_workers() -> None:
+    """Make torch's idle OpenMP workers sleep soon instead of spinning (OPENMP_SPIN_COUNT), unless
+    the user chose (GOMP_SPINCOUNT set) or torch is loaded already (libgomp reads it at load)."""
+    if "torch" not in sys.modules:
+        os.environ.setdefault("GOMP_SPINCOUNT", OPENMP_SPIN_COUNT)
