@@ -10,7 +10,8 @@ moved to. With the sinks kept to one CPU: +2.4 % and +4.6 % (up to +9 % in other
 the loop off that CPU for good gave +0.8 / +0.5 %, but a thread's CPU mask is inherited by every
 thread it starts: torch's worker threads, started at the first decision, then shared one CPU and
 each decision took three times as long. So the loop keeps off only while it moves the arm
-(MuJoCo, rendering: one thread), and decides wherever the scheduler puts it.
+(MuJoCo, rendering: one thread), and decides wherever the scheduler puts it. And before torch
+loads, its idle OpenMP workers are told to sleep soon (`calm_idle_openmp_workers`).
 """
 
 from __future__ import annotations
