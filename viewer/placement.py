@@ -43,13 +43,18 @@ def confine_this_thread(cpus: set[int] | None) -> None:
             os.sched_setaffinity(0, cpus)
 
 
+def threads_of_this_process() -> list[int]:
+    """The thread ids of this process now (Linux keeps a CPU mask and a nice value per thread)."""
+    return [int(task) for task in os.listdir("/proc/self/task")]
+
+
 def confine_this_process(cpus: set[int] | None) -> None:
     """Keep every thread of this process to `cpus`; threads started later inherit their starter's."""
     if not cpus:
         return
-    for task in os.listdir("/proc/self/task"):
+    for thread in threads_of_this_process():
         with contextlib.suppress(OSError):  # a thread that just ended, or a forbidding container
-            os.sched_setaffinity(int(task), cpus)
+            os.sched_setaffinity(thread, cpus)
 
 
 @contextlib.contextmanager

@@ -39,7 +39,7 @@ from twin.events import EventBus
 from viewer.channel import ChannelReceiver, SharedRing
 from viewer.joint_columns import unpack_joint_states
 from viewer.joint_ring import JointStateReader, JointStateRing
-from viewer.placement import confine_this_process, sinks_cpus
+from viewer.placement import confine_this_process, sinks_cpus, threads_of_this_process
 from viewer.sinks import open_sinks
 
 CHECK_S = 0.25  # how often the child looks whether its parent is still there and a browser came or went
@@ -101,9 +101,8 @@ def lower_priority(increment: int) -> None:
     """Make every thread of this process `increment` nicer (Linux keeps a nice value per thread;
     threads started later inherit their starter's). Done after start-up, so that a busy machine
     does not hold up the run's start while the viewer imports and binds its port."""
-    for task in os.listdir("/proc/self/task"):
+    for tid in threads_of_this_process():
         with contextlib.suppress(OSError):  # a thread that just ended
-            tid = int(task)
             os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + increment))
 
 
