@@ -3,9 +3,11 @@ pose), delivered over loopback as a Camera; a frozen or vanished stream raises."
 
 import time
 
+import mujoco
 import numpy as np
 import pytest
 
+import twin.real.emulator.server as server_module
 from twin.config import load_cell_config
 from twin.perception import make_heightmaps
 from twin.real.emulator import CellDifferences, Emulator, EmulatorSettings, Fault
@@ -64,3 +66,29 @@ def test_frozen_camera_raises_within_a_second(emulator):
 def test_no_stream_is_a_clear_error():
     with pytest.raises(CameraUnavailableError, match="no emulator camera at 127.0.0.1:1"):
         EmulatorCamera("127.0.0.1", 1).read()
+
+
+def test_the_renderer_is_built_before_any_port_opens(monkeypatch):
+    """Building MuJoCo's GL context holds the GIL for 60-460 ms; done at a client's first camera
+    request it starved the command threads past the driver's 0.4 s reply timeout."""
+    events: list[tuple[str, float]] = []
+    build_context, listen = mujoco.MjrContext, server_module._listen
+
+    def recorded_context(*args):
+        events.append(("gl", time.monotonic()))
+        return build_context(*args)
+
+    def recorded_listen(host, port):
+        events.append(("listen", time.monotonic()))
+        return listen(host, port)
+
+    monkeypatch.setattr(mujoco, "MjrContext", recorded_context)
+    monkeypatch.setattr(server_module, "_listen", recorded_listen)
+    settings = EmulatorSettings(ports=(0, 0, 0), camera_port=0, scenario="static-easy")
+    with Emulator(load_cell_config(), settings) as emulator:
+        started = time.monotonic()
+        camera = EmulatorCamera("127.0.0.1", emulator.camera_port)
+        camera.read()
+        camera.close()
+    assert [name for name, _ in events] == ["gl"] + ["listen"] * 4
+    assert events[0][1] < started

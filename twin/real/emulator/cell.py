@@ -27,6 +27,7 @@ import numpy as np
 
 from twin.config import CellConfig, rotation_from_rpy
 from twin.description import JAW_TRAVEL, jaw_gap
+from twin.errors import TwinError
 from twin.real import hrss_protocol as hp
 from twin.types import RGBDFrame
 
@@ -161,11 +162,23 @@ class EmulatedCell:
 
     # --- the physics thread -----------------------------------------------------------------------
 
-    def start(self, controller) -> None:
+    def start(self, controller, timeout_s: float = 30.0) -> None:
+        """Start the physics thread; return once its camera has rendered a first frame.
+
+        Building MuJoCo's GL context holds the GIL (MjrContext: ~60 ms idle, ~460 ms while the disk
+        writes back a fresh venv), which would starve the command threads past the driver's 0.4 s
+        reply timeout if it happened at a client's first camera request. Raises if the set-up fails.
+        """
+        ready = threading.Event()
         self._thread = threading.Thread(
-            target=self._run, args=(controller,), name="emulator-physics", daemon=True
+            target=self._run, args=(controller, ready), name="emulator-physics", daemon=True
         )
         self._thread.start()
+        if not ready.wait(timeout_s):
+            self.stop()
+            raise TwinError(f"the emulated cell did not start within {timeout_s:g} s")
+        if self.failure is not None:
+            raise TwinError(f"the emulated cell did not start: {self.failure}")
 
     @property
     def running(self) -> bool:
@@ -176,7 +189,15 @@ class EmulatedCell:
         if self._thread is not None:
             self._thread.join(timeout=2.0)
 
-    def _run(self, controller) -> None:
+    def _run(self, controller, ready: threading.Event) -> None:
+        try:
+            if self._camera is not None:
+                self._camera.read()  # the GL set-up, in the thread that owns the context
+        except Exception as error:
+            self.failure = f"camera failed: {error}"
+            return
+        finally:
+            ready.set()
         try:
             self._loop(controller)
         except Exception as error:  # the cell is dead: the server sees `failure` and drops every link

@@ -137,6 +137,7 @@ class Emulator:
             operator_level=s.operator_level,
         )
         self.controller.on_alarm = self._announce_alarm
+        self.cell.start(self.controller)  # before any port opens: its GL set-up stalls every thread
         if s.log_path is not None:
             Path(s.log_path).parent.mkdir(parents=True, exist_ok=True)
             self._log_file = open(s.log_path, "a", encoding="utf-8")  # noqa: SIM115 - closed in stop()
@@ -153,7 +154,6 @@ class Emulator:
             self._servers.append(server)
             self.camera_port = server.getsockname()[1]
             self._spawn(self._accept_loop, server, self._serve_camera)
-        self.cell.start(self.controller)
         self._spawn(self._monitor)
         return self
 
