@@ -371,3 +371,31 @@ def test_recorded_q_tensors_keep_the_scores_to_within_half_a_percent():
         assert (low, high) == (maps[valid].min(), maps[valid].max())
         recovered = low + quantised / 255.0 * (high - low)
         assert np.max(np.abs(recovered[valid] - maps[valid])) <= 0.5 / 255 * (high - low) + 1e-6
+
+
+def test_a_new_scene_redraws_only_the_objects():
+    """A reset recompiles the model with new objects; the arm's and the cell's fixed nodes stay."""
+    from twin.scenarios import get_scenario
+    from twin.sim.world import SimWorld
+    from viewer.viser_viewer import wait_for_clients
+
+    world = SimWorld(load_cell_config(), seed=1)
+    world.reset(get_scenario("static-easy"), 1)
+    sink = _viser_sink(EventBus())
+    viewer = sink.viewer
+    browser = StandInBrowser(sink.server.get_port())
+    try:
+        assert wait_for_clients(sink.server, 1)  # watched: a new model is drawn at once
+        viewer.set_model(world.model)
+        arm, cell, objects = viewer.robot_nodes, viewer.fixed_nodes, viewer.object_nodes
+        first_objects = set(world.object_body_ids.values())
+        world.reset(get_scenario("static-medium"), 2)
+        viewer.set_model(world.model)
+    finally:
+        sink.close()
+        browser.close()
+    assert viewer.robot_nodes is arm and viewer.fixed_nodes is cell
+    assert viewer.object_nodes is not objects
+    assert set(objects.frames) == first_objects
+    assert set(viewer.object_nodes.frames) == set(world.object_body_ids.values()) != first_objects
+    assert cell.frames and not set(cell.frames) & set(viewer.object_nodes.frames)

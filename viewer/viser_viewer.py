@@ -47,10 +47,10 @@ ROTATIONS = 16
 STILL_TOLERANCE = 1e-5  # radians / metres: a joint state closer than this to the drawn one is not redrawn
 
 
-def robot_signature(model: mujoco.MjModel, robot_bodies: set[int]) -> tuple:
-    """What the drawn arm depends on: its bodies' ids and names, and their visual geoms' shapes,
-    sizes and colours. Equal signatures: the arm's scene nodes can be kept for the new model."""
-    bodies = sorted(robot_bodies)
+def bodies_signature(model: mujoco.MjModel, bodies: set[int]) -> tuple:
+    """What drawing these bodies depends on: their ids and names, and their visual geoms' shapes,
+    sizes and colours. Equal signatures: their scene nodes can be kept for the new model."""
+    bodies = sorted(bodies)
     geoms = np.flatnonzero(np.isin(model.geom_bodyid, bodies))
     names = tuple(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in bodies)
     shapes = np.concatenate([model.geom_type[geoms], model.geom_dataid[geoms], model.geom_group[geoms]])
@@ -99,11 +99,12 @@ class ViserViewer:
         self._decision: DecisionEvent | None = None
         self._observation: ObservationEvent | None = None
         self._outcome: OutcomeEvent | None = None
-        self._robot: tuple | None = None  # robot_signature of the drawn model
+        self._signatures: dict[str, tuple] = {}  # bodies_signature of the drawn robot and fixed cell
         self._built_model: mujoco.MjModel | None = None  # the model the scene nodes were built from
         self._model_qpos: np.ndarray | None = None
         self._robot_nodes: list[BodyNodes] = []  # the arm, its commanded ghost, the primitive's gripper
-        self._cell_nodes: list[BodyNodes] = []  # everything else: table, bin, objects
+        self._fixed_nodes: list[BodyNodes] = []  # the cell's parts without a joint: table, bin
+        self._object_nodes: list[BodyNodes] = []  # the free bodies: drawn anew for every scene
         self._pending: set[str] = set()  # what changed since it was last drawn: see PENDING_ORDER
         self._table_top = config.workspace.table_z
         self._has_points = False
@@ -204,23 +205,30 @@ class ViserViewer:
     def set_model(self, model: mujoco.MjModel, qpos: np.ndarray | None = None) -> None:
         """The model to draw: at start and whenever the SimWorld recompiled its scene (a reset: new
         objects). Built at once the first time or while a browser watches; otherwise when one
-        connects (a rebuild costs ~25 ms, once per episode)."""
+        connects (a new scene costs ~20 ms of CPU, once per episode)."""
         self.model, self._model_qpos = model, qpos
         if self._built_model is None or self.watched:
             self._build_model()
 
     def _build_model(self) -> None:
-        """(Re)build the scene nodes of self.model. The arm's nodes and its ghosts are kept when the
-        new model's robot is the same (~2/3 of the ~80 ms a full rebuild costs); the cell and the
-        objects are redrawn."""
+        """(Re)build the scene nodes of self.model. The arm's nodes and its ghosts, and the cell's
+        fixed parts, are kept when they look the same in the new model; only the objects are drawn
+        anew: ~20 ms of CPU for a new static-medium scene, ~32 ms with the fixed parts redrawn too,
+        ~75 ms for everything."""
         model, qpos = self.model, self._model_qpos
         pose = ModelPose(model, qpos)
-        robot = robot_signature(model, pose.robot_bodies)
-        keep_robot = self._built_model is not None and robot == self._robot
-        stale = self._cell_nodes if keep_robot else [*self._cell_nodes, *self._robot_nodes]
+        objects = set(pose.free_bodies)
+        fixed = set(range(model.nbody)) - pose.robot_bodies - objects
+        signatures = {"robot": bodies_signature(model, pose.robot_bodies),
+                      "fixed": bodies_signature(model, fixed)}
+        first = self._built_model is None
+        keep_robot = not first and signatures["robot"] == self._signatures["robot"]
+        keep_fixed = not first and signatures["fixed"] == self._signatures["fixed"]
+        stale = [*self._object_nodes, *([] if keep_fixed else self._fixed_nodes),
+                 *([] if keep_robot else self._robot_nodes)]
         for nodes in stale:
             nodes.remove()
-        self._built_model, self._robot = model, robot
+        self._built_model, self._signatures = model, signatures
         self.pose = pose
         self.commanded_pose = ModelPose(model, qpos)
         self.tool_pose = ModelPose(model, qpos)
@@ -239,10 +247,12 @@ class ViserViewer:
                 )
                 self.tool_nodes.visible = False
                 self._robot_nodes = [self.robot_nodes, self.ghost_nodes, self.tool_nodes]
-            cell_bodies = set(range(model.nbody)) - pose.robot_bodies
-            self.cell_nodes = BodyNodes(scene, "/twin/model/cell", model, cell_bodies)
-            self._cell_nodes = [self.cell_nodes]
-            self._grid.visible = not (cell_bodies - {0})
+            if not keep_fixed:
+                self.fixed_nodes = BodyNodes(scene, "/twin/model/cell", model, fixed)
+                self._fixed_nodes = [self.fixed_nodes]
+            self.object_nodes = BodyNodes(scene, "/twin/model/objects", model, objects)
+            self._object_nodes = [self.object_nodes]
+            self._grid.visible = not ((fixed | objects) - {0})
             self._draw_bodies()
         self._drawn_state = None
         if self._decision is not None:
@@ -317,9 +327,10 @@ class ViserViewer:
             self.ghost_nodes.visible = show_ghost
 
     def _draw_bodies(self) -> int:
-        """Move the arm's and the cell's body nodes to self.pose; returns how many moved."""
+        """Move the arm's, the cell's and the objects' body nodes to self.pose; returns how many moved."""
         xpos, xquat = self.pose.data.xpos, self.pose.data.xquat
-        return self.robot_nodes.update(xpos, xquat) + self.cell_nodes.update(xpos, xquat)
+        drawn = (self.robot_nodes, self.fixed_nodes, self.object_nodes)
+        return sum(nodes.update(xpos, xquat) for nodes in drawn)
 
     def _show_observation(self, event: ObservationEvent) -> None:
         frame = event.frame
