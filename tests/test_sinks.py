@@ -399,3 +399,5 @@ def test_a_new_scene_redraws_only_the_objects():
     assert set(objects.frames) == first_objects
     assert set(viewer.object_nodes.frames) == set(world.object_body_ids.values()) != first_objects
     assert cell.frames and not set(cell.frames) & set(viewer.object_nodes.frames)
+    bin_body = world.model.body("bin").id
+    np.testing.assert_allclose(cell.frames[bin_body].position, world.data.xpos[bin_body], atol=1e-9)

@@ -103,8 +103,8 @@ class ViserViewer:
         self._built_model: mujoco.MjModel | None = None  # the model the scene nodes were built from
         self._model_qpos: np.ndarray | None = None
         self._robot_nodes: list[BodyNodes] = []  # the arm, its commanded ghost, the primitive's gripper
-        self._fixed_nodes: list[BodyNodes] = []  # the cell's parts without a joint: table, bin
-        self._object_nodes: list[BodyNodes] = []  # the free bodies: drawn anew for every scene
+        self._fixed_nodes: list[BodyNodes] = []  # the cell's parts welded to the world: table, bin
+        self._object_nodes: list[BodyNodes] = []  # the rest (objects): drawn anew for every scene
         self._pending: set[str] = set()  # what changed since it was last drawn: see PENDING_ORDER
         self._table_top = config.workspace.table_z
         self._has_points = False
@@ -217,8 +217,8 @@ class ViserViewer:
         ~75 ms for everything."""
         model, qpos = self.model, self._model_qpos
         pose = ModelPose(model, qpos)
-        objects = set(pose.free_bodies)
-        fixed = set(range(model.nbody)) - pose.robot_bodies - objects
+        fixed = {int(body) for body in np.flatnonzero(model.body_weldid == 0)} - pose.robot_bodies
+        objects = set(range(model.nbody)) - pose.robot_bodies - fixed
         signatures = {"robot": bodies_signature(model, pose.robot_bodies),
                       "fixed": bodies_signature(model, fixed)}
         first = self._built_model is None
@@ -247,8 +247,9 @@ class ViserViewer:
                 )
                 self.tool_nodes.visible = False
                 self._robot_nodes = [self.robot_nodes, self.ghost_nodes, self.tool_nodes]
-            if not keep_fixed:
+            if not keep_fixed:  # posed once: welded to the world, they never move
                 self.fixed_nodes = BodyNodes(scene, "/twin/model/cell", model, fixed)
+                self.fixed_nodes.update(pose.data.xpos, pose.data.xquat)
                 self._fixed_nodes = [self.fixed_nodes]
             self.object_nodes = BodyNodes(scene, "/twin/model/objects", model, objects)
             self._object_nodes = [self.object_nodes]
@@ -327,10 +328,9 @@ class ViserViewer:
             self.ghost_nodes.visible = show_ghost
 
     def _draw_bodies(self) -> int:
-        """Move the arm's, the cell's and the objects' body nodes to self.pose; returns how many moved."""
+        """Move the arm's and the objects' body nodes to self.pose; returns how many moved."""
         xpos, xquat = self.pose.data.xpos, self.pose.data.xquat
-        drawn = (self.robot_nodes, self.fixed_nodes, self.object_nodes)
-        return sum(nodes.update(xpos, xquat) for nodes in drawn)
+        return self.robot_nodes.update(xpos, xquat) + self.object_nodes.update(xpos, xquat)
 
     def _show_observation(self, event: ObservationEvent) -> None:
         frame = event.frame
