@@ -51,12 +51,14 @@ from benchlib import (  # noqa: E402
     provenance,
     source_commit,
     stat_cpu_s,
+    steal_s,
 )
 from tqdm import tqdm  # noqa: E402
 
 from twin.atomic import write_json_atomic  # noqa: E402
 from twin.events import Event, EventBus  # noqa: E402
 from twin.runtime import RunControl, build_sim_run  # noqa: E402
+from viewer.placement import sinks_cpus  # noqa: E402
 
 RESULTS = RESULTS_DIR / "viewer_interleaved.json"
 # After an episode with the sinks fed, time for the child to finish its work on the last events
@@ -64,6 +66,7 @@ RESULTS = RESULTS_DIR / "viewer_interleaved.json"
 DRAIN_S = 0.5
 SENT_DRAIN_S = 2.0  # ... and after a sent episode, for the child to work through all of it
 PHASES = ("decide", "step", "observe")  # the loop's calls timed (observe runs inside step too)
+STEAL = "loop_cpus_steal_per_action_s"  # recorded since 2026-12-19; older runs lack it
 PHASE_KEYS = [f"{phase}_{clock}_per_action_s" for phase in PHASES for clock in ("wall", "cpu")]
 # sinks setting -> (Viser viewer, Rerun recording, stand-in browser on the page)
 SINKS = {"recorded": (False, True, False), "on": (True, True, False), "watched": (True, True, True)}
@@ -116,15 +119,18 @@ class GatedBus(EventBus):
 
 def timed_episode(run, bus: GatedBus, phases: PhaseClocks, seed: int, episode: int, child_stat: str) -> dict:
     """Run one episode; its wall and loop-thread CPU per action (and of that, in publishing and in
-    the loop's main calls), the child's CPU, its actions."""
+    the loop's main calls), the hypervisor's steal on the CPUs the loop steps on, the child's CPU,
+    its actions."""
+    loop_cpus = os.sched_getaffinity(0) - sinks_cpus()
     wall, loop, publish = time.perf_counter(), time.thread_time(), bus.publish_cpu_s
-    child, before = stat_cpu_s(child_stat), dict(phases.seconds)
+    child, before, steal = stat_cpu_s(child_stat), dict(phases.seconds), steal_s(loop_cpus)
     trial = run.runner.run_episode(run.scenario, seed, episode)
     actions = max(1, trial.actions)
     return {"seed": seed, "actions": trial.actions,
             "wall_per_action_s": (time.perf_counter() - wall) / actions,
             "loop_cpu_per_action_s": (time.thread_time() - loop) / actions,
             "publish_cpu_per_action_s": (bus.publish_cpu_s - publish) / actions,
+            "loop_cpus_steal_per_action_s": (steal_s(loop_cpus) - steal) / actions,
             **phases.since(before, actions),
             "child_cpu_s": stat_cpu_s(child_stat) - child}
 
@@ -169,6 +175,9 @@ def paired_figures(pairs: list[dict], arm: str, rng: random.Random) -> dict:
                                                    / p["silent"]["wall_per_action_s"] for p in valid),
             "child_cpu_per_action_s": statistics.median(p[arm]["child_cpu_s"] / max(1, p[arm]["actions"])
                                                         for p in valid),
+            **({"steal_overhead": statistics.median(
+                (p[arm][STEAL] - p["silent"][STEAL]) / p["silent"]["wall_per_action_s"] for p in valid)}
+               if all(STEAL in p[a] for p in valid for a in (arm, "silent")) else {}),
             "phase_overhead": {key.removesuffix("_per_action_s"): statistics.median(
                 (p[arm][key] - p["silent"][key]) / p["silent"]["wall_per_action_s"] for p in valid)
                 for key in PHASE_KEYS}}
@@ -245,7 +254,8 @@ def main() -> int:
               f"{100 * figure['total_wall_overhead']:+.1f} %, loop CPU "
               f"{100 * figure['median_loop_cpu_overhead']:+.1f} % "
               f"({100 * figure['publish_cpu_share']:.1f} % of it publishing), child "
-              f"{1000 * figure['child_cpu_per_action_s']:.0f} ms CPU/action")
+              f"{1000 * figure['child_cpu_per_action_s']:.0f} ms CPU/action, the loop's CPUs' steal "
+              f"{100 * figure.get('steal_overhead', float('nan')):+.1f} %")
         print("  of silent's wall per action, in: " + ", ".join(
             f"{key} {100 * value:+.1f} %" for key, value in figure["phase_overhead"].items()))
     listed = ", ".join(f"{100 * value:+.1f} %" for value in same_code)
