@@ -2,9 +2,8 @@
 runs through the HRSS driver and the emulator's camera stream and finds the emulator's own camera
 pose (which the twin is not told); nothing moves without confirmation.
 
-The emulator has no option yet to glue the board on its gripper (requested in
-/work/notes/API-calibration.md), so these tests add the board body to the emulator's SimWorld while
-it is built, exactly as the twin rig does.
+The emulator has no option yet to glue the board on its gripper, so these tests add the board body
+to the emulator's SimWorld while it is built, exactly as the twin rig does.
 """
 
 from __future__ import annotations
