@@ -196,6 +196,7 @@ def main() -> int:
     args = parser.parse_args()
     if args.pairs < 2:
         parser.error(f"--pairs {args.pairs}: expected at least 2")
+    commit = source_commit()  # now: the tree may move on while the bench runs
     viewer, record, browser = SINKS[args.sinks]
     arms = ["fed", "silent", *(["idle"] if args.idle else []), *(["sent"] if args.sent else [])]
     order_rng = random.Random(args.seed)
@@ -235,7 +236,7 @@ def main() -> int:
         "silent_wall_per_action_s": statistics.median(p["silent"]["wall_per_action_s"] for p in measured),
         "meets_target": max(figures["fed"]["median_wall_overhead"],
                             figures["fed"]["total_wall_overhead"]) < 0.05,
-        "episodes": pairs, "commit": source_commit(), **provenance(),
+        "episodes": pairs, "commit": commit, **provenance(),
         "time_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
     with file_lock(RESULTS):  # every run is kept: this machine's figures move between runs
