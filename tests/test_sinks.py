@@ -401,3 +401,20 @@ def test_a_new_scene_redraws_only_the_objects():
     assert cell.frames and not set(cell.frames) & set(viewer.object_nodes.frames)
     bin_body = world.model.body("bin").id
     np.testing.assert_allclose(cell.frames[bin_body].position, world.data.xpos[bin_body], atol=1e-9)
+
+
+@pytest.mark.parametrize(("mode", "shown"), [("sim", False), ("real", True)])
+def test_the_commanded_ghost_starts_shown_in_real_mode_only(mode, shown):
+    """On the real arm the ghost shows where the controller was told to go; in the simulation only
+    the servo lag, at ~18 % of the redraws' CPU, so it starts hidden there (the box still shows it)."""
+    from viewer.sinks import SinkRequest, free_port, open_sinks
+
+    request = SinkRequest.from_args(_args(viewer="viser", viewer_port=free_port(), mode=mode))
+    assert request.mode == mode
+    sinks, _ = open_sinks(request, EventBus(), None, None)
+    try:
+        (viser_sink,) = sinks
+        assert viser_sink.viewer._show_ghost.value is shown
+    finally:
+        for sink in sinks:
+            sink.close()

@@ -156,8 +156,8 @@ def free_port(host: str = "127.0.0.1") -> int:
 @dataclass(frozen=True)
 class SinkRequest:
     """What the user asked to watch (--viewer, --viewer-host/-port, --viewer-optional, --record,
-    --cell): plain values, so it can be sent to the sinks' process. `properties` go into the
-    recording's description (the command, its seed, ...)."""
+    --cell) and the run's --mode: plain values, so it can be sent to the sinks' process.
+    `properties` go into the recording's description (the command, its seed, ...)."""
 
     viewer: str = "none"
     host: str = "127.0.0.1"
@@ -165,6 +165,7 @@ class SinkRequest:
     optional: bool = False
     record: str | None = None
     cell: str | None = None
+    mode: str = "sim"
     properties: dict[str, Any] | None = None
 
     @classmethod
@@ -175,7 +176,7 @@ class SinkRequest:
                    host=getattr(args, "viewer_host", "127.0.0.1"), port=getattr(args, "viewer_port", 8080),
                    optional=bool(getattr(args, "viewer_optional", False)),
                    record=None if record is None else str(record), cell=None if cell is None else str(cell),
-                   properties=properties)
+                   mode=getattr(args, "mode", "sim"), properties=properties)
 
     @property
     def wanted(self) -> bool:
@@ -217,7 +218,8 @@ def open_sinks(
             try:
                 from viewer.viser_viewer import ViserSink
 
-                viser_sink = ViserSink(bus, control, world, config, host=host, port=port, announce=False)
+                viser_sink = ViserSink(bus, control, world, config, host=host, port=port, announce=False,
+                                       ghost=request.mode == "real")
                 sinks.append(viser_sink)
                 lines.append(f"viewer: {viser_sink.url}")
             except TwinError as error:

@@ -87,7 +87,11 @@ def camera_points(
 class ViserViewer:
     """The scene and panel of the live viewer on a running `viser.ViserServer`."""
 
-    def __init__(self, server: viser.ViserServer, config: CellConfig, control: Any = None) -> None:
+    def __init__(self, server: viser.ViserServer, config: CellConfig, control: Any = None,
+                 ghost: bool = True) -> None:
+        """`ghost`: whether the commanded pose's ghost starts shown (real mode: where the controller
+        was told to go beside where the arm is; in the simulation it only shows the servo lag, and
+        drawing it 10 times a second costs ~18 % of the redraws' CPU, so it starts hidden there)."""
         self.server = server
         self.config = config
         self.control = control
@@ -113,7 +117,7 @@ class ViserViewer:
         self.joint_updates = 0  # joint states drawn
         self._choices: list[QMapChoice] = qmap_choices(["grasp", "push"], ROTATIONS)
         self._setup_static_scene()
-        self._setup_panel()
+        self._setup_panel(ghost)
 
     # ---- static parts -------------------------------------------------------------------------
     def _setup_static_scene(self) -> None:
@@ -159,7 +163,7 @@ class ViserViewer:
         self.server.initial_camera.position = EYE_POSITION
         self.server.initial_camera.look_at = EYE_TARGET
 
-    def _setup_panel(self) -> None:
+    def _setup_panel(self, ghost: bool) -> None:
         gui = self.server.gui
         self._fields: dict[str, viser.GuiTextHandle] = {}
         with gui.add_folder("Run"):
@@ -182,7 +186,7 @@ class ViserViewer:
             self._show_masks = gui.add_checkbox("masks", False)
         with gui.add_folder("Scene"):
             self._show_points = gui.add_checkbox("point cloud", True)
-            self._show_ghost = gui.add_checkbox("commanded ghost", True)
+            self._show_ghost = gui.add_checkbox("commanded ghost", ghost)
             self._show_primitive = gui.add_checkbox("chosen primitive", True)
         for handle in (self._qmap_dropdown, self._show_qmap, self._show_masks):
             handle.on_update(lambda _: self._mark_qmap_dirty())
@@ -430,6 +434,7 @@ class ViserSink(Sink):
         host: str = "127.0.0.1",
         port: int = 8080,
         announce: bool = True,
+        ghost: bool = True,
     ) -> None:
         ensure_port_free(host, port, "viser viewer")
         with contextlib.redirect_stdout(io.StringIO()):  # viser prints a banner: we print one line
@@ -442,7 +447,7 @@ class ViserSink(Sink):
         self.url = f"http://{host}:{port}"
         self._world = world
         try:
-            self.viewer = ViserViewer(server, config, control)
+            self.viewer = ViserViewer(server, config, control, ghost=ghost)
             model, qpos = drawable_model(world, config)
             self.viewer.set_model(model, qpos)
         except BaseException:
