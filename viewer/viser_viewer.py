@@ -107,8 +107,8 @@ class ViserViewer:
         self._built_model: mujoco.MjModel | None = None  # the model the scene nodes were built from
         self._model_qpos: np.ndarray | None = None
         self._robot_nodes: list[BodyNodes] = []  # the arm, its commanded ghost, the primitive's gripper
-        self._fixed_nodes: list[BodyNodes] = []  # the cell's parts welded to the world: table, bin
-        self._object_nodes: list[BodyNodes] = []  # the rest (objects): drawn anew for every scene
+        self.fixed_nodes: BodyNodes | None = None  # the cell's parts welded to the world: table, bin
+        self.object_nodes: BodyNodes | None = None  # the rest (objects): drawn anew for every scene
         self._pending: set[str] = set()  # what changed since it was last drawn: see PENDING_ORDER
         self._table_top = config.workspace.table_z
         self._has_points = False
@@ -228,9 +228,9 @@ class ViserViewer:
         first = self._built_model is None
         keep_robot = not first and signatures["robot"] == self._signatures["robot"]
         keep_fixed = not first and signatures["fixed"] == self._signatures["fixed"]
-        stale = [*self._object_nodes, *([] if keep_fixed else self._fixed_nodes),
+        stale = [self.object_nodes, None if keep_fixed else self.fixed_nodes,
                  *([] if keep_robot else self._robot_nodes)]
-        for nodes in stale:
+        for nodes in filter(None, stale):
             nodes.remove()
         self._built_model, self._signatures = model, signatures
         self.pose = pose
@@ -254,9 +254,7 @@ class ViserViewer:
             if not keep_fixed:  # posed once: welded to the world, they never move
                 self.fixed_nodes = BodyNodes(scene, "/twin/model/cell", model, fixed)
                 self.fixed_nodes.update(pose.data.xpos, pose.data.xquat)
-                self._fixed_nodes = [self.fixed_nodes]
             self.object_nodes = BodyNodes(scene, "/twin/model/objects", model, objects)
-            self._object_nodes = [self.object_nodes]
             self._grid.visible = not ((fixed | objects) - {0})
             self._draw_bodies()
         self._drawn_state = None
