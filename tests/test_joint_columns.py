@@ -7,7 +7,7 @@ import pickle
 import numpy as np
 
 from twin.events import EpisodeEvent, JointStateColumns, JointStateEvent
-from viewer.joint_columns import pack_joint_states, unpack_joint_states
+from viewer.joint_columns import pack_joint_states
 
 
 def _state(t: float, objects: tuple[str, ...] = ("a", "b"), ghost: bool = True) -> JointStateEvent:
@@ -42,7 +42,8 @@ def test_runs_of_joint_states_pack_into_few_arrays_and_unpack_unchanged_in_order
     assert packed[0].object_poses.shape == (3, 2, 4, 4) and packed[0].measured.shape == (3, 6)
     assert packed[-1].object_poses.shape == (1, 0, 4, 4)
     travelled = pickle.loads(pickle.dumps(packed, protocol=5))
-    back = unpack_joint_states(travelled)
+    back = [state for item in travelled
+            for state in (item.unpack() if isinstance(item, JointStateColumns) else [item])]
     assert len(back) == len(events)
     assert all(_same(a, b) for a, b in zip(events, back, strict=True))
 

@@ -18,6 +18,10 @@ def _state(i: int, objects: int = 3, ghost: bool = True) -> JointStateEvent:
                            gripper_width=0.001 * i if ghost else None, object_poses=poses)
 
 
+def _read(reader: JointStateReader, **limits: int) -> list[JointStateEvent]:
+    return [state for run in reader.read(**limits) for state in run.unpack()]
+
+
 def _pair() -> tuple[JointStateRing, JointStateReader]:
     ring = JointStateRing.create()
     return ring, JointStateReader(JointStateRing(ring.fileno))  # a second mapping, as in the child
@@ -34,7 +38,9 @@ def test_states_come_back_whole_and_in_order_across_scenes_and_fields(batched: b
     else:
         for state in written:
             assert ring.write(state, stamp=0)
-    read = reader.read()
+    runs = reader.read()
+    assert [len(run.times) for run in runs] == [2, 1, 1, 1]  # one event per run of one layout
+    read = [state for run in runs for state in run.unpack()]
     assert [s.time for s in read] == [s.time for s in written]
     for got, sent in zip(read, written, strict=True):
         np.testing.assert_array_equal(got.measured, sent.measured)
@@ -45,14 +51,14 @@ def test_states_come_back_whole_and_in_order_across_scenes_and_fields(batched: b
         assert list(got.object_poses) == list(sent.object_poses)
         for name, pose in sent.object_poses.items():
             np.testing.assert_array_equal(got.object_poses[name], pose)
-    assert reader.read() == [] and reader.lost == 0
+    assert _read(reader) == [] and reader.lost == 0
 
 
 def test_a_reader_a_lap_behind_loses_the_oldest_states_only() -> None:
     ring, reader = _pair()
     for i in range(SLOTS + 100):
         ring.write(_state(i), stamp=0)
-    read = reader.read()
+    read = _read(reader)
     assert reader.lost >= 100 and len(read) + reader.lost == SLOTS + 100
     assert [s.time for s in read] == [i / 50 for i in range(SLOTS + 100 - len(read), SLOTS + 100)]
 
@@ -61,9 +67,9 @@ def test_a_batch_across_the_end_of_the_ring_comes_back_whole() -> None:
     ring, reader = _pair()
     for i in range(SLOTS - 3):
         ring.write(_state(i), stamp=0)
-    assert len(reader.read()) == SLOTS - 3
+    assert len(_read(reader)) == SLOTS - 3
     assert ring.write(JointStateColumns.pack([_state(i) for i in range(SLOTS - 3, SLOTS + 5)]), stamp=0)
-    read = reader.read()
+    read = _read(reader)
     assert [s.time for s in read] == [i / 50 for i in range(SLOTS - 3, SLOTS + 5)] and reader.lost == 0
     np.testing.assert_array_equal(read[-1].object_poses["obj_02"], _state(SLOTS + 4).object_poses["obj_02"])
 
@@ -72,11 +78,11 @@ def test_reading_up_to_a_mark_and_holding_states_of_a_model_not_yet_received() -
     ring, reader = _pair()
     for i in range(4):
         ring.write(_state(i), stamp=0)
-    assert [s.time for s in reader.read(up_to=2)] == [0.0, 0.02]
+    assert [s.time for s in _read(reader, up_to=2)] == [0.0, 0.02]
     ring.write(_state(4), stamp=1)  # after the first model sent since the start
-    assert [s.time for s in reader.read(max_stamp=0)] == [0.04, 0.06]
-    assert reader.read(max_stamp=0) == []
-    assert [s.time for s in reader.read(max_stamp=1)] == [0.08]
+    assert [s.time for s in _read(reader, max_stamp=0)] == [0.04, 0.06]
+    assert _read(reader, max_stamp=0) == []
+    assert [s.time for s in _read(reader, max_stamp=1)] == [0.08]
 
 
 def test_a_state_that_does_not_fit_a_slot_is_refused_and_a_closed_ring_takes_writes_quietly() -> None:

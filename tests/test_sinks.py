@@ -16,7 +16,14 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from twin.config import load_cell_config
 from twin.errors import TwinError
-from twin.events import DecisionEvent, EventBus, JointStateEvent, ObservationEvent, OutcomeEvent
+from twin.events import (
+    DecisionEvent,
+    EventBus,
+    JointStateColumns,
+    JointStateEvent,
+    ObservationEvent,
+    OutcomeEvent,
+)
 from twin.kinematics import Kinematics
 from twin.types import CameraIntrinsics, Heightmaps, Outcome, Primitive, RGBDFrame
 from viewer.mjgeometry import geom_mesh, visible_geom_meshes
@@ -185,6 +192,42 @@ def test_drawn_link_poses_agree_with_the_kinematics(robot_model):
         np.testing.assert_allclose(pose.site_pose(flange), kinematics.fk(q, "flange"), atol=1e-6)
     jaw = pose.jaw_qpos
     np.testing.assert_allclose(pose.data.qpos[jaw], [0.0095, 0.0095])  # 20 mm gap -> 9.5 mm per jaw
+
+
+def test_a_run_of_states_poses_the_bodies_as_setting_each_state_in_turn_does():
+    """The recorder poses a whole run of joint states at once (ModelPose.poses_through): every
+    body must be where setting the states one by one puts it: arm, jaws, objects carried or not."""
+    from twin.scenarios import get_scenario
+    from twin.sim.world import SimWorld
+
+    config = load_cell_config()
+    world = SimWorld(config, seed=4)
+    world.reset(get_scenario("static-easy"), 4)
+    model, qpos = drawable_model(world, config)
+    kinematics = Kinematics(config.robot.tcp_offset)
+    rng = np.random.default_rng(4)
+    resting = world.object_poses()
+    carried = next(iter(resting))
+    states = []
+    for i in range(12):
+        poses = dict(resting)
+        turn = np.eye(4)
+        turn[:3, :3] = position_wxyz_to_pose(np.zeros(3), rng.normal(size=4) / 2 + [1, 0, 0, 0])[:3, :3]
+        turn[:3, 3] = rng.uniform(-0.05, 0.05, 3)
+        poses[carried] = resting[carried] @ turn if i % 3 else resting[carried]  # held still now and then
+        states.append(JointStateEvent(time=i / 25, measured=rng.uniform(kinematics.lower, kinematics.upper),
+                                      gripper_width=float(rng.choice([0.002, 0.02, 0.033, 0.034])),
+                                      object_poses=poses))
+    one_by_one = ModelPose(model, qpos)
+    bodies = np.arange(model.nbody)
+    expected = []
+    for state in states:
+        one_by_one.set_state(state.measured, state.gripper_width, state.object_poses)
+        expected.append(np.concatenate([one_by_one.data.xpos, one_by_one.data.xquat], axis=1))
+    got = ModelPose(model, qpos).poses_through(JointStateColumns.pack(states), bodies)
+    np.testing.assert_allclose(got, np.stack(expected), atol=1e-12)
+    carried_body = ModelPose(model, qpos).object_body(carried)
+    assert np.ptp(got[:, carried_body, :3], axis=0).max() > 0.01  # the carried object did move
 
 
 def test_body_frames_nest_as_the_bodies_do_and_one_joint_resends_one_orientation(robot_model):

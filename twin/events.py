@@ -91,17 +91,27 @@ class JointStateColumns:
                                    if names else np.zeros((0, 4, 4)) for state in states]),
         )
 
+    def state(self, i: int) -> JointStateEvent:
+        """The `i`-th state (negative counts from the end, as in a list)."""
+        return JointStateEvent(
+            time=float(self.times[i]),
+            measured=self.measured[i],
+            commanded=None if self.commanded is None else self.commanded[i],
+            gripper_width=None if self.gripper_widths is None else float(self.gripper_widths[i]),
+            object_poses=dict(zip(self.object_names, self.object_poses[i], strict=True)),
+        )
+
     def unpack(self) -> list[JointStateEvent]:
-        return [
-            JointStateEvent(
-                time=float(self.times[i]),
-                measured=self.measured[i],
-                commanded=None if self.commanded is None else self.commanded[i],
-                gripper_width=None if self.gripper_widths is None else float(self.gripper_widths[i]),
-                object_poses=dict(zip(self.object_names, self.object_poses[i], strict=True)),
-            )
-            for i in range(len(self.times))
-        ]
+        return [self.state(i) for i in range(len(self.times))]
+
+    def select(self, rows: list[int] | np.ndarray) -> JointStateColumns:
+        """The states at `rows`, still packed."""
+        return JointStateColumns(
+            times=self.times[rows], measured=self.measured[rows],
+            commanded=None if self.commanded is None else self.commanded[rows],
+            gripper_widths=None if self.gripper_widths is None else self.gripper_widths[rows],
+            object_names=self.object_names, object_poses=self.object_poses[rows],
+        )
 
 
 @dataclass

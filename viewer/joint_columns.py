@@ -3,7 +3,7 @@
 A JointStateEvent holds ~25 small arrays (the arm, the ghost, a 4x4 pose per object); the forwarder
 sends ~40 of them a second, and pickling each one array by array cost the run's process more CPU
 (and GIL) than the camera frames and Q-maps together. Packed, a batch of them is six arrays and a
-tuple of names, whatever its length; the child unpacks them into the same events.
+tuple of names, whatever its length; the sinks in the child take them packed.
 """
 
 from __future__ import annotations
@@ -37,13 +37,3 @@ def pack_joint_states(events: Iterable[Event]) -> list[Event | JointStateColumns
         packed.append(JointStateColumns.pack(run))
     return packed
 
-
-def unpack_joint_states(items: Iterable[Event | JointStateColumns]) -> list[Event]:
-    """The inverse of pack_joint_states."""
-    events: list[Event] = []
-    for item in items:
-        if isinstance(item, JointStateColumns):
-            events.extend(item.unpack())
-        else:
-            events.append(item)
-    return events

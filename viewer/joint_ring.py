@@ -139,9 +139,10 @@ class JointStateReader:
         self.position = 0  # the next slot to read
         self.lost = 0  # states overwritten before they were read
 
-    def read(self, up_to: int | None = None, max_stamp: int | None = None) -> list[JointStateEvent]:
+    def read(self, up_to: int | None = None, max_stamp: int | None = None) -> list[JointStateColumns]:
         """The states from `position` up to slot `up_to` (default: all written), stopping before the
-        first one stamped above `max_stamp` (it is read later)."""
+        first one stamped above `max_stamp` (it is read later), as runs that share a layout (the
+        sinks take them whole: one event per run, not per state)."""
         ring = self._ring
         end = ring.written if up_to is None else min(up_to, ring.written)
         if end - self.position > SLOTS:
@@ -156,27 +157,29 @@ class JointStateReader:
             copied, complete, end = copied[:held[0]], complete[:held[0]], self.position + int(held[0])
         self.lost += int(np.count_nonzero(~complete))
         self.position = end
-        return self._events(copied[complete])
+        return self._columns(copied[complete])
 
-    def _events(self, slots: np.ndarray) -> list[JointStateEvent]:
-        events: list[JointStateEvent] = []
-        start = 0
-        for stop in range(1, len(slots) + 1):  # runs of one names entry and one set of fields
-            if stop < len(slots) and _layout(slots[stop]) == _layout(slots[start]):
-                continue
+    def _columns(self, slots: np.ndarray) -> list[JointStateColumns]:
+        """`slots` cut into runs of one names entry and one set of fields."""
+        if not len(slots):
+            return []
+        layouts = np.stack([slots["names"], np.isnan(slots["commanded"][:, 0]),
+                            np.isnan(slots["gripper_width"])], axis=1)
+        starts = [0, *(np.flatnonzero(np.any(layouts[1:] != layouts[:-1], axis=1)) + 1).tolist()]
+        runs: list[JointStateColumns] = []
+        for start, stop in zip(starts, [*starts[1:], len(slots)], strict=True):
             run = slots[start:stop]
             names = self._names(int(run[0]["names"]))
             if names is None:  # its names entry was reused already: far too late to draw
                 self.lost += len(run)
-            else:
-                events.extend(JointStateColumns(
-                    times=run["time"].copy(), measured=run["measured"].copy(),
-                    commanded=None if np.isnan(run[0]["commanded"][0]) else run["commanded"].copy(),
-                    gripper_widths=None if np.isnan(run[0]["gripper_width"]) else run["gripper_width"].copy(),
-                    object_names=names, object_poses=run["poses"][:, :len(names)].copy(),
-                ).unpack())
-            start = stop
-        return events
+                continue
+            runs.append(JointStateColumns(
+                times=run["time"].copy(), measured=run["measured"].copy(),
+                commanded=None if np.isnan(run[0]["commanded"][0]) else run["commanded"].copy(),
+                gripper_widths=None if np.isnan(run[0]["gripper_width"]) else run["gripper_width"].copy(),
+                object_names=names, object_poses=run["poses"][:, :len(names)].copy(),
+            ))
+        return runs
 
     def _names(self, number: int) -> tuple[str, ...] | None:
         entry = self._ring.names[number % NAME_TABLE]
@@ -185,6 +188,3 @@ class JointStateReader:
         text = bytes(entry["text"][:int(entry["length"])]).decode()
         return tuple(text.split("\0")) if text else ()
 
-
-def _layout(slot: np.void) -> tuple:
-    return int(slot["names"]), bool(np.isnan(slot["commanded"][0])), bool(np.isnan(slot["gripper_width"]))

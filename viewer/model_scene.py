@@ -16,6 +16,7 @@ import viser
 
 from twin.config import CellConfig
 from twin.description import JAW_CLOSED_GAP, JAW_JOINTS, JAW_TRAVEL, JOINT_NAMES, jaw_opening
+from twin.events import JointStateColumns
 from viewer.mjgeometry import find_by_suffix, subtree_bodies, visible_geom_meshes
 
 POSE_TOLERANCE = 1e-5  # metres / quaternion units below which a body is not re-sent
@@ -32,6 +33,15 @@ def pose_to_position_wxyz(pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     quat = np.empty(4)
     mujoco.mju_mat2Quat(quat, np.ascontiguousarray(pose[:3, :3], dtype=float).ravel())
     return np.array(pose[:3, 3], dtype=float), quat
+
+
+def free_joint_qpos(poses: np.ndarray) -> np.ndarray:
+    """(..., 4, 4) transforms -> (..., 7) free-joint qpos (position, quaternion wxyz)."""
+    rotations = np.ascontiguousarray(poses[..., :3, :3], dtype=float).reshape(-1, 9)
+    quaternions = np.empty((len(rotations), 4))
+    for rotation, quaternion in zip(rotations, quaternions, strict=True):
+        mujoco.mju_mat2Quat(quaternion, rotation)
+    return np.concatenate([poses[..., :3, 3], quaternions.reshape(*poses.shape[:-2], 4)], axis=-1)
 
 
 def position_wxyz_to_pose(position: np.ndarray, wxyz: np.ndarray) -> np.ndarray:
@@ -96,10 +106,37 @@ class ModelPose:
             body = self.object_body(name)
             if body >= 0:
                 adr = self.free_bodies[body]
-                position, wxyz = pose_to_position_wxyz(np.asarray(pose, dtype=float))
-                self.data.qpos[adr : adr + 3] = position
-                self.data.qpos[adr + 3 : adr + 7] = wxyz
+                self.data.qpos[adr : adr + 7] = free_joint_qpos(np.asarray(pose, dtype=float))
         mujoco.mj_kinematics(self.model, self.data)
+
+    def poses_through(self, states: JointStateColumns, bodies: np.ndarray) -> np.ndarray:
+        """(states, bodies, 7) poses (xyz, wxyz) of `bodies` at each of a run of joint states: what
+        `set_state` then the body poses would give state by state, with the qpos of the whole run
+        made at once (state by state, a recording's ~120 states an action cost ~5 ms). The last
+        state stays set."""
+        count = len(states.times)
+        qpos = np.tile(self.data.qpos, (count, 1))
+        if self.arm_qpos.size:
+            qpos[:, self.arm_qpos] = states.measured[:, : self.arm_qpos.size]
+        if states.gripper_widths is not None and self.jaw_qpos.size:
+            gaps, where = np.unique(states.gripper_widths, return_inverse=True)  # the jaws mostly hold still
+            openings = np.array([clipped_jaw_opening(gap) for gap in gaps])
+            qpos[:, self.jaw_qpos] = openings[where.ravel()][:, None]
+        objects = free_joint_qpos(states.object_poses)
+        for column, name in enumerate(states.object_names):
+            body = self.object_body(name)
+            if body >= 0:
+                adr = self.free_bodies[body]
+                qpos[:, adr : adr + 7] = objects[:, column]
+        poses = np.empty((count, self.model.nbody, 7))
+        model, data = self.model, self.data
+        xpos, xquat, state = data.xpos, data.xquat, data.qpos  # views taken once: each access makes one
+        for row in range(count):
+            state[:] = qpos[row]
+            mujoco.mj_kinematics(model, data)
+            poses[row, :, :3] = xpos
+            poses[row, :, 3:] = xquat
+        return poses[:, bodies]
 
     def body_pose(self, body: int) -> np.ndarray:
         return position_wxyz_to_pose(self.data.xpos[body], self.data.xquat[body])

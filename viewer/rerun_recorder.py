@@ -37,6 +37,7 @@ from twin.events import (
     EpisodeEvent,
     Event,
     EventBus,
+    JointStateColumns,
     JointStateEvent,
     ObservationEvent,
     OutcomeEvent,
@@ -109,10 +110,12 @@ class RerunRecorder:
         self._step = 0
         self._last_joint_time = -math.inf
         self._logged: dict[int, np.ndarray] = {}  # body -> last pose sent (xyz, wxyz)
-        self._motion: list[tuple[int, float, np.ndarray, np.ndarray]] = []
+        # runs of joint states not sent yet: (step, times, body poses, joints in degrees)
+        self._motion: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
+        self._motion_samples = 0
         self._metrics: dict[str, list[tuple[int, float]]] = {}  # plot -> (step, value) not sent yet
         self._motion_sent = time.monotonic()
-        self._tracked: list[int] = []
+        self._tracked = np.zeros(0, dtype=int)  # the bodies whose motion is recorded
         self._decision: DecisionEvent | None = None
         self._mask_classes: list | None = None  # the masks' annotation classes as last logged
         self._camera: tuple | None = None  # (pose bytes, intrinsics) as last logged
@@ -143,7 +146,7 @@ class RerunRecorder:
         self._flush_motion()
         self.model = model
         self._pose = ModelPose(model, qpos)
-        self._tracked = sorted(self._pose.robot_bodies | set(self._pose.free_bodies))
+        self._tracked = np.array(sorted(self._pose.robot_bodies | set(self._pose.free_bodies)), dtype=int)
         self._logged.clear()
         # the robot and the cell's fixed parts do not change between scenes: only the objects'
         # meshes are made again (making them all took a tenth of the recorder's time)
@@ -201,7 +204,9 @@ class RerunRecorder:
             self._step = step
         self.stream.set_time("step", sequence=self._step)
         if isinstance(event, JointStateEvent):
-            self._log_joint_state(event)
+            self._log_joint_states(JointStateColumns.pack([event]))
+        elif isinstance(event, JointStateColumns):
+            self._log_joint_states(event)
         elif isinstance(event, ObservationEvent):
             self._log_observation(event)
         elif isinstance(event, DecisionEvent):
@@ -221,20 +226,26 @@ class RerunRecorder:
         if time.monotonic() - self._motion_sent >= MOTION_FLUSH_S:
             self._flush_motion()
 
-    def _log_joint_state(self, event: JointStateEvent) -> None:
-        """Buffer the moving bodies' poses; `_flush_motion` sends them as columns (one call per body
-        instead of one per body per sample: ~20x less CPU). Each sample carries its own step and
-        time, so sending them late changes nothing in the recording."""
-        # (a state published exactly one period after the last is kept, whatever the rounding)
-        if self._pose is None or event.time - self._last_joint_time < 1.0 / RECORDED_STATE_HZ - 1e-6:
+    def _log_joint_states(self, states: JointStateColumns) -> None:
+        """Buffer the moving bodies' poses through a run of joint states, at most RECORDED_STATE_HZ
+        per simulated second; `_flush_motion` sends them as columns (one call per body instead of
+        one per body per sample: ~20x less CPU). Each sample carries its own step and time, so
+        sending them late changes nothing in the recording."""
+        if self._pose is None:
             return
-        self._last_joint_time = event.time
-        self._pose.set_state(event.measured, event.gripper_width, event.object_poses)
-        data, tracked = self._pose.data, self._tracked
-        self._motion.append((self._step, float(event.time),
-                             np.concatenate([data.xpos[tracked], data.xquat[tracked]], axis=1),
-                             np.degrees(np.asarray(event.measured, dtype=float))))
-        if len(self._motion) >= MOTION_BUFFER:
+        kept = []
+        for row, time_s in enumerate(states.times.tolist()):
+            # (a state published exactly one period after the last is kept, whatever the rounding)
+            if time_s - self._last_joint_time >= 1.0 / RECORDED_STATE_HZ - 1e-6:
+                self._last_joint_time = time_s
+                kept.append(row)
+        if not kept:
+            return
+        states = states if len(kept) == len(states.times) else states.select(kept)
+        self._motion.append((self._step, states.times, self._pose.poses_through(states, self._tracked),
+                             np.degrees(states.measured)))
+        self._motion_samples += len(kept)
+        if self._motion_samples >= MOTION_BUFFER:
             self._flush_motion()
 
     def _log_metric(self, name: str, value: float) -> None:
@@ -251,12 +262,13 @@ class RerunRecorder:
         self._metrics.clear()
         if not self._motion:
             return
-        steps = np.array([sample[0] for sample in self._motion], dtype=np.int64)
-        times = np.array([sample[1] for sample in self._motion], dtype=np.float64)
-        poses = np.stack([sample[2] for sample in self._motion])  # (K, bodies, 7): xyz, wxyz
-        joints = np.stack([sample[3] for sample in self._motion])
+        steps = np.concatenate([np.full(len(run[1]), run[0], dtype=np.int64) for run in self._motion])
+        times = np.concatenate([run[1] for run in self._motion]).astype(np.float64)
+        poses = np.concatenate([run[2] for run in self._motion])  # (K, bodies, 7): xyz, wxyz
+        joints = np.concatenate([run[3] for run in self._motion])
         self._motion.clear()
-        for column, body in enumerate(self._tracked):
+        self._motion_samples = 0
+        for column, body in enumerate(self._tracked.tolist()):
             series = poses[:, column]
             previous = np.vstack([self._logged.get(body, np.full(7, np.inf)), series[:-1]])
             moved = np.max(np.abs(series - previous), axis=1) >= MOVE_TOLERANCE

@@ -9,7 +9,8 @@ the channel's pipe, the reply pipe, the channel's ring and the joint states' rin
 "events" message the states published before it (its mark) are read from the ring, the rest when
 the pipe is empty; a state stamped with more models than have arrived waits for its model. Events
 go onto a local EventBus, so each sink keeps its own thread and bounded, drop-oldest queue exactly
-as it had in the run's process. Replies go back on the second pipe:
+as it had in the run's process; joint states stay packed there, a JointStateColumns per run.
+Replies go back on the second pipe:
 ("ready", lines, sink count) or ("failed", one line) once at start, ("control", action) for the
 page's buttons, ("freed", position) for the channel's ring, ("watched", bool) whenever whether
 anyone may be watching live changes (the parent then forwards 10 or 4 times a second), ("synced", n)
@@ -37,7 +38,6 @@ import numpy as np
 from twin.errors import TwinError
 from twin.events import EventBus
 from viewer.channel import ChannelReceiver, SharedRing
-from viewer.joint_columns import unpack_joint_states
 from viewer.joint_ring import JointStateReader, JointStateRing
 from viewer.placement import confine_this_process, sinks_cpus, threads_of_this_process
 from viewer.sinks import open_sinks
@@ -107,7 +107,9 @@ def lower_priority(increment: int) -> None:
 
 
 class JointStates:
-    """The joint states' ring as the child replays it onto its bus."""
+    """The joint states' ring as the child replays it onto its bus: a JointStateColumns per run of
+    states, which the sinks take whole (one by one, handing ~120 states an action through the bus
+    and the recorder cost ~10 ms CPU an action)."""
 
     def __init__(self, ring: JointStateRing, bus: EventBus) -> None:
         self._reader = JointStateReader(ring)
@@ -115,8 +117,8 @@ class JointStates:
         self.models = 0  # models received after the start one: states stamped with more wait
 
     def publish(self, up_to: int | None = None) -> None:
-        for state in self._reader.read(up_to, max_stamp=self.models):
-            self._bus.publish(state)
+        for run in self._reader.read(up_to, max_stamp=self.models):
+            self._bus.publish(run)
 
 
 def main(events_fd: int, replies_fd: int, ring_fd: int, joints_fd: int) -> None:
@@ -183,8 +185,7 @@ def _serve(channel: ChannelReceiver, states: JointStates, bus: EventBus, sinks: 
             _, items, marks = message
             for item, mark in zip(items, marks, strict=True):
                 states.publish(up_to=mark)
-                for event in unpack_joint_states([item]):
-                    bus.publish(event)
+                bus.publish(item)
         elif kind == "model":
             states.models += 1
             if world is not None and message[1] is not None:

@@ -28,7 +28,15 @@ import viser
 
 from twin.config import CellConfig
 from twin.errors import TwinError
-from twin.events import DecisionEvent, Event, EventBus, JointStateEvent, ObservationEvent, OutcomeEvent
+from twin.events import (
+    DecisionEvent,
+    Event,
+    EventBus,
+    JointStateColumns,
+    JointStateEvent,
+    ObservationEvent,
+    OutcomeEvent,
+)
 from viewer.eye import EYE_POSITION, EYE_TARGET
 from viewer.model_scene import BodyNodes, ModelPose, drawable_model, pose_to_position_wxyz
 from viewer.primitive_pose import PUSH_LENGTH, GripperPlacer, primitive_tcp_pose
@@ -265,8 +273,8 @@ class ViserViewer:
     def handle(self, event: Event) -> None:
         """Note what the event changes; `tick` draws it."""
         self.state.update(event)
-        if isinstance(event, JointStateEvent):
-            self._last_joint_state = event
+        if isinstance(event, JointStateEvent | JointStateColumns):  # a run of them: only the last is drawn
+            self._last_joint_state = event if isinstance(event, JointStateEvent) else event.state(-1)
             self._joint_dirty = True
             return
         if isinstance(event, ObservationEvent):
