@@ -51,6 +51,36 @@ def test_follows_a_trajectory_through_physics_without_jumps(world):
     assert states[-1].gripper_width == pytest.approx(0.033, abs=5e-4)
 
 
+def test_batched_states_are_the_states_sent_one_by_one():
+    """A recording gets the states in batches (JointStateColumns, copied by one MuJoCo call per
+    state); they must be what single events say: same stamps, joints, ghost, jaw gap and object
+    poses (the batch reads them after the physics step, the single event before: 1 ms apart)."""
+    from twin.scenarios import get_scenario
+
+    streams = {}
+    for batch in (1, 64):
+        world = SimWorld(load_cell_config(), seed=3)
+        world.reset(get_scenario("static-easy"), 3)
+        received = []
+        arm = SimArm(world, on_state=received.append, state_rate_hz=25.0, state_batch=batch)
+        start = arm.joint_positions()
+        arm.follow_trajectory(*_swing(start, np.radians([-30.0, 10.0, -10.0, 20.0, 10.0, 45.0]), 1.0))
+        arm.gripper_close(0.5)
+        streams[batch] = [s for event in received for s in (event.unpack() if batch > 1 else [event])]
+    single, batched = streams[1], streams[64]
+    assert len(batched) == len(single) > 30
+    assert [s.time for s in batched] == [s.time for s in single]
+    for one, many in zip(single, batched, strict=True):
+        np.testing.assert_array_equal(many.measured, one.measured)
+        np.testing.assert_array_equal(many.commanded, one.commanded)
+        assert many.gripper_width == pytest.approx(one.gripper_width, abs=1e-4)
+        assert list(many.object_poses) == list(one.object_poses) != []
+        for name, pose in one.object_poses.items():
+            np.testing.assert_allclose(many.object_poses[name], pose, atol=1e-3)
+    widths = [s.gripper_width for s in batched]
+    assert max(widths) - min(widths) > 0.02  # the jaws did close while states were taken
+
+
 def test_trajectory_starting_later_ramps_from_the_current_command(world):
     arm = SimArm(world)
     start = arm.joint_positions()

@@ -1,4 +1,4 @@
-"""HIWIN controller poses <-> 4x4 transforms.
+"""HIWIN controller poses and MuJoCo free-joint qpos <-> 4x4 transforms.
 
 The HRSS controller reports and accepts a Cartesian pose as X Y Z in millimetres and A B C in
 degrees, read as R = Rz(C) Ry(B) Rx(A) (HIWIN's SDK sample Home pose matched this order). The rest of
@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+import mujoco
 import numpy as np
 
 from twin.config import rotation_from_rpy
@@ -64,3 +65,27 @@ def top_down_pose(position: Sequence[float], phi: float) -> np.ndarray:
     pose[:3, 2] = (0.0, 0.0, -1.0)
     pose[:3, 3] = position
     return pose
+
+
+def free_qpos_to_poses(qpos: np.ndarray) -> np.ndarray:
+    """(..., 7) free-joint qpos (position, quaternion wxyz, not necessarily of unit length) ->
+    (..., 4, 4) transforms."""
+    qpos = np.asarray(qpos, dtype=float)
+    quaternions = qpos[..., 3:] / np.linalg.norm(qpos[..., 3:], axis=-1, keepdims=True)
+    rotations = np.empty((*qpos.shape[:-1], 9))
+    for quaternion, rotation in zip(quaternions.reshape(-1, 4), rotations.reshape(-1, 9), strict=True):
+        mujoco.mju_quat2Mat(rotation, quaternion)
+    poses = np.zeros((*qpos.shape[:-1], 4, 4))
+    poses[..., :3, :3] = rotations.reshape(*qpos.shape[:-1], 3, 3)
+    poses[..., :3, 3] = qpos[..., :3]
+    poses[..., 3, 3] = 1.0
+    return poses
+
+
+def poses_to_free_qpos(poses: np.ndarray) -> np.ndarray:
+    """(..., 4, 4) transforms -> (..., 7) free-joint qpos (position, quaternion wxyz)."""
+    rotations = np.ascontiguousarray(poses[..., :3, :3], dtype=float).reshape(-1, 9)
+    quaternions = np.empty((len(rotations), 4))
+    for rotation, quaternion in zip(rotations, quaternions, strict=True):
+        mujoco.mju_mat2Quat(quaternion, rotation)
+    return np.concatenate([poses[..., :3, 3], quaternions.reshape(*poses.shape[:-2], 4)], axis=-1)

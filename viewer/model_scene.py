@@ -17,6 +17,7 @@ import viser
 from twin.config import CellConfig
 from twin.description import JAW_CLOSED_GAP, JAW_JOINTS, JAW_TRAVEL, JOINT_NAMES, jaw_opening
 from twin.events import JointStateColumns
+from twin.poses import poses_to_free_qpos
 from viewer.mjgeometry import find_by_suffix, subtree_bodies, visible_geom_meshes
 
 POSE_TOLERANCE = 1e-5  # metres / quaternion units below which a body is not re-sent
@@ -33,15 +34,6 @@ def pose_to_position_wxyz(pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     quat = np.empty(4)
     mujoco.mju_mat2Quat(quat, np.ascontiguousarray(pose[:3, :3], dtype=float).ravel())
     return np.array(pose[:3, 3], dtype=float), quat
-
-
-def free_joint_qpos(poses: np.ndarray) -> np.ndarray:
-    """(..., 4, 4) transforms -> (..., 7) free-joint qpos (position, quaternion wxyz)."""
-    rotations = np.ascontiguousarray(poses[..., :3, :3], dtype=float).reshape(-1, 9)
-    quaternions = np.empty((len(rotations), 4))
-    for rotation, quaternion in zip(rotations, quaternions, strict=True):
-        mujoco.mju_mat2Quat(quaternion, rotation)
-    return np.concatenate([poses[..., :3, 3], quaternions.reshape(*poses.shape[:-2], 4)], axis=-1)
 
 
 def position_wxyz_to_pose(position: np.ndarray, wxyz: np.ndarray) -> np.ndarray:
@@ -106,7 +98,7 @@ class ModelPose:
             body = self.object_body(name)
             if body >= 0:
                 adr = self.free_bodies[body]
-                self.data.qpos[adr : adr + 7] = free_joint_qpos(np.asarray(pose, dtype=float))
+                self.data.qpos[adr : adr + 7] = poses_to_free_qpos(np.asarray(pose, dtype=float))
         mujoco.mj_kinematics(self.model, self.data)
 
     def poses_through(self, states: JointStateColumns, bodies: np.ndarray) -> np.ndarray:
@@ -122,7 +114,7 @@ class ModelPose:
             gaps, where = np.unique(states.gripper_widths, return_inverse=True)  # the jaws mostly hold still
             openings = np.array([clipped_jaw_opening(gap) for gap in gaps])
             qpos[:, self.jaw_qpos] = openings[where.ravel()][:, None]
-        objects = free_joint_qpos(states.object_poses)
+        objects = poses_to_free_qpos(states.object_poses)
         for column, name in enumerate(states.object_names):
             body = self.object_body(name)
             if body >= 0:

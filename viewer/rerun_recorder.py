@@ -116,7 +116,7 @@ class RerunRecorder:
         self._metrics: dict[str, list[tuple[int, float]]] = {}  # plot -> (step, value) not sent yet
         self._motion_sent = time.monotonic()
         self._tracked = np.zeros(0, dtype=int)  # the bodies whose motion is recorded
-        self._decision: DecisionEvent | None = None
+        self._marked: set[str] = set()  # the maps' chosen-pixel entities that show a marker
         self._mask_classes: list | None = None  # the masks' annotation classes as last logged
         self._camera: tuple | None = None  # (pose bytes, intrinsics) as last logged
         self._log_static(properties or {})
@@ -310,7 +310,6 @@ class RerunRecorder:
             depth_range=[0.0, HEIGHT_SHOWN * DEPTH_UNITS_PER_METRE]))
 
     def _log_decision(self, event: DecisionEvent) -> None:
-        self._decision = event
         primitive = event.primitive
         self._log_metric("q_value", event.q_value)
         self._log_metric("epsilon", event.epsilon)
@@ -334,39 +333,47 @@ class RerunRecorder:
             if kind == primitive.kind:
                 self._log_chosen(f"{bp.qmap_max_path(kind)}/{bp.CHOSEN}", event)
             else:
-                self.stream.log(f"{bp.qmap_max_path(kind)}/{bp.CHOSEN}", rr.Clear(recursive=True))
+                self._clear_chosen(f"{bp.qmap_max_path(kind)}/{bp.CHOSEN}")
         self._log_chosen(f"{bp.HEIGHTMAP_COLOR}/{bp.CHOSEN}", event)
         self._log_primitive(primitive, COLORS["pending"], label=f"{primitive.kind} Q={event.q_value:.3f}")
 
     def _log_chosen(self, entity: str, event: DecisionEvent) -> None:
         primitive = event.primitive
         if primitive.pixel is None:
-            self.stream.log(entity, rr.Clear(recursive=True))
+            self._clear_chosen(entity)
             return
+        self._marked.add(entity)
         row, col = primitive.pixel
         center = [col + 0.5, row + 0.5]
         rotation = "" if primitive.rotation is None else f" rot {primitive.rotation}"
         label = f"{primitive.kind}{rotation} ({math.degrees(primitive.angle):.0f}°)"
         direction = [math.cos(primitive.angle) * 14.0, math.sin(primitive.angle) * 14.0]
-        self.stream.log(entity, rr.Points2D([center], radii=3.0, colors=[(255, 255, 255)], labels=[label]))
-        self.stream.log(f"{entity}/angle", rr.Arrows2D(origins=[center], vectors=[direction],
-                                                       colors=[(255, 255, 255)], radii=1.0))
+        white = [(255, 255, 255)]
+        self.stream.log(entity, rr.Points2D([center], radii=3.0, colors=white, labels=[label]),
+                        rr.Arrows2D(origins=[center], vectors=[direction], colors=white, radii=1.0))
+
+    def _clear_chosen(self, entity: str) -> None:
+        """Take the chosen-pixel marker off a map, if it has one (a clear holds until the next marker)."""
+        if entity in self._marked:
+            self._marked.discard(entity)
+            self.stream.log(entity, rr.Clear(recursive=False))
 
     def _log_primitive(self, primitive: Any, color: tuple[int, int, int], label: str) -> None:
+        """The primitive's point, its direction and, for a grasp, the open jaws: one entity, one call
+        (each rr.log call costs this process ~0.3 ms)."""
         position = np.asarray(primitive.position, dtype=float)
         along = np.array([math.cos(primitive.angle), math.sin(primitive.angle), 0.0])
-        self.stream.log(bp.PRIMITIVE, rr.Points3D([position], radii=0.004, colors=[color], labels=[label]))
+        point = rr.Points3D([position], radii=0.004, colors=[color], labels=[label])
         if primitive.kind == "push":  # the stroke of the closed gripper
             arrow = rr.Arrows3D(origins=[position], vectors=[PUSH_LENGTH * along], colors=[color],
                                 radii=0.003)
-            self.stream.log(f"{bp.PRIMITIVE}/jaws", rr.Clear(recursive=False))
+            jaws = rr.LineStrips3D.cleared()
         else:  # the open jaws along the closing direction, and the approach from above
             half = (JAW_CLOSED_GAP / 2 + JAW_TRAVEL) * along
-            self.stream.log(f"{bp.PRIMITIVE}/jaws", rr.LineStrips3D([[position - half, position + half]],
-                                                                    colors=[color], radii=0.003))
+            jaws = rr.LineStrips3D([[position - half, position + half]], colors=[color], radii=0.003)
             arrow = rr.Arrows3D(origins=[position + [0, 0, 0.08]], vectors=[[0, 0, -0.075]], colors=[color],
                                 radii=0.002)
-        self.stream.log(f"{bp.PRIMITIVE}/direction", arrow)
+        self.stream.log(bp.PRIMITIVE, point, arrow, jaws)
 
     def _log_outcome(self, event: OutcomeEvent) -> None:
         outcome = event.outcome

@@ -20,6 +20,7 @@ runs only then because it doubles the cost of every physics step.
 from __future__ import annotations
 
 import functools
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -31,9 +32,11 @@ import numpy as np
 from twin.description import JAW_JOINTS, jaw_gap
 from twin.errors import TwinError
 from twin.events import JointStateColumns, JointStateEvent
+from twin.poses import free_qpos_to_poses
 
 HOLD_NOSLIP_ITERATIONS = 3
 HELD_GAP_M = 1e-3  # jaws stopped at least this much short of closed: something is between them
+WALL_RECHECK_STEPS = 4  # a state held back by the wall-clock limit: physics steps until the next look
 
 
 class _ModelIndex:
@@ -52,46 +55,48 @@ class _ModelIndex:
         self.gripper_open_ctrl = float(model.actuator_ctrlrange[self.gripper_actuator, 1])
         self.gripper_closed_ctrl = float(model.actuator_ctrlrange[self.gripper_actuator, 0])
         self.object_names = tuple(world.object_body_ids)
-        self.object_bodies = np.array(list(world.object_body_ids.values()), dtype=int)
+        self.object_qpos = np.array([world.object_qpos_adr[name] for name in self.object_names], dtype=int)
+
+    def gap(self, opening: float) -> float:
+        """The jaw gap for a mean per-jaw opening (the jaws' joint limits are soft: physics may
+        overshoot them by micrometres)."""
+        return float(jaw_gap(min(max(opening, self.gripper_closed_ctrl), self.gripper_open_ctrl)))
 
 
 class _StateBatch:
-    """Rows for up to `size` states of one scene, filled in place between physics steps (a few
-    array copies each) and sent as one JointStateColumns."""
+    """Rows for up to `size` states of one scene, each the sim's time, qpos and ctrl copied by one
+    MuJoCo call between physics steps; the joints, jaw gap and object poses are taken out of them
+    when the batch is sent (picking them out state by state, a dozen numpy calls, cost the loop
+    ~3 % of a motion's time)."""
 
-    def __init__(self, size: int, index: _ModelIndex) -> None:
+    SPEC = mujoco.mjtState.mjSTATE_TIME | mujoco.mjtState.mjSTATE_QPOS | mujoco.mjtState.mjSTATE_CTRL
+
+    def __init__(self, size: int, index: _ModelIndex, model: mujoco.MjModel) -> None:
         self.index = index
         self.count = 0
-        objects = len(index.object_bodies)
-        self.times, self.gaps = np.empty(size), np.empty(size)
-        self.measured, self.commanded = np.empty((size, 6)), np.empty((size, 6))
-        self.xpos, self.xmat = np.empty((size, objects, 3)), np.empty((size, objects, 9))
+        self.rows = np.empty((size, mujoco.mj_stateSize(model, self.SPEC)))
+        self._qpos = slice(1, 1 + model.nq)  # the layout: time, qpos, ctrl
+        self._ctrl = slice(1 + model.nq, 1 + model.nq + model.nu)
 
     @property
     def full(self) -> bool:
-        return self.count == len(self.times)
+        return self.count == len(self.rows)
 
-    def add(self, data: mujoco.MjData, gap: float) -> None:
-        row, ids = self.count, self.index
-        self.times[row], self.gaps[row] = data.time, gap
-        np.take(data.qpos, ids.arm_qpos, out=self.measured[row])
-        np.take(data.ctrl, ids.arm_actuators, out=self.commanded[row])
-        np.take(data.xpos, ids.object_bodies, axis=0, out=self.xpos[row])
-        np.take(data.xmat, ids.object_bodies, axis=0, out=self.xmat[row])
+    def add(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        mujoco.mj_getState(model, data, self.rows[self.count], self.SPEC)
         self.count += 1
 
     def take_columns(self) -> JointStateColumns:
         """The rows so far, as columns of their own; the batch starts empty again."""
-        count, objects = self.count, self.xpos.shape[1]
+        rows, ids = self.rows[: self.count], self.index
         self.count = 0
-        poses = np.zeros((count, objects, 4, 4))
-        poses[:, :, :3, :3] = self.xmat[:count].reshape(count, objects, 3, 3)
-        poses[:, :, :3, 3] = self.xpos[:count]
-        poses[:, :, 3, 3] = 1.0
-        return JointStateColumns(times=self.times[:count].copy(), measured=self.measured[:count].copy(),
-                                 commanded=self.commanded[:count].copy(),
-                                 gripper_widths=self.gaps[:count].copy(),
-                                 object_names=self.index.object_names, object_poses=poses)
+        qpos, ctrl = rows[:, self._qpos], rows[:, self._ctrl]
+        free = qpos[:, ids.object_qpos[:, None] + np.arange(7)]  # (states, objects, 7)
+        return JointStateColumns(times=rows[:, 0].copy(), measured=qpos[:, ids.arm_qpos],
+                                 commanded=ctrl[:, ids.arm_actuators],
+                                 gripper_widths=np.array([ids.gap(opening) for opening in
+                                                          qpos[:, ids.jaw_qpos].mean(axis=1).tolist()]),
+                                 object_names=ids.object_names, object_poses=free_qpos_to_poses(free))
 
 
 def _sends_batched_states(command: Callable) -> Callable:
@@ -134,7 +139,8 @@ class SimArm:
         self._stop = threading.Event()
         self._index: _ModelIndex | None = None
         self._indexed_model: mujoco.MjModel | None = None
-        self._next_state_time = -np.inf
+        self._steps_to_state = 0  # physics steps until the next state is due
+        self._state_period_steps = 1  # physics steps per state (set with the model's timestep)
 
     # -- the Robot interface ------------------------------------------------------------------------
 
@@ -193,10 +199,7 @@ class SimArm:
 
     def gripper_width(self) -> float:
         ids = self._ids
-        opening = float(self.world.data.qpos[ids.jaw_qpos].sum()) / len(ids.jaw_qpos)  # np.mean: ~5x the time
-        # the jaws' joint limits are soft: physics may overshoot them by micrometres
-        opening = min(max(opening, ids.gripper_closed_ctrl), ids.gripper_open_ctrl)
-        return float(jaw_gap(opening))
+        return ids.gap(float(self.world.data.qpos[ids.jaw_qpos].sum()) / len(ids.jaw_qpos))  # np.mean: ~5x
 
     # -- helpers ---------------------------------------------------------------------------------------
 
@@ -206,7 +209,9 @@ class SimArm:
         if self._indexed_model is not self.world.model:
             self._index = _ModelIndex(self.world)
             self._indexed_model = self.world.model
-            self._next_state_time = -np.inf
+            self._steps_to_state = 0  # a new scene: its first state at its first step
+            steps = self.state_period / self.world.model.opt.timestep
+            self._state_period_steps = max(1, math.ceil(steps - 1e-9))
         assert self._index is not None
         return self._index
 
@@ -216,12 +221,25 @@ class SimArm:
 
     def _step(self) -> None:
         mujoco.mj_step(self.world.model, self.world.data)
-        if self.on_state is not None and self.world.data.time >= self._next_state_time:
-            now = time.monotonic()
-            if now >= self._next_state_wall:  # a live viewer needs ~45 Hz, not the sim's ~1000 Hz
-                self._next_state_time = self.world.data.time + self.state_period
-                self._next_state_wall = now + self.state_wall_period
-                self._publish_state()
+        # physics steps are counted down to the next state, not compared with the sim's clock: that
+        # comparison cost every step ~0.7 us, ~2.5 % of a motion's time
+        self._steps_to_state -= 1
+        if self._steps_to_state <= 0:
+            self._state_due()
+
+    def _state_due(self) -> None:
+        """A state is due by simulated time: publish it unless the wall-clock limit says not yet
+        (a live viewer needs ~45 Hz, not the sim's ~1000 Hz; then look again a few steps later)."""
+        if self.on_state is None:
+            self._steps_to_state = self._state_period_steps
+            return
+        now = time.monotonic()
+        if now < self._next_state_wall:
+            self._steps_to_state = WALL_RECHECK_STEPS
+            return
+        self._steps_to_state = self._state_period_steps
+        self._next_state_wall = now + self.state_wall_period
+        self._publish_state()
 
     def _publish_state(self) -> None:
         """Send one JointStateEvent now, or add the state to the batch (state_batch > 1)."""
@@ -244,8 +262,8 @@ class SimArm:
         ids = self._ids
         if self._batch is None or self._batch.index is not ids:  # a new scene: a batch of its own
             self._send_batched_states()
-            self._batch = _StateBatch(self.state_batch, ids)
-        self._batch.add(self.world.data, self.gripper_width())
+            self._batch = _StateBatch(self.state_batch, ids, self.world.model)
+        self._batch.add(self.world.model, self.world.data)
         if self._batch.full:
             self._send_batched_states()
 
