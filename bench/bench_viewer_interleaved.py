@@ -33,6 +33,7 @@ import contextlib
 import json
 import os
 import random
+import resource
 import signal
 import statistics
 import sys
@@ -67,6 +68,9 @@ DRAIN_S = 0.5
 SENT_DRAIN_S = 2.0  # ... and after a sent episode, for the child to work through all of it
 PHASES = ("decide", "step", "observe")  # the loop's calls timed (observe runs inside step too)
 STEAL = "loop_cpus_steal_per_action_s"  # recorded since 2026-12-19; older runs lack it
+# the loop thread's kernel CPU, page faults and involuntary context switches (recorded since 2026-12-19 late)
+SYSTEM, FAULTS, SWITCHES = ("loop_system_cpu_per_action_s", "loop_minor_faults_per_action",
+                            "loop_involuntary_switches_per_action")
 PHASE_KEYS = [f"{phase}_{clock}_per_action_s" for phase in PHASES for clock in ("wall", "cpu")]
 # sinks setting -> (Viser viewer, Rerun recording, stand-in browser on the page)
 SINKS = {"recorded": (False, True, False), "on": (True, True, False), "watched": (True, True, True)}
@@ -124,11 +128,16 @@ def timed_episode(run, bus: GatedBus, phases: PhaseClocks, seed: int, episode: i
     loop_cpus = os.sched_getaffinity(0) - sinks_cpus()
     wall, loop, publish = time.perf_counter(), time.thread_time(), bus.publish_cpu_s
     child, before, steal = stat_cpu_s(child_stat), dict(phases.seconds), steal_s(loop_cpus)
+    usage = resource.getrusage(resource.RUSAGE_THREAD)
     trial = run.runner.run_episode(run.scenario, seed, episode)
     actions = max(1, trial.actions)
+    used = resource.getrusage(resource.RUSAGE_THREAD)
     return {"seed": seed, "actions": trial.actions,
             "wall_per_action_s": (time.perf_counter() - wall) / actions,
             "loop_cpu_per_action_s": (time.thread_time() - loop) / actions,
+            SYSTEM: (used.ru_stime - usage.ru_stime) / actions,
+            FAULTS: (used.ru_minflt - usage.ru_minflt) / actions,
+            SWITCHES: (used.ru_nivcsw - usage.ru_nivcsw) / actions,
             "publish_cpu_per_action_s": (bus.publish_cpu_s - publish) / actions,
             "loop_cpus_steal_per_action_s": (steal_s(loop_cpus) - steal) / actions,
             **phases.since(before, actions),
@@ -178,6 +187,13 @@ def paired_figures(pairs: list[dict], arm: str, rng: random.Random) -> dict:
             **({"steal_overhead": statistics.median(
                 (p[arm][STEAL] - p["silent"][STEAL]) / p["silent"]["wall_per_action_s"] for p in valid)}
                if all(STEAL in p[a] for p in valid for a in (arm, "silent")) else {}),
+            **({"system_cpu_overhead": statistics.median(
+                (p[arm][SYSTEM] - p["silent"][SYSTEM]) / p["silent"]["wall_per_action_s"] for p in valid),
+                "extra_minor_faults_per_action": statistics.median(p[arm][FAULTS] - p["silent"][FAULTS]
+                                                                   for p in valid),
+                "extra_involuntary_switches_per_action": statistics.median(
+                    p[arm][SWITCHES] - p["silent"][SWITCHES] for p in valid)}
+               if all(SYSTEM in p[a] for p in valid for a in (arm, "silent")) else {}),
             "phase_overhead": {key.removesuffix("_per_action_s"): statistics.median(
                 (p[arm][key] - p["silent"][key]) / p["silent"]["wall_per_action_s"] for p in valid)
                 for key in PHASE_KEYS}}
@@ -256,7 +272,11 @@ def main() -> int:
               f"{100 * figure['median_loop_cpu_overhead']:+.1f} % "
               f"({100 * figure['publish_cpu_share']:.1f} % of it publishing), child "
               f"{1000 * figure['child_cpu_per_action_s']:.0f} ms CPU/action, the loop's CPUs' steal "
-              f"{100 * figure.get('steal_overhead', float('nan')):+.1f} %")
+              f"{100 * figure.get('steal_overhead', float('nan')):+.1f} %; its kernel CPU "
+              f"{100 * figure.get('system_cpu_overhead', float('nan')):+.1f} %, "
+              f"{figure.get('extra_minor_faults_per_action', float('nan')):+.0f} page faults and "
+              f"{figure.get('extra_involuntary_switches_per_action', float('nan')):+.1f} involuntary "
+              f"switches per action")
         print("  of silent's wall per action, in: " + ", ".join(
             f"{key} {100 * value:+.1f} %" for key, value in figure["phase_overhead"].items()))
     listed = ", ".join(f"{100 * value:+.1f} %" for value in same_code)
