@@ -9,7 +9,7 @@ simulated time and at most `max_state_wall_hz` of wall-clock time (measured and 
 jaw gap, object poses) so viewers can animate it; with `state_batch` > 1 it receives them as
 JointStateColumns of up to that many instead, each motion command's before it returns (for a
 recording, which needs them in order but not at once: in the loop a state cost ~0.1 ms as an event
-of its own, ~0.03 ms as a row of a batch).
+of its own, ~0.01 ms as a row of a batch).
 
 While the jaws hold something, MuJoCo's no-slip solver runs (HOLD_NOSLIP_ITERATIONS): with soft
 contacts alone a held block crept between the pads and, at the start of the carry, shot out of them
