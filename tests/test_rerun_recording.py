@@ -85,6 +85,9 @@ def test_the_recording_has_every_stream_on_the_step_timeline(recording):
     tensor = tensor_chunk.column("Tensor:data")[0].as_py()[0]
     assert tensor["shape"] == [16, 224, 224] and tensor["names"] == ["rotation", "row", "col"]
     assert {"q_min", "q_max"} <= {name.split(":")[-1] for name in tensor_chunk.column_names}
+    # the primitive (point, direction, jaws) and each chosen marker (point, angle) are one entity each
+    assert {"Points3D:positions", "Arrows3D:vectors"} <= index["/world/primitive"]["components"]
+    assert {"Points2D:positions", "Arrows2D:vectors"} <= index["/heightmaps/color/chosen"]["components"]
     assert RrdReader(recording).blueprints(), "no blueprint in the recording"
     assert "/run/info" in index  # the run's settings (seed, scenario) travel with it
 
