@@ -38,6 +38,7 @@ from twin.events import (
     Subscription,
 )
 from viewer.channel import ChannelSender, ReceiverGone, SharedRing
+from viewer.heap import keep_freed_memory
 from viewer.joint_columns import pack_joint_states
 from viewer.joint_ring import JointStateRing
 from viewer.placement import confine_this_thread, sinks_cpus
@@ -250,6 +251,7 @@ class SinkProcess:
             self._stop_child(timeout=5.0)
             self._replies.close()
             raise
+        keep_freed_memory()  # the events' arrays now outlive the loop's use of them (viewer.heap)
         # The forwarder before the listener: the listener sets its rate.
         self._forwarder = _Forwarder(self, bus, world, control, self._joint_ring)
         self._listener = threading.Thread(target=self._listen, name="viewer-listener", daemon=True)
