@@ -14,6 +14,10 @@ publishes and forwards everything while the child is stopped (the run's process 
 share, the child none of its work until the episode ends; an episode's events fit the channel's
 ring): which side's work costs.
 
+Watched: a stand-in browser (viewer.stand_in_browser, its own process) reads everything the page
+would; it keeps to the sinks' CPU, off the loop's (a real browser runs on the user's machine, or on
+cores of its own; left anywhere, it ran beside the loop too), and its CPU per action is reported.
+
 What it leaves out, and bench_viewer_overhead keeps: the sinks' start (~3 s once per run), and
 an idle forwarder thread (blocked on its queue) present in every arm. Each arm's episode is timed
 from reset to its end (wall and the loop thread's CPU per action); a pair whose arms took
@@ -121,13 +125,15 @@ class GatedBus(EventBus):
             self.publish_cpu_s += time.thread_time() - started
 
 
-def timed_episode(run, bus: GatedBus, phases: PhaseClocks, seed: int, episode: int, child_stat: str) -> dict:
+def timed_episode(run, bus: GatedBus, phases: PhaseClocks, seed: int, episode: int, child_stat: str,
+                  browser_stat: str | None) -> dict:
     """Run one episode; its wall and loop-thread CPU per action (and of that, in publishing and in
     the loop's main calls), the hypervisor's steal on the CPUs the loop steps on, the child's CPU,
     its actions."""
     loop_cpus = os.sched_getaffinity(0) - sinks_cpus()
     wall, loop, publish = time.perf_counter(), time.thread_time(), bus.publish_cpu_s
     child, before, steal = stat_cpu_s(child_stat), dict(phases.seconds), steal_s(loop_cpus)
+    browser = stat_cpu_s(browser_stat) if browser_stat else 0.0
     usage = resource.getrusage(resource.RUSAGE_THREAD)
     trial = run.runner.run_episode(run.scenario, seed, episode)
     actions = max(1, trial.actions)
@@ -141,7 +147,8 @@ def timed_episode(run, bus: GatedBus, phases: PhaseClocks, seed: int, episode: i
             "publish_cpu_per_action_s": (bus.publish_cpu_s - publish) / actions,
             "loop_cpus_steal_per_action_s": (steal_s(loop_cpus) - steal) / actions,
             **phases.since(before, actions),
-            "child_cpu_s": stat_cpu_s(child_stat) - child}
+            "child_cpu_s": stat_cpu_s(child_stat) - child,
+            "browser_cpu_s": stat_cpu_s(browser_stat) - browser if browser_stat else 0.0}
 
 
 @contextlib.contextmanager
@@ -154,7 +161,8 @@ def stopped(pid: int):
         os.kill(pid, signal.SIGCONT)
 
 
-def arm_episode(run, bus: GatedBus, phases: PhaseClocks, arm: str, seed: int, episode: int, pid: int) -> dict:
+def arm_episode(run, bus: GatedBus, phases: PhaseClocks, arm: str, seed: int, episode: int, pid: int,
+                browser: int | None = None) -> dict:
     """One episode in `arm`: fed (events to the sinks), idle (nothing published: the bus closed and
     the sim arm builds no joint states), silent (idle, and the child stopped) or sent (fed, and the
     child stopped)."""
@@ -162,7 +170,8 @@ def arm_episode(run, bus: GatedBus, phases: PhaseClocks, arm: str, seed: int, ep
     bus.open = arm in ("fed", "sent")
     robot.on_state = bus.publish if bus.open else None
     with stopped(pid) if arm in ("silent", "sent") else contextlib.nullcontext():
-        result = timed_episode(run, bus, phases, seed, episode, f"/proc/{pid}/stat")
+        result = timed_episode(run, bus, phases, seed, episode, f"/proc/{pid}/stat",
+                               f"/proc/{browser}/stat" if browser else None)
     bus.open, robot.on_state = True, bus.publish
     time.sleep(SENT_DRAIN_S if arm == "sent" else DRAIN_S)
     return result
@@ -184,6 +193,8 @@ def paired_figures(pairs: list[dict], arm: str, rng: random.Random) -> dict:
                                                    / p["silent"]["wall_per_action_s"] for p in valid),
             "child_cpu_per_action_s": statistics.median(p[arm]["child_cpu_s"] / max(1, p[arm]["actions"])
                                                         for p in valid),
+            "browser_cpu_per_action_s": statistics.median(p[arm].get("browser_cpu_s", 0.0)
+                                                          / max(1, p[arm]["actions"]) for p in valid),
             **({"steal_overhead": statistics.median(
                 (p[arm][STEAL] - p["silent"][STEAL]) / p["silent"]["wall_per_action_s"] for p in valid)}
                if all(STEAL in p[a] for p in valid for a in (arm, "silent")) else {}),
@@ -231,13 +242,16 @@ def main() -> int:
                                              args=(run_args_.viewer_port, clients), daemon=True)
                 connector.start()
                 connector.join()
-            pid = run.sinks[0].pid
+                # beside the sinks, off the loop's CPU: a real browser runs on the user's machine
+                # (or on cores of its own), and its work is not the viewer's
+                os.sched_setaffinity(clients[0].pid, sinks_cpus())
+            pid, browser_pid = run.sinks[0].pid, (clients[0].pid if clients else None)
             with open(os.devnull, "w") as devnull, contextlib.redirect_stdout(devnull):  # progress lines
                 arm_episode(run, bus, phases, "fed", args.seed, 0, pid)  # warm caches (GL, meshes, the child)
                 for index in tqdm(range(args.pairs), desc="pairs"):
                     order = order_rng.sample(arms, len(arms))
-                    pair = {arm: arm_episode(run, bus, phases, arm, args.seed + index, index, pid)
-                            for arm in order}
+                    pair = {arm: arm_episode(run, bus, phases, arm, args.seed + index, index, pid,
+                                             browser_pid) for arm in order}
                     pairs.append({**pair, "order": order})
         finally:
             run.close()
@@ -249,6 +263,7 @@ def main() -> int:
     entry = {
         "sinks": args.sinks, "policy": args.policy, "scenario": args.scenario, "seed": args.seed,
         "pairs": args.pairs, "drain_s": DRAIN_S, "figures": figures,
+        "stand_in_browser_cpus": sorted(sinks_cpus()) if browser else None,
         "silent_wall_per_action_s": statistics.median(p["silent"]["wall_per_action_s"] for p in measured),
         "meets_target": max(figures["fed"]["median_wall_overhead"],
                             figures["fed"]["total_wall_overhead"]) < 0.05,
@@ -271,7 +286,8 @@ def main() -> int:
               f"{100 * figure['total_wall_overhead']:+.1f} %, loop CPU "
               f"{100 * figure['median_loop_cpu_overhead']:+.1f} % "
               f"({100 * figure['publish_cpu_share']:.1f} % of it publishing), child "
-              f"{1000 * figure['child_cpu_per_action_s']:.0f} ms CPU/action, the loop's CPUs' steal "
+              f"{1000 * figure['child_cpu_per_action_s']:.0f} ms CPU/action (stand-in browser "
+              f"{1000 * figure['browser_cpu_per_action_s']:.0f}), the loop's CPUs' steal "
               f"{100 * figure.get('steal_overhead', float('nan')):+.1f} %; its kernel CPU "
               f"{100 * figure.get('system_cpu_overhead', float('nan')):+.1f} %, "
               f"{figure.get('extra_minor_faults_per_action', float('nan')):+.0f} page faults and "
