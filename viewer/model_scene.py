@@ -90,16 +90,30 @@ class ModelPose:
     ) -> None:
         """Set what is given (arm joints in radians, jaw gap in metres, object 4x4 poses) and
         recompute every body pose."""
+        names = tuple(object_poses or ())
+        poses = np.asarray([[object_poses[name] for name in names]], dtype=float).reshape(1, -1, 4, 4)
+        self._fill_qpos(self.data.qpos[None],  # a view: one row, written in place
+                        None if joints is None else np.asarray(joints, dtype=float)[None],
+                        None if gripper_width is None else np.array([gripper_width], dtype=float),
+                        names, poses)
+        mujoco.mj_kinematics(self.model, self.data)
+
+    def _fill_qpos(self, qpos: np.ndarray, joints: np.ndarray | None, gaps: np.ndarray | None,
+                   names: tuple[str, ...], poses: np.ndarray) -> None:
+        """Write what is given of a run of states into `qpos` (states, nq), row by row: arm joints
+        (states, 6), jaw gaps (states,), the named objects' 4x4 poses (states, objects, 4, 4)."""
         if joints is not None and self.arm_qpos.size:
-            self.data.qpos[self.arm_qpos] = np.asarray(joints, dtype=float)[: self.arm_qpos.size]
-        if gripper_width is not None and self.jaw_qpos.size:
-            self.data.qpos[self.jaw_qpos] = clipped_jaw_opening(gripper_width)
-        for name, pose in (object_poses or {}).items():
+            qpos[:, self.arm_qpos] = joints[:, : self.arm_qpos.size]
+        if gaps is not None and self.jaw_qpos.size:
+            unique, where = np.unique(gaps, return_inverse=True)  # the jaws mostly hold still
+            openings = np.array([clipped_jaw_opening(gap) for gap in unique])
+            qpos[:, self.jaw_qpos] = openings[where.ravel()][:, None]
+        objects = poses_to_free_qpos(poses)
+        for column, name in enumerate(names):
             body = self.object_body(name)
             if body >= 0:
                 adr = self.free_bodies[body]
-                self.data.qpos[adr : adr + 7] = poses_to_free_qpos(np.asarray(pose, dtype=float))
-        mujoco.mj_kinematics(self.model, self.data)
+                qpos[:, adr : adr + 7] = objects[:, column]
 
     def poses_through(self, states: JointStateColumns, bodies: np.ndarray) -> np.ndarray:
         """(states, bodies, 7) poses (xyz, wxyz) of `bodies` at each of a run of joint states: what
@@ -108,18 +122,8 @@ class ModelPose:
         state stays set."""
         count = len(states.times)
         qpos = np.tile(self.data.qpos, (count, 1))
-        if self.arm_qpos.size:
-            qpos[:, self.arm_qpos] = states.measured[:, : self.arm_qpos.size]
-        if states.gripper_widths is not None and self.jaw_qpos.size:
-            gaps, where = np.unique(states.gripper_widths, return_inverse=True)  # the jaws mostly hold still
-            openings = np.array([clipped_jaw_opening(gap) for gap in gaps])
-            qpos[:, self.jaw_qpos] = openings[where.ravel()][:, None]
-        objects = poses_to_free_qpos(states.object_poses)
-        for column, name in enumerate(states.object_names):
-            body = self.object_body(name)
-            if body >= 0:
-                adr = self.free_bodies[body]
-                qpos[:, adr : adr + 7] = objects[:, column]
+        self._fill_qpos(qpos, states.measured, states.gripper_widths, states.object_names,
+                        states.object_poses)
         poses = np.empty((count, self.model.nbody, 7))
         model, data = self.model, self.data
         xpos, xquat, state = data.xpos, data.xquat, data.qpos  # views taken once: each access makes one
