@@ -69,14 +69,23 @@ def top_down_pose(position: Sequence[float], phi: float) -> np.ndarray:
 
 def free_qpos_to_poses(qpos: np.ndarray) -> np.ndarray:
     """(..., 7) free-joint qpos (position, quaternion wxyz, not necessarily of unit length) ->
-    (..., 4, 4) transforms."""
+    (..., 4, 4) transforms.
+
+    mju_quat2Mat's rotation, computed for all quaternions at once: called once per quaternion it
+    cost the loop ~0.35 ms for a batch of the arm's joint states (39 states x 10 objects), ~1 %
+    of a motion's CPU time."""
     qpos = np.asarray(qpos, dtype=float)
-    quaternions = qpos[..., 3:] / np.linalg.norm(qpos[..., 3:], axis=-1, keepdims=True)
-    rotations = np.empty((*qpos.shape[:-1], 9))
-    for quaternion, rotation in zip(quaternions.reshape(-1, 4), rotations.reshape(-1, 9), strict=True):
-        mujoco.mju_quat2Mat(rotation, quaternion)
+    w, x, y, z = np.moveaxis(qpos[..., 3:] / np.linalg.norm(qpos[..., 3:], axis=-1, keepdims=True), -1, 0)
     poses = np.zeros((*qpos.shape[:-1], 4, 4))
-    poses[..., :3, :3] = rotations.reshape(*qpos.shape[:-1], 3, 3)
+    poses[..., 0, 0] = 1.0 - 2.0 * (y * y + z * z)
+    poses[..., 0, 1] = 2.0 * (x * y - w * z)
+    poses[..., 0, 2] = 2.0 * (x * z + w * y)
+    poses[..., 1, 0] = 2.0 * (x * y + w * z)
+    poses[..., 1, 1] = 1.0 - 2.0 * (x * x + z * z)
+    poses[..., 1, 2] = 2.0 * (y * z - w * x)
+    poses[..., 2, 0] = 2.0 * (x * z - w * y)
+    poses[..., 2, 1] = 2.0 * (y * z + w * x)
+    poses[..., 2, 2] = 1.0 - 2.0 * (x * x + y * y)
     poses[..., :3, 3] = qpos[..., :3]
     poses[..., 3, 3] = 1.0
     return poses
