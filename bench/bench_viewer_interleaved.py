@@ -21,7 +21,10 @@ cores of its own; left anywhere, it ran beside the loop too), and its CPU per ac
 What it leaves out, and bench_viewer_overhead keeps: the sinks' start (~3 s once per run), and
 an idle forwarder thread (blocked on its queue) present in every arm. Each arm's episode is timed
 from reset to its end (wall and the loop thread's CPU per action); a pair whose arms took
-different actions (the simulation must be deterministic) is reported and left out. Figures: the
+different actions (the simulation must be deterministic) is reported and left out. Also per
+action: the loop thread's voluntary switches (nearly all waits for the GIL, which the run's other
+threads hold) and the CPU of the run's forwarder and listener threads, the sinks' share in the run's
+own process. Figures: the
 median of the pairs' ratios with a bootstrap 90 % interval, and the ratio of the arms' total times.
 Results in bench/results/viewer_interleaved.json: every run, listed by sinks setting and policy
 (the figures move by a few % between runs, so quote several).
@@ -75,6 +78,10 @@ STEAL = "loop_cpus_steal_per_action_s"  # recorded since 2026-12-19; older runs 
 # the loop thread's kernel CPU, page faults and involuntary context switches (recorded since 2026-12-19 late)
 SYSTEM, FAULTS, SWITCHES = ("loop_system_cpu_per_action_s", "loop_minor_faults_per_action",
                             "loop_involuntary_switches_per_action")
+# since 2026-12-20: the loop thread's voluntary switches (mostly waits for the GIL) and the CPU of the
+# run's own threads that work for the sinks (viewer.process_host's forwarder and listener)
+WAITS, SIDE = "loop_voluntary_switches_per_action", "side_threads_cpu_per_action_s"
+SIDE_THREADS = ("viewer-forwarder", "viewer-listener")
 PHASE_KEYS = [f"{phase}_{clock}_per_action_s" for phase in PHASES for clock in ("wall", "cpu")]
 # sinks setting -> (Viser viewer, Rerun recording, stand-in browser on the page)
 SINKS = {"recorded": (False, True, False), "on": (True, True, False), "watched": (True, True, True)}
@@ -125,6 +132,16 @@ class GatedBus(EventBus):
             self.publish_cpu_s += time.thread_time() - started
 
 
+def side_threads_cpu_s() -> float:
+    """CPU time so far of this process's SIDE_THREADS (each thread's own CPU clock)."""
+    total = 0.0
+    for thread in threading.enumerate():
+        if thread.name in SIDE_THREADS and thread.ident is not None:
+            with contextlib.suppress(OSError):  # a thread that just ended
+                total += time.clock_gettime(time.pthread_getcpuclockid(thread.ident))
+    return total
+
+
 def timed_episode(run, bus: GatedBus, phases: PhaseClocks, seed: int, episode: int, child_stat: str,
                   browser_stat: str | None) -> dict:
     """Run one episode; its wall and loop-thread CPU per action (and of that, in publishing and in
@@ -134,7 +151,7 @@ def timed_episode(run, bus: GatedBus, phases: PhaseClocks, seed: int, episode: i
     wall, loop, publish = time.perf_counter(), time.thread_time(), bus.publish_cpu_s
     child, before, steal = stat_cpu_s(child_stat), dict(phases.seconds), steal_s(loop_cpus)
     browser = stat_cpu_s(browser_stat) if browser_stat else 0.0
-    usage = resource.getrusage(resource.RUSAGE_THREAD)
+    usage, side = resource.getrusage(resource.RUSAGE_THREAD), side_threads_cpu_s()
     trial = run.runner.run_episode(run.scenario, seed, episode)
     actions = max(1, trial.actions)
     used = resource.getrusage(resource.RUSAGE_THREAD)
@@ -144,6 +161,8 @@ def timed_episode(run, bus: GatedBus, phases: PhaseClocks, seed: int, episode: i
             SYSTEM: (used.ru_stime - usage.ru_stime) / actions,
             FAULTS: (used.ru_minflt - usage.ru_minflt) / actions,
             SWITCHES: (used.ru_nivcsw - usage.ru_nivcsw) / actions,
+            WAITS: (used.ru_nvcsw - usage.ru_nvcsw) / actions,
+            SIDE: (side_threads_cpu_s() - side) / actions,
             "publish_cpu_per_action_s": (bus.publish_cpu_s - publish) / actions,
             "loop_cpus_steal_per_action_s": (steal_s(loop_cpus) - steal) / actions,
             **phases.since(before, actions),
@@ -205,6 +224,10 @@ def paired_figures(pairs: list[dict], arm: str, rng: random.Random) -> dict:
                 "extra_involuntary_switches_per_action": statistics.median(
                     p[arm][SWITCHES] - p["silent"][SWITCHES] for p in valid)}
                if all(SYSTEM in p[a] for p in valid for a in (arm, "silent")) else {}),
+            **({"extra_voluntary_switches_per_action": statistics.median(p[arm][WAITS] - p["silent"][WAITS]
+                                                                         for p in valid),
+                "side_threads_cpu_per_action_s": statistics.median(p[arm][SIDE] for p in valid)}
+               if all(WAITS in p[a] for p in valid for a in (arm, "silent")) else {}),
             "phase_overhead": {key.removesuffix("_per_action_s"): statistics.median(
                 (p[arm][key] - p["silent"][key]) / p["silent"]["wall_per_action_s"] for p in valid)
                 for key in PHASE_KEYS}}
@@ -291,8 +314,10 @@ def main() -> int:
               f"{100 * figure.get('steal_overhead', float('nan')):+.1f} %; its kernel CPU "
               f"{100 * figure.get('system_cpu_overhead', float('nan')):+.1f} %, "
               f"{figure.get('extra_minor_faults_per_action', float('nan')):+.0f} page faults and "
-              f"{figure.get('extra_involuntary_switches_per_action', float('nan')):+.1f} involuntary "
-              f"switches per action")
+              f"{figure.get('extra_involuntary_switches_per_action', float('nan')):+.1f} involuntary and "
+              f"{figure.get('extra_voluntary_switches_per_action', float('nan')):+.1f} voluntary switches "
+              f"per action; the run's forwarder and listener threads "
+              f"{1000 * figure.get('side_threads_cpu_per_action_s', float('nan')):.1f} ms CPU/action")
         print("  of silent's wall per action, in: " + ", ".join(
             f"{key} {100 * value:+.1f} %" for key, value in figure["phase_overhead"].items()))
     listed = ", ".join(f"{100 * value:+.1f} %" for value in same_code)
