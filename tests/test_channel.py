@@ -29,13 +29,13 @@ class _Pipe:
 @pytest.fixture
 def channel():
     ring = SharedRing.create(size=8 * 1024 * 1024)
-    pipe, freed = _Pipe(), []
-    yield ChannelSender(pipe, ring), ChannelReceiver(pipe, ring, freed.append), pipe, ring, freed  # type: ignore[arg-type]
+    pipe = _Pipe()
+    yield ChannelSender(pipe, ring), ChannelReceiver(pipe, ring), pipe, ring  # type: ignore[arg-type]
     ring.close()
 
 
 def test_arrays_of_every_layout_arrive_equal_and_big_ones_skip_the_pipe(channel):
-    sender, receiver, pipe, _, freed = channel
+    sender, receiver, pipe, ring = channel
     rng = np.random.default_rng(0)
     q_maps = rng.random((16, 240, 240), dtype=np.float32)[:, 8:-8, 8:-8]  # a cropped view, like the policy's
     message = {"q": q_maps, "fortran": np.asfortranarray(rng.random((300, 200))),
@@ -50,12 +50,11 @@ def test_arrays_of_every_layout_arrive_equal_and_big_ones_skip_the_pipe(channel)
         np.testing.assert_array_equal(received[key], value)
     assert received["q"].dtype == np.float32 and received["q"].shape == (16, 224, 224)
     position, size = spans[-1]
-    assert freed == [position + (size + 63) // 64 * 64]  # the reader frees the ring up to its last span
+    assert ring.freed == position + (size + 63) // 64 * 64  # the reader frees the ring up to its last span
 
 
 def test_a_sender_waits_for_room_and_goes_on_once_the_reader_frees_it(channel):
-    sender, _, pipe, ring, _ = channel
-    receiver = ChannelReceiver(pipe, ring, ring.release)  # frees at once, as the parent does on "freed"
+    sender, receiver, _, _ = channel
     big = np.ones((3 * 1024 * 1024,), dtype=np.uint8)  # three of these do not fit an 8 MB ring
     sender.send(big)
     sender.send(big)
@@ -68,7 +67,7 @@ def test_a_sender_waits_for_room_and_goes_on_once_the_reader_frees_it(channel):
 
 
 def test_a_sender_waiting_for_room_fails_once_the_receiver_is_gone(channel):
-    sender, _, _, ring, _ = channel
+    sender, _, _, ring = channel
     big = np.ones((5 * 1024 * 1024,), dtype=np.uint8)
     sender.send(big)
     outcome = []
@@ -88,14 +87,14 @@ def test_a_sender_waiting_for_room_fails_once_the_receiver_is_gone(channel):
 
 
 def test_a_message_bigger_than_the_ring_is_refused(channel):
-    sender, _, pipe, _, _ = channel
+    sender, _, pipe, _ = channel
     with pytest.raises(ValueError, match="do not fit"):
         sender.send(np.ones((9 * 1024 * 1024,), dtype=np.uint8))
     assert pipe.sent == []
 
 
 def test_a_message_whose_buffers_do_not_fit_the_ring_together_is_refused_not_stuck(channel):
-    sender, _, pipe, _, _ = channel
+    sender, _, pipe, _ = channel
     half = np.ones((5 * 1024 * 1024,), dtype=np.uint8)  # each fits the 8 MB ring, both do not
     with pytest.raises(ValueError, match="do not fit"):
         sender.send({"a": half, "b": half.copy()})

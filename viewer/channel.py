@@ -6,8 +6,9 @@ small pickle header and the buffers' places in the ring go through the pipe. So 
 2 x 16 x 224 x 224 Q-map costs the sender a ~2 ms memcpy, not a pickle copy plus a hundred 64 KB
 pipe writes. An array that is not contiguous (numpy would pickle its data in-band: the learned
 policy's Q-maps are views) is gathered into its ring span by numpy. The receiver copies the
-buffers out at once and tells the sender (through whatever back-channel it has) up to where the
-ring is free again.
+buffers out at once and writes up to where the ring is free again into the ring's own header, in
+the shared memory, where the sender looks when it needs room: no message back, so no thread of the
+sender's process wakes (and takes the GIL from its loop) for every message read.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import mmap
 import os
 import pickle
 import threading
-from collections.abc import Callable
+import time
 from multiprocessing.connection import Connection
 from typing import Any
 
@@ -26,6 +27,8 @@ import numpy as np
 RING_BYTES = 64 * 1024 * 1024  # a few decisions' Q-maps and observations in flight
 INLINE_BYTES = 8 * 1024  # smaller buffers travel inside the pickle (a 64 KB pipe holds few bigger)
 ALIGN = 64
+HEADER_BYTES = 4096  # before the spans: the reader's freed position (a page, so spans stay aligned)
+ROOM_POLL_S = 0.002  # how often a writer waiting for room looks at the reader's freed position
 
 
 class ReceiverGone(Exception):
@@ -44,23 +47,24 @@ class SharedRing:
     populated, so the first lap costs no page faults on the forwarder's or the child's time (they
     were ~1 ms a megabyte). Positions only grow;
     a span that would cross the end of the memory starts at the next lap. The writer waits for
-    room; `release(end)` (called when the reader is done up to `end`) makes it.
+    room; the reader's `release(end)` (it is done up to `end`) makes it, by storing `end` in the
+    header (one aligned 8-byte store, which x86 makes after the reader's copies out of the spans).
     """
 
     def __init__(self, fd: int) -> None:
         self._fd = fd
-        self.size = os.fstat(fd).st_size
-        self._map = mmap.mmap(fd, self.size, flags=mmap.MAP_SHARED | mmap.MAP_POPULATE)
+        self.size = os.fstat(fd).st_size - HEADER_BYTES
+        self._map = mmap.mmap(fd, HEADER_BYTES + self.size, flags=mmap.MAP_SHARED | mmap.MAP_POPULATE)
         self._buffer = memoryview(self._map)
+        self._freed = np.frombuffer(self._map, np.int64, 1, 0)  # written by the reader only
         self._head = 0
-        self._tail = 0
-        self._room = threading.Condition()
+        self._writing = threading.Lock()
         self._abandoned = False
 
     @classmethod
     def create(cls, size: int = RING_BYTES) -> SharedRing:
         fd = os.memfd_create("twin-viewer-ring")
-        os.ftruncate(fd, size)
+        os.ftruncate(fd, HEADER_BYTES + size)
         return cls(fd)
 
     @property
@@ -68,45 +72,48 @@ class SharedRing:
         """The descriptor to hand to the reader's process."""
         return self._fd
 
-    def reserve(self, size: int, since: int | None = None, poll_s: float = 0.5) -> int:
+    def reserve(self, size: int, since: int | None = None) -> int:
         """The start of `size` free bytes, waiting for the reader to free them if need be.
         Raises ReceiverGone once `abandon()` was called, ValueError for more than the ring holds
         from position `since` on (the start of the message's first span: the reader frees none of
         its spans before all are taken)."""
         if size > self.size:
             raise ValueError(f"{size} bytes do not fit a {self.size}-byte ring")
-        with self._room:
+        with self._writing:
             start = self._head
             if start % self.size + size > self.size:
                 start += self.size - start % self.size
             end = start + size
             if since is not None and end - since > self.size:
                 raise ValueError(f"{end - since} bytes do not fit a {self.size}-byte ring")
-            while end - self._tail > self.size and not self._abandoned:
-                self._room.wait(timeout=poll_s)
+            while end - self.freed > self.size and not self._abandoned:
+                time.sleep(ROOM_POLL_S)  # only when the reader is a whole ring behind
             if self._abandoned:
                 raise ReceiverGone("the ring's reader is gone")
             self._head = end
             return start
 
+    @property
+    def freed(self) -> int:
+        """The position before which the reader is done (it may only grow)."""
+        return int(self._freed[0])
+
     def release(self, end: int) -> None:
-        """The reader is done with everything before position `end`."""
-        with self._room:
-            self._tail = max(self._tail, end)
-            self._room.notify_all()
+        """On the reader's side: done with everything before position `end`."""
+        if end > self._freed[0]:
+            self._freed[0] = end
 
     def abandon(self) -> None:
-        """Wake and fail every writer waiting for room (the reader will never free it)."""
-        with self._room:
-            self._abandoned = True
-            self._room.notify_all()
+        """Fail every writer waiting for room, within ROOM_POLL_S (the reader will never free it)."""
+        self._abandoned = True
 
     def view(self, position: int, size: int) -> memoryview:
-        offset = position % self.size
+        offset = HEADER_BYTES + position % self.size
         return self._buffer[offset : offset + size]
 
     def close(self) -> None:
         """Unmap and close (a view still held elsewhere keeps the mapping until it is dropped)."""
+        del self._freed  # the header's array holds the map open too
         try:
             self._buffer.release()
             self._map.close()
@@ -186,12 +193,11 @@ class ChannelSender:
 
 
 class ChannelReceiver:
-    """Receives what a ChannelSender sent; `freed(end)` is called once the ring is free up to `end`."""
+    """Receives what a ChannelSender sent, freeing the ring's spans as it copies them out."""
 
-    def __init__(self, connection: Connection, ring: SharedRing, freed: Callable[[int], None]) -> None:
+    def __init__(self, connection: Connection, ring: SharedRing) -> None:
         self._connection = connection
         self._ring = ring
-        self._freed = freed
 
     def poll(self, timeout: float) -> bool:
         return self._connection.poll(timeout)
@@ -202,5 +208,5 @@ class ChannelReceiver:
         buffers = [bytearray(self._ring.view(position, size)) for position, size in spans]
         if spans:
             position, size = spans[-1]
-            self._freed(position + _aligned(size))
+            self._ring.release(position + _aligned(size))
         return pickle.loads(header, buffers=buffers)

@@ -8,9 +8,10 @@ the SimWorld's compiled model goes along whenever reset recompiled it, and RunCo
 whenever it changes. Joint states, the one stream that comes many times a second, skip the
 forwarder: the publishing thread writes them into a viewer.joint_ring (each queued event carries
 the ring's count, so that the child replays the two streams in the order they were published).
-A listener thread applies the page's Pause / Resume / Single step / Stop to the RunControl and
-frees the channel's ring. A child that dies never stops or slows the run: one warning, and events
-are dropped from then on. The child (viewer.sink_child) exits when we do.
+A listener thread applies the page's Pause / Resume / Single step / Stop to the RunControl (the
+child frees the channel's ring in shared memory, with no reply to wake it). A child that dies never
+stops or slows the run: one warning, and events are dropped from then on. The child
+(viewer.sink_child) exits when we do.
 """
 
 from __future__ import annotations
@@ -312,7 +313,7 @@ class SinkProcess:
             log.warning("viewer: %s not sent: %s", message[0], error)
 
     def _listen(self) -> None:
-        """Apply the child's replies: buttons to the RunControl, freed ring space, sync answers."""
+        """Apply the child's replies: buttons to the RunControl, whether anyone watches, sync answers."""
         confine_this_thread(sinks_cpus())
         while True:
             try:
@@ -320,9 +321,7 @@ class SinkProcess:
             except (EOFError, OSError):
                 break
             kind = reply[0]
-            if kind == "freed":
-                self._ring.release(reply[1])
-            elif kind == "watched":
+            if kind == "watched":
                 self._forwarder.set_watched(reply[1])
             elif kind == "control" and reply[1] in CONTROL_ACTIONS and self._control is not None:
                 getattr(self._control, reply[1])()

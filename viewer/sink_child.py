@@ -12,9 +12,9 @@ go onto a local EventBus, so each sink keeps its own thread and bounded, drop-ol
 as it had in the run's process; joint states stay packed there, a JointStateColumns per run.
 Replies go back on the second pipe:
 ("ready", lines, sink count) or ("failed", one line) once at start, ("control", action) for the
-page's buttons, ("freed", position) for the channel's ring, ("watched", bool) whenever whether
-anyone may be watching live changes (the parent then forwards 10 or 4 times a second), ("synced", n)
-and ("closed", CPU s).
+page's buttons, ("watched", bool) whenever whether anyone may be watching live changes (the parent
+then forwards 10 or 4 times a second), ("synced", n) and ("closed", CPU s). The channel's ring is
+freed in its own shared header, not by a reply (viewer.channel).
 
 Once started, the child runs at a lower priority (nice +10), so on busy cores the scheduler
 favours the run, and on one CPU only (viewer.placement); it ignores Ctrl-C (the parent closes it
@@ -127,8 +127,7 @@ def main(events_fd: int, replies_fd: int, ring_fd: int, joints_fd: int) -> None:
     parent = os.getppid()
     replies = Replies(Connection(replies_fd, readable=False))
     ring = SharedRing(ring_fd)
-    channel = ChannelReceiver(Connection(events_fd, writable=False), ring,
-                              freed=lambda end: replies.send("freed", end))
+    channel = ChannelReceiver(Connection(events_fd, writable=False), ring)
     try:
         _, request, model, has_control = channel.receive()
     except (EOFError, OSError):
