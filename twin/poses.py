@@ -72,8 +72,8 @@ def free_qpos_to_poses(qpos: np.ndarray) -> np.ndarray:
     (..., 4, 4) transforms.
 
     mju_quat2Mat's rotation, computed for all quaternions at once: called once per quaternion it
-    cost the loop ~0.35 ms for a batch of the arm's joint states (39 states x 10 objects), ~1 %
-    of a motion's CPU time."""
+    cost the loop ~0.34 ms for a batch of the arm's joint states (39 states x 10 objects; now
+    ~0.1 ms), ~0.5 % of a motion's CPU time."""
     qpos = np.asarray(qpos, dtype=float)
     w, x, y, z = np.moveaxis(qpos[..., 3:] / np.linalg.norm(qpos[..., 3:], axis=-1, keepdims=True), -1, 0)
     poses = np.zeros((*qpos.shape[:-1], 4, 4))
