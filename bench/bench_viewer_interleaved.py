@@ -170,6 +170,13 @@ def timed_episode(run, bus: GatedBus, phases: PhaseClocks, seed: int, episode: i
             "browser_cpu_s": stat_cpu_s(browser_stat) - browser if browser_stat else 0.0}
 
 
+def feed(run, fed: bool) -> None:
+    """Feed the sinks from now on, or not: closed, the run's GatedBus drops every event at
+    `publish` and the sim arm builds no joint states (the loop does nothing for the sinks)."""
+    run.runner.bus.open = fed
+    run.runner.env.robot.on_state = run.runner.bus.publish if fed else None
+
+
 @contextlib.contextmanager
 def stopped(pid: int):
     """The process `pid` stopped (SIGSTOP) while the block runs."""
@@ -185,13 +192,11 @@ def arm_episode(run, bus: GatedBus, phases: PhaseClocks, arm: str, seed: int, ep
     """One episode in `arm`: fed (events to the sinks), idle (nothing published: the bus closed and
     the sim arm builds no joint states), silent (idle, and the child stopped) or sent (fed, and the
     child stopped)."""
-    robot = run.runner.env.robot
-    bus.open = arm in ("fed", "sent")
-    robot.on_state = bus.publish if bus.open else None
+    feed(run, arm in ("fed", "sent"))
     with stopped(pid) if arm in ("silent", "sent") else contextlib.nullcontext():
         result = timed_episode(run, bus, phases, seed, episode, f"/proc/{pid}/stat",
                                f"/proc/{browser}/stat" if browser else None)
-    bus.open, robot.on_state = True, bus.publish
+    feed(run, True)
     time.sleep(SENT_DRAIN_S if arm == "sent" else DRAIN_S)
     return result
 
