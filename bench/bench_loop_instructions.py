@@ -19,10 +19,13 @@ arm and their ratio. The run's other threads (the forwarder and listener that sh
 sinks' process) are left out: their counts are mostly timed waits (a look at the paused flag every
 0.1 s), which grow with wall time, ~50x under Valgrind. The sinks' own process is not traced (it
 runs natively beside). Two runs of the same code differ by ~0.1 % (which events the forwarder
-finds queued together depends on timing). ~12 min (heuristic) on this machine.
+finds queued together depends on timing). With --cache-sim, callgrind also simulates the loop
+thread's L1 and last-level caches (this machine's last level, from sysfs; the sinks' process, not
+traced, does not share them there): whether feeding makes the loop's own work miss its caches more. ~12 min
+(heuristic; learned ~50, cache simulation ~2x) on this machine.
 Writes bench/results/loop_instructions.json (one entry per policy).
 
-    MUJOCO_GL=egl .venv/bin/python bench/bench_loop_instructions.py [--policy heuristic|learned]
+    MUJOCO_GL=egl .venv/bin/python bench/bench_loop_instructions.py [--policy heuristic|learned] [--cache-sim]
 """
 
 from __future__ import annotations
@@ -53,7 +56,25 @@ ARMS = ("fed", "silent")
 SETTLE_S = 1.0  # after an arm, for the forwarder and the sinks to finish its events before the next
 DUMP = re.compile(r"^desc: Trigger: dump (?P<arm>\w+)-(?P<actions>\d+)$", re.MULTILINE)
 THREAD = re.compile(r"^thread: (\d+)$", re.MULTILINE)
-SUMMARY = re.compile(r"^summary: (\d+)$", re.MULTILINE)
+EVENTS = re.compile(r"^events: (.+)$", re.MULTILINE)
+SUMMARY = re.compile(r"^summary: ([\d ]+)$", re.MULTILINE)
+EVENT_NAMES = {"Ir": "instructions", "Dr": "data_reads", "Dw": "data_writes",
+               "I1mr": "l1_instruction_misses", "D1mr": "l1_data_read_misses", "D1mw": "l1_data_write_misses",
+               "ILmr": "last_level_instruction_misses", "DLmr": "last_level_data_read_misses",
+               "DLmw": "last_level_data_write_misses"}
+
+
+def last_level_cache() -> str | None:
+    """Valgrind's --LL setting (size,ways,line) for this machine's last-level cache, from sysfs;
+    Valgrind's own guess here was a 256 MB direct-mapped one. None where sysfs does not say."""
+    index = Path("/sys/devices/system/cpu/cpu0/cache/index3")
+    try:
+        size, ways, line = (index.joinpath(name).read_text().strip()
+                            for name in ("size", "ways_of_associativity", "coherency_line_size"))
+    except OSError:
+        return None
+    kilobytes = size.removesuffix("K")
+    return f"{int(kilobytes) * 1024},{ways},{line}" if kilobytes.isdigit() else None
 
 
 def callgrind_control(*command: str) -> None:
@@ -85,34 +106,43 @@ def run_arms(policy: str, seed: int, episodes: int) -> None:
 
 
 def read_dumps(folder: Path) -> dict[str, dict]:
-    """Per arm: its actions and the loop thread's instructions (thread 1: the loop runs on the main
-    thread), from the dump files callgrind wrote in `folder`."""
+    """Per arm: its actions and the loop thread's counts by callgrind event (thread 1: the loop runs
+    on the main thread), from the dump files callgrind wrote in `folder`."""
     arms: dict[str, dict] = {}
     for path in sorted(folder.glob("callgrind.*")):
         text = path.read_text(errors="replace")
-        label, thread, summary = DUMP.search(text), THREAD.search(text), SUMMARY.search(text)
-        if not (label and thread and summary):
-            continue  # the dump at exit, or a thread's empty profile
-        if thread.group(1) == "1":
-            arms[label["arm"]] = {"actions": int(label["actions"]), "loop": int(summary.group(1))}
+        label, thread = DUMP.search(text), THREAD.search(text)
+        events, summary = EVENTS.search(text), SUMMARY.search(text)
+        if not (label and thread and events and summary) or thread.group(1) != "1":
+            continue  # the dump at exit, or another thread's profile
+        counts = dict(zip(events.group(1).split(), map(int, summary.group(1).split()), strict=True))
+        arms[label["arm"]] = {"actions": int(label["actions"]), "counts": counts}
     return arms
 
 
 def figures(arms: dict[str, dict]) -> dict:
-    """The loop thread's instructions per action in each arm, and fed against silent."""
-    per_action = {name: {"actions": arm["actions"],
-                         "loop_instructions_per_action": arm["loop"] / max(1, arm["actions"])}
-                  for name, arm in arms.items()}
-    ratio = (per_action["fed"]["loop_instructions_per_action"]
-             / per_action["silent"]["loop_instructions_per_action"] - 1.0)
-    return {"arms": per_action, "loop_instruction_overhead": ratio}
+    """The loop thread's counts per action in each arm (instructions; with the cache simulation
+    also L1 and last-level misses), and fed against silent for each."""
+    per_action = {}
+    for name, arm in arms.items():
+        actions = max(1, arm["actions"])
+        per_action[name] = {"actions": arm["actions"],
+                            "loop_instructions_per_action": arm["counts"]["Ir"] / actions,
+                            "loop_counts_per_action": {EVENT_NAMES.get(event, event): count / actions
+                                                       for event, count in arm["counts"].items()}}
+    fed, silent = (per_action[arm]["loop_counts_per_action"] for arm in ARMS)
+    overheads = {event: fed[event] / silent[event] - 1.0 for event in fed if silent.get(event)}
+    return {"arms": per_action, "loop_instruction_overhead": overheads["instructions"],
+            "loop_count_overheads": overheads}
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--policy", choices=["heuristic", "learned"], default="heuristic")
-    parser.add_argument("--seed", type=int, default=5, help="the arms' first episode seed")
+    parser.add_argument("--seed", type=int, default=6, help="the arms' first episode seed")
     parser.add_argument("--episodes", type=int, default=1, help="episodes per arm")
+    parser.add_argument("--cache-sim", action="store_true",
+                        help="also simulate the caches (L1 and last level, this machine's sizes): ~2x slower")
     parser.add_argument("--under-callgrind", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.episodes < 1:
@@ -127,8 +157,12 @@ def main() -> int:
         return 2
     commit = source_commit()
     started = time.monotonic()
+    caches = []
+    if args.cache_sim:
+        caches = ["--cache-sim=yes", *([f"--LL={ll}"] if (ll := last_level_cache()) else [])]
     with tempfile.TemporaryDirectory() as folder:
         subprocess.run([valgrind, "-q", "--tool=callgrind", "--separate-threads=yes",
+                        *caches,
                         f"--callgrind-out-file={folder}/callgrind.%p", sys.executable, __file__,
                         "--under-callgrind", "--policy", args.policy, "--seed", str(args.seed),
                         "--episodes", str(args.episodes)],
@@ -140,8 +174,8 @@ def main() -> int:
         return 1
     version = subprocess.run([valgrind, "--version"], capture_output=True, text=True).stdout.strip()
     entry = {"policy": args.policy, "scenario": "static-medium", "sinks": "recorded", "seed": args.seed,
-             "episodes_per_arm": args.episodes, **figures(arms), "commit": commit,
-             "valgrind": version,
+             "episodes_per_arm": args.episodes, "callgrind_cache_options": caches, **figures(arms),
+             "commit": commit, "valgrind": version,
              "minutes": (time.monotonic() - started) / 60, **provenance(),
              "time_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     with file_lock(RESULTS):
@@ -153,6 +187,11 @@ def main() -> int:
           f"{fed['loop_instructions_per_action'] / 1e6:.1f} M instructions per action fed, "
           f"{silent['loop_instructions_per_action'] / 1e6:.1f} M silent "
           f"({100 * entry['loop_instruction_overhead']:+.2f} %); wrote {RESULTS}")
+    if args.cache_sim:
+        print("  fed vs silent, simulated cache misses per action: " + ", ".join(
+            f"{event} {silent['loop_counts_per_action'][event] / 1e3:.0f} k -> "
+            f"{fed['loop_counts_per_action'][event] / 1e3:.0f} k ({100 * overhead:+.1f} %)"
+            for event, overhead in entry["loop_count_overheads"].items() if event.endswith("misses")))
     return 0
 
 
