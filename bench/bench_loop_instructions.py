@@ -18,11 +18,12 @@ dumped after it (callgrind_control). Reported per action: the loop thread's inst
 arm and their ratio. The run's other threads (the forwarder and listener that ship events to the
 sinks' process) are left out: their counts are mostly timed waits (a look at the paused flag every
 0.1 s), which grow with wall time, ~50x under Valgrind. The sinks' own process is not traced (it
-runs natively beside). Two runs of the same code differ by ~0.1 % (which events the forwarder
-finds queued together depends on timing). With --cache-sim, callgrind also simulates the loop
-thread's L1 and last-level caches (this machine's last level, from sysfs; the sinks' process, not
-traced, does not share them there): whether feeding makes the loop's own work miss its caches more. ~12 min
-(heuristic; learned ~50, cache simulation ~2x) on this machine.
+runs natively beside). Two runs of the same code and seed differ by ~0.1-0.2 % of the count
+(which events the forwarder finds queued together depends on timing). With --cache-sim, callgrind
+also simulates the loop thread's L1 and last-level caches (this machine's last level, from sysfs;
+the run's forwarder shares them, the sinks' process, not traced, does not): whether feeding makes
+the loop's own work miss its caches more. ~12 min (heuristic; learned ~50, cache simulation ~2x)
+on this machine.
 Writes bench/results/loop_instructions.json (one entry per policy).
 
     MUJOCO_GL=egl .venv/bin/python bench/bench_loop_instructions.py [--policy heuristic|learned] [--cache-sim]
