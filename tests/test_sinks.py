@@ -29,8 +29,9 @@ from twin.types import CameraIntrinsics, Heightmaps, Outcome, Primitive, RGBDFra
 from viewer.mjgeometry import geom_mesh, visible_geom_meshes
 from viewer.model_scene import BodyNodes, ModelPose, drawable_model, position_wxyz_to_pose
 from viewer.primitive_pose import GripperPlacer
-from viewer.qmaps import QMapChoice, heat_rgba, masks_rgba, max_over_rotations, select_scores
+from viewer.qmaps import QMapChoice, heat_rgba, masks_rgba, select_scores
 from viewer.run_state import RunState
+from viewer.scores import NO_SCORE, TOP_LEVEL, QuantisedScores
 from viewer.sinks import Sink, ensure_port_free, start_sinks
 from viewer.stand_in_browser import StandInBrowser
 
@@ -146,11 +147,14 @@ def test_qmap_selection_colours_and_masks():
     maps = np.zeros((16, 4, 4), np.float32)
     maps[3, 1, 2] = 5.0
     maps[:, 0, 0] = -np.inf  # masked out everywhere
-    best = max_over_rotations(maps)
-    assert best[1, 2] == 5.0 and np.isnan(best[0, 0])
-    assert select_scores({"grasp": maps}, QMapChoice("chosen"), "grasp")[1, 2] == 5.0
-    assert select_scores({"grasp": maps}, QMapChoice("grasp", 4), "grasp")[1, 2] == 0.0
-    assert select_scores({"grasp": maps}, QMapChoice("push"), "grasp") is None
+    maps[5, 3, 3] = np.nan  # ... and in one rotation only
+    for given in (maps, QuantisedScores.of(maps)):  # in-process sinks get scores, the child bytes
+        best = select_scores({"grasp": given}, QMapChoice("chosen"), "grasp")
+        assert best[1, 2] == pytest.approx(5.0) and np.isnan(best[0, 0]) and best[3, 3] == 0.0
+        rotation = select_scores({"grasp": given}, QMapChoice("grasp", 5), "grasp")
+        assert rotation[1, 2] == 0.0 and np.isnan(rotation[3, 3])
+        assert select_scores({"grasp": given}, QMapChoice("grasp", 16), "grasp") is None
+        assert select_scores({"grasp": given}, QMapChoice("push"), "grasp") is None
     rgba = heat_rgba(best, alpha=0.5, fade=0.8)
     assert rgba[0, 0, 3] == 0  # invalid pixels are transparent
     assert rgba[1, 2, 3] == 128 and abs(int(rgba[1, 1, 3]) - 255 * 0.5 * 0.2) <= 1  # low scores fade
@@ -400,20 +404,32 @@ def test_sparse_scores_are_widened_for_display_and_dense_ones_left_alone():
     np.testing.assert_array_equal(spread_sparse(dense), dense)
 
 
-def test_recorded_q_tensors_keep_the_scores_to_within_half_a_percent():
-    from viewer.rerun_recorder import quantise_scores
-
-    finite = np.random.default_rng(0).normal(size=(16, 8, 8)).astype(np.float32)
+def test_quantised_scores_keep_them_to_within_a_fifth_of_a_percent():
+    rng = np.random.default_rng(0)
+    finite = rng.normal(size=(16, 8, 8)).astype(np.float32)
     masked = finite.copy()
     masked[0, 0, 0] = np.nan
     masked[1, 2, 3] = -np.inf
-    for maps in (finite, masked):  # a net's maps (OpenCV path), and maps with masked-out pixels
-        quantised, low, high = quantise_scores(maps)
+    padded = rng.normal(size=(16, 12, 12)).astype(np.float32)[:, 2:10, 2:10]  # a view, as a net crops
+    for maps in (finite, masked, padded):
+        quantised = QuantisedScores.of(maps)
         valid = np.isfinite(maps)
-        assert quantised.dtype == np.uint8 and np.all(quantised[~valid] == 0)
-        assert (low, high) == (maps[valid].min(), maps[valid].max())
-        recovered = low + quantised / 255.0 * (high - low)
-        assert np.max(np.abs(recovered[valid] - maps[valid])) <= 0.5 / 255 * (high - low) + 1e-6
+        levels = quantised.levels
+        assert levels.dtype == np.uint8 and levels.shape == maps.shape
+        assert np.all(levels[~valid] == NO_SCORE) and np.all(levels[valid] >= 1)
+        assert (quantised.low, quantised.high) == (maps[valid].min(), maps[valid].max())
+        assert levels[valid].min() == 1 and levels[valid].max() == TOP_LEVEL  # the whole range used
+        step = (quantised.high - quantised.low) / (TOP_LEVEL - 1)
+        for rotation in (0, 1, 15):
+            recovered = quantised.scores(rotation)
+            here = valid[rotation]
+            assert np.all(np.isnan(recovered[~here]))
+            assert np.max(np.abs(recovered[here] - maps[rotation][here])) <= 0.5 * step + 1e-6
+        assert QuantisedScores.of(quantised) is quantised
+    flat = QuantisedScores.of(np.full((2, 3), 0.7, np.float32))  # one map, one value: nothing to spread
+    assert flat.levels.shape == (1, 2, 3) and np.allclose(flat.scores(), 0.7)
+    nothing = QuantisedScores.of(np.full((2, 3, 3), -np.inf, np.float32))
+    assert np.all(nothing.levels == NO_SCORE) and np.all(np.isnan(nothing.scores()))
 
 
 def test_a_new_scene_redraws_only_the_objects():

@@ -2,7 +2,8 @@
 
 Both viewers use these so a heat map looks the same live (Viser) and in a recording (Rerun).
 A Q-map arrives as (R, H, W) scores per primitive kind, rotation bin k meaning phi = k * 2 pi / R
-(twin/types.py); pixels outside the policy's mask may be -inf or NaN and are drawn transparent.
+(twin/types.py), or as those scores in bytes (viewer.scores); pixels outside the policy's mask may
+be -inf or NaN and are drawn transparent.
 """
 
 from __future__ import annotations
@@ -12,6 +13,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 from matplotlib import colormaps
+
+from viewer.scores import QuantisedScores
 
 COLORMAP = "turbo"
 MASK_COLORS = {"grasp": (40, 220, 90), "push": (60, 140, 255)}  # RGB per mask kind
@@ -45,27 +48,18 @@ def qmap_choices(kinds: list[str], rotations: int) -> list[QMapChoice]:
     return choices
 
 
-def select_scores(q_maps: dict[str, np.ndarray], choice: QMapChoice, chosen_kind: str) -> np.ndarray | None:
-    """The (H, W) scores for `choice`, or None when the decision carries no such map."""
+def select_scores(q_maps: dict[str, np.ndarray | QuantisedScores], choice: QMapChoice,
+                  chosen_kind: str) -> np.ndarray | None:
+    """The (H, W) scores for `choice` (NaN: no score), or None when the decision carries no such map.
+    The maps may come as scores or, from the forwarder, already as bytes (viewer.scores)."""
     kind = chosen_kind if choice.kind == "chosen" else choice.kind
     maps = q_maps.get(kind)
     if maps is None:
         return None
-    maps = np.asarray(maps, dtype=np.float32)
-    if maps.ndim == 2:
-        maps = maps[None]
-    if choice.rotation is None:
-        return max_over_rotations(maps)
-    if not 0 <= choice.rotation < maps.shape[0]:
+    quantised = QuantisedScores.of(maps)
+    if choice.rotation is not None and not 0 <= choice.rotation < quantised.rotations:
         return None
-    return maps[choice.rotation]
-
-
-def max_over_rotations(maps: np.ndarray) -> np.ndarray:
-    """Per-pixel maximum over the rotation axis, ignoring NaN; pixels with no finite score are NaN."""
-    best = np.fmax.reduce(np.asarray(maps, dtype=np.float32), axis=0)  # fmax skips NaN
-    best[~np.isfinite(best)] = np.nan
-    return best
+    return quantised.scores(choice.rotation)
 
 
 def spread_sparse(scores: np.ndarray, radius: int = 3) -> np.ndarray:

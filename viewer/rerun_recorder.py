@@ -3,7 +3,8 @@
 Logged per observation: the camera's RGB (JPEG) and depth (under its pinhole and pose, so the 3D
 view back-projects the point cloud; those two are logged again only when they change), the colour
 (JPEG) and depth heightmaps. Per decision: the masks, the
-Q-maps (all rotations as a tensor, the max as a colour-mapped image), the chosen pixel and
+Q-maps (all rotations as a uint8 tensor of viewer.scores levels with q_min / q_max beside it,
+the max as a colour-mapped image), the chosen pixel and
 rotation drawn on the heightmap and Q-map, the primitive in 3D, Q and epsilon. Per outcome: the
 reward, rolling grasp success, loss and a text line. Joint states move the twin's bodies (meshes
 of the twin's own MuJoCo model) on the `step` and `sim_time` timelines, at most
@@ -50,11 +51,11 @@ from viewer.qmaps import (
     MASK_COLORS,
     OTHER_MASK_COLOR,
     heat_rgb,
-    max_over_rotations,
     segmentation_of_masks,
     spread_sparse,
 )
 from viewer.rerun_server import RerunWebServer
+from viewer.scores import QuantisedScores
 from viewer.sinks import Sink
 
 MOTION_BUFFER = 256  # joint-state samples buffered before they are sent as columns ...
@@ -322,13 +323,12 @@ class RerunRecorder:
                 self.stream.log(bp.MASKS, rr.AnnotationContext([(0, "none", (0, 0, 0, 0)), *classes_info]))
             self.stream.log(bp.MASKS, rr.SegmentationImage(image))
         for kind, maps in event.q_maps.items():
-            maps = np.asarray(maps, dtype=np.float32)
-            if maps.ndim == 2:
-                maps = maps[None]
-            quantised, low, high = quantise_scores(maps)
-            tensor = rr.Tensor(quantised, dim_names=["rotation", "row", "col"], value_range=[0, 255])
-            self.stream.log(bp.qmap_tensor_path(kind), tensor, rr.AnyValues(q_min=low, q_max=high))
-            best = spread_sparse(max_over_rotations(maps))  # the exact values are in the tensor
+            # a float tensor of 16 x 224 x 224 costs 3 MB and ~10 ms to log; its levels 0.8 MB, ~3 ms
+            quantised = QuantisedScores.of(maps)  # the forwarder's are quantised already
+            tensor = rr.Tensor(quantised.levels, dim_names=["rotation", "row", "col"], value_range=[0, 255])
+            self.stream.log(bp.qmap_tensor_path(kind), tensor,
+                            rr.AnyValues(q_min=quantised.low, q_max=quantised.high))
+            best = spread_sparse(quantised.scores())  # the max over rotations
             self.stream.log(bp.qmap_max_path(kind), _jpeg_image(heat_rgb(best), HEAT_JPEG_QUALITY))
             if kind == primitive.kind:
                 self._log_chosen(f"{bp.qmap_max_path(kind)}/{bp.CHOSEN}", event)
@@ -402,31 +402,6 @@ class RerunRecorder:
                 os.replace(partial, self.path)
         if self.server is not None:
             self.server.close()
-
-
-def quantise_scores(maps: np.ndarray) -> tuple[np.ndarray, float, float]:
-    """Scores -> uint8 over their finite min..max (invalid pixels 0), with that min and max.
-
-    A float tensor of 16 x 224 x 224 per kind per step costs 3 MB and ~10 ms to log; as uint8 it is
-    0.8 MB and ~3 ms, and q = q_min + value / 255 * (q_max - q_min) recovers the scores to 0.4 %.
-    """
-    maps = np.ascontiguousarray(maps, dtype=np.float32)
-    low, high = float(maps.min()), float(maps.max())  # NaN propagates, and an inf is the min or max
-    valid = None
-    if not (math.isfinite(low) and math.isfinite(high)):  # masked-out pixels (a heuristic's maps)
-        valid = np.isfinite(maps)
-        if not valid.any():
-            return np.zeros(maps.shape, np.uint8), 0.0, 0.0
-        finite = maps[valid]
-        low, high = float(finite.min()), float(finite.max())
-        maps = np.where(valid, maps, np.float32(low))
-    rows = maps.reshape(-1, maps.shape[-1])  # OpenCV works on 2-D arrays, in one pass
-    scale = 255.0 / (high - low) if high > low else 0.0
-    # saturate(round(|scale * q - scale * low|)); q >= low, so the absolute value changes nothing
-    quantised = cv2.convertScaleAbs(rows, alpha=scale, beta=-low * scale).reshape(maps.shape)
-    if valid is not None:
-        quantised[~valid] = 0
-    return quantised, low, high
 
 
 def _jpeg_image(rgb: np.ndarray, quality: int) -> rr.EncodedImage:
