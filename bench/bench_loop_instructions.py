@@ -27,6 +27,10 @@ on this machine.
 Writes bench/results/loop_instructions.json (one entry per policy).
 
     MUJOCO_GL=egl .venv/bin/python bench/bench_loop_instructions.py [--policy heuristic|learned] [--cache-sim]
+        [--keep DIR]
+
+--keep leaves callgrind's profiles in DIR, for `callgrind_annotate --show=DLmw FILE` (which functions
+miss): the loop thread's files end in -01, and each arm's says which it is on its "desc: Trigger" line.
 """
 
 from __future__ import annotations
@@ -144,6 +148,8 @@ def main() -> int:
     parser.add_argument("--episodes", type=int, default=1, help="episodes per arm")
     parser.add_argument("--cache-sim", action="store_true",
                         help="also simulate the caches (L1 and last level, this machine's sizes): ~2x slower")
+    parser.add_argument("--keep", type=Path, metavar="DIR",
+                        help="also keep callgrind's profiles there (for callgrind_annotate: which functions)")
     parser.add_argument("--under-callgrind", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.episodes < 1:
@@ -169,6 +175,8 @@ def main() -> int:
                         "--episodes", str(args.episodes)],
                        check=True, stdout=subprocess.DEVNULL)
         arms = read_dumps(Path(folder))
+        if args.keep is not None:
+            shutil.copytree(folder, args.keep, dirs_exist_ok=True)
     if set(arms) != set(ARMS) or arms["fed"]["actions"] != arms["silent"]["actions"]:
         print(f"bench_loop_instructions: arms {arms}: expected fed and silent with the same actions",
               file=sys.stderr)
