@@ -148,13 +148,12 @@ def test_qmap_selection_colours_and_masks():
     maps[3, 1, 2] = 5.0
     maps[:, 0, 0] = -np.inf  # masked out everywhere
     maps[5, 3, 3] = np.nan  # ... and in one rotation only
-    for given in (maps, QuantisedScores.of(maps)):  # in-process sinks get scores, the child bytes
-        best = select_scores({"grasp": given}, QMapChoice("chosen"), "grasp")
-        assert best[1, 2] == pytest.approx(5.0) and np.isnan(best[0, 0]) and best[3, 3] == 0.0
-        rotation = select_scores({"grasp": given}, QMapChoice("grasp", 5), "grasp")
-        assert rotation[1, 2] == 0.0 and np.isnan(rotation[3, 3])
-        assert select_scores({"grasp": given}, QMapChoice("grasp", 16), "grasp") is None
-        assert select_scores({"grasp": given}, QMapChoice("push"), "grasp") is None
+    best = select_scores({"grasp": maps}, QMapChoice("chosen"), "grasp")
+    assert best[1, 2] == pytest.approx(5.0) and np.isnan(best[0, 0]) and best[3, 3] == 0.0
+    rotation = select_scores({"grasp": maps}, QMapChoice("grasp", 5), "grasp")
+    assert rotation[1, 2] == 0.0 and np.isnan(rotation[3, 3])
+    assert select_scores({"grasp": maps}, QMapChoice("grasp", 16), "grasp") is None
+    assert select_scores({"grasp": maps}, QMapChoice("push"), "grasp") is None
     rgba = heat_rgba(best, alpha=0.5, fade=0.8)
     assert rgba[0, 0, 3] == 0  # invalid pixels are transparent
     assert rgba[1, 2, 3] == 128 and abs(int(rgba[1, 1, 3]) - 255 * 0.5 * 0.2) <= 1  # low scores fade
@@ -425,7 +424,6 @@ def test_quantised_scores_keep_them_to_within_a_fifth_of_a_percent():
             here = valid[rotation]
             assert np.all(np.isnan(recovered[~here]))
             assert np.max(np.abs(recovered[here] - maps[rotation][here])) <= 0.5 * step + 1e-6
-        assert QuantisedScores.of(quantised) is quantised
     flat = QuantisedScores.of(np.full((2, 3), 0.7, np.float32))  # one map, one value: nothing to spread
     assert flat.levels.shape == (1, 2, 3) and np.allclose(flat.scores(), 0.7)
     nothing = QuantisedScores.of(np.full((2, 3, 3), -np.inf, np.float32))

@@ -1,7 +1,7 @@
 """The forwarder's timing (viewer.process_host): an observation waits for the decision taken on it,
 so that the sinks' process works on both while the arm moves (not while the policy's torch threads
 want both cores), but never longer than DECISION_WAIT_S, and not at all while the run is paused.
-A decision's Q-maps travel as bytes. A recording host stands in for the sinks' process."""
+A recording host stands in for the sinks' process."""
 
 from __future__ import annotations
 
@@ -24,11 +24,9 @@ class _RecordingHost:
 
     def __init__(self) -> None:
         self.sent: list[tuple[float, list[str]]] = []
-        self.items: list = []
 
     def send(self, message: tuple, wait_s: float = -1) -> None:
         if message[0] == "events":
-            self.items.extend(message[1])
             self.sent.append((time.monotonic(), [type(item).__name__ for item in message[1]]))
 
     def kinds(self) -> list[str]:
@@ -97,23 +95,3 @@ def test_pausing_during_the_wait_releases_the_observation(forwarding, monkeypatc
     paused = time.monotonic()
     control.pause()
     assert host.wait_for("ObservationEvent") - paused < 2.5
-
-
-def test_a_decisions_q_maps_travel_as_bytes_and_the_published_event_keeps_its_scores(forwarding):
-    bus, _, host = forwarding
-    mine = bus.subscribe(4)  # another subscriber of the same bus, in the run's process
-    grasp = np.random.default_rng(3).normal(size=(16, 224, 224)).astype(np.float32)
-    push = np.full((16, 224, 224), -np.inf, np.float32)
-    push[2, 100, 120] = 0.25  # a heuristic's one scored pixel
-    decision = DecisionEvent(1, 0, PRIMITIVE, 0.5, q_maps={"grasp": grasp, "push": push})
-    bus.publish(decision)
-    host.wait_for("DecisionEvent")
-    (sent,) = host.items
-    assert sent.step == 1 and sent.primitive == PRIMITIVE and sent.q_value == 0.5
-    levels = {kind: quantised.levels for kind, quantised in sent.q_maps.items()}
-    assert all(level.dtype == np.uint8 and level.shape == (16, 224, 224) for level in levels.values())
-    assert sum(level.nbytes for level in levels.values()) == (grasp.nbytes + push.nbytes) // 4
-    assert np.count_nonzero(levels["push"]) == 1 and sent.q_maps["push"].high == 0.25
-    within = float(grasp.max() - grasp.min()) / 500  # half a level
-    assert sent.q_maps["grasp"].scores(7) == pytest.approx(grasp[7], abs=within)
-    assert mine.get(timeout=1) is decision and decision.q_maps["grasp"] is grasp  # untouched

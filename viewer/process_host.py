@@ -1,23 +1,22 @@
 """The parent's side of the viewer sinks' own process: start it, feed it, obey its buttons, stop it.
 
 On 2 cores, sink threads inside the run's process took ~70 ms CPU per action and the loop waited
-for the GIL behind them (+25 % wall per action). In a child process they only compete for the other
-core. Here a forwarder thread drains a bounded, drop-oldest bus subscription (the loop only
-publishes, as before) and ships each event through a viewer.channel (big arrays by shared memory, a
-decision's Q-maps as bytes); the SimWorld's compiled model goes along whenever reset recompiled it,
-and RunControl's paused flag whenever it changes. Joint states, the one stream that comes many
-times a second, skip the forwarder: the publishing thread writes them into a viewer.joint_ring
-(each queued event carries the ring's count, so that the child replays the two streams in the order
-they were published). A listener thread applies the page's Pause / Resume / Single step / Stop to
-the RunControl (the child frees the channel's ring in shared memory, with no reply to wake it). A
-child that dies never stops or slows the run: one warning, and events are dropped from then on. The
-child (viewer.sink_child) exits when we do.
+for the GIL behind them (+25 % wall per action). In a child process they only compete for the
+other core. Here a forwarder thread drains a bounded, drop-oldest bus subscription (the loop only
+publishes, as before) and ships each event through a viewer.channel (big arrays by shared memory);
+the SimWorld's compiled model goes along whenever reset recompiled it, and RunControl's paused flag
+whenever it changes. Joint states, the one stream that comes many times a second, skip the
+forwarder: the publishing thread writes them into a viewer.joint_ring (each queued event carries
+the ring's count, so that the child replays the two streams in the order they were published).
+A listener thread applies the page's Pause / Resume / Single step / Stop to the RunControl (the
+child frees the channel's ring in shared memory, with no reply to wake it). A child that dies never
+stops or slows the run: one warning, and events are dropped from then on. The child
+(viewer.sink_child) exits when we do.
 """
 
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import logging
 import os
 import subprocess
@@ -44,7 +43,6 @@ from viewer.heap import keep_freed_memory
 from viewer.joint_columns import pack_joint_states
 from viewer.joint_ring import JointStateRing
 from viewer.placement import confine_this_thread, sinks_cpus
-from viewer.scores import QuantisedScores
 from viewer.sinks import Sink, SinkRequest
 
 log = logging.getLogger(__name__)
@@ -70,16 +68,6 @@ def model_message(world: Any) -> tuple[Any, np.ndarray | None] | None:
     model, data = world.model, world.data
     qpos = np.array(data.qpos) if data.qpos.shape[0] == model.nq else None
     return model, qpos
-
-
-def in_bytes(event: Event) -> Event:
-    """`event` as it travels: a decision's Q-maps quantised (viewer.scores), a quarter of their
-    6.4 MB, which is all the sinks use of them. Every byte sent is copied into the ring here and
-    out of it in the child, on the cache the loop's CPU shares; quantising reads the maps once."""
-    if isinstance(event, DecisionEvent) and event.q_maps:
-        return dataclasses.replace(event, q_maps={kind: QuantisedScores.of(maps)
-                                                  for kind, maps in event.q_maps.items()})
-    return event
 
 
 class _JointStateDivert(Subscription):
@@ -186,9 +174,9 @@ class _Forwarder(Sink):
             self.models_sent += 1  # before the divert sees the model as sent: its stamps match
             self._sent_model = message[0]
         chunk: list[tuple[int, Event]] = []
-        for mark, event in batch:  # one image-sized event per message, so that every message fits the ring
-            chunk.append((mark, in_bytes(event)))
-            if isinstance(event, LARGE_EVENTS):
+        for marked in batch:  # one image-sized event per message, so that every message fits the ring
+            chunk.append(marked)
+            if isinstance(marked[1], LARGE_EVENTS):
                 self._send_events(chunk)
                 chunk = []
         if chunk:

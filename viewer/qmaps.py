@@ -2,8 +2,7 @@
 
 Both viewers use these so a heat map looks the same live (Viser) and in a recording (Rerun).
 A Q-map arrives as (R, H, W) scores per primitive kind, rotation bin k meaning phi = k * 2 pi / R
-(twin/types.py), or as those scores in bytes (viewer.scores); pixels outside the policy's mask may
-be -inf or NaN and are drawn transparent.
+(twin/types.py); pixels outside the policy's mask may be -inf or NaN and are drawn transparent.
 """
 
 from __future__ import annotations
@@ -48,10 +47,9 @@ def qmap_choices(kinds: list[str], rotations: int) -> list[QMapChoice]:
     return choices
 
 
-def select_scores(q_maps: dict[str, np.ndarray | QuantisedScores], choice: QMapChoice,
-                  chosen_kind: str) -> np.ndarray | None:
-    """The (H, W) scores for `choice` (NaN: no score), or None when the decision carries no such map.
-    The maps may come as scores or, from the forwarder, already as bytes (viewer.scores)."""
+def select_scores(q_maps: dict[str, np.ndarray], choice: QMapChoice, chosen_kind: str) -> np.ndarray | None:
+    """The (H, W) scores for `choice` (NaN: no score), or None when the decision carries no such map;
+    through the recording's levels (viewer.scores), so that the page shows what a recording keeps."""
     kind = chosen_kind if choice.kind == "chosen" else choice.kind
     maps = q_maps.get(kind)
     if maps is None:

@@ -323,8 +323,7 @@ class RerunRecorder:
                 self.stream.log(bp.MASKS, rr.AnnotationContext([(0, "none", (0, 0, 0, 0)), *classes_info]))
             self.stream.log(bp.MASKS, rr.SegmentationImage(image))
         for kind, maps in event.q_maps.items():
-            # a float tensor of 16 x 224 x 224 costs 3 MB and ~10 ms to log; its levels 0.8 MB, ~3 ms
-            quantised = QuantisedScores.of(maps)  # the forwarder's are quantised already
+            quantised = QuantisedScores.of(maps)
             tensor = rr.Tensor(quantised.levels, dim_names=["rotation", "row", "col"], value_range=[0, 255])
             self.stream.log(bp.qmap_tensor_path(kind), tensor,
                             rr.AnyValues(q_min=quantised.low, q_max=quantised.high))

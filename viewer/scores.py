@@ -1,10 +1,12 @@
-"""A primitive kind's Q-map in one byte a pixel: how it travels to the sinks and how it is recorded.
+"""A primitive kind's Q-map in one byte a pixel: what the recording stores and the heat maps draw.
 
-The policy's (R, H, W) float32 scores are 3.2 MB a kind, two thirds of the bytes an action sends
-through the sinks' ring (viewer.channel); as bytes they are a quarter of that, and what the sinks
-do with them (a heat map of 256 colours, the recording's uint8 tensor) never needed more. Here only
-numpy and OpenCV, so that the run's process (the forwarder, viewer.process_host) can quantise
-without importing what the sinks draw with.
+A policy's (R, H, W) float32 scores are 3.2 MB a kind a decision; its 256 colours and a recorded
+tensor need no more than a byte (a float tensor cost ~10 ms to log, its levels ~3). Level 0 marks
+a pixel without a score (masked out), so that a recording tells it from the lowest score.
+Tried and not kept: quantising in the run's forwarder thread, so that a quarter of the bytes
+crossed the sinks' ring: beside the loop's Python every numpy call there waited to take the GIL
+back, ~10 ms CPU and ~50 ms wall a decision (against ~1 ms alone, and ~2 for copying the floats),
+and the loop's simulated last-level misses did not fall (bench_loop_instructions --cache-sim).
 """
 
 from __future__ import annotations
@@ -12,7 +14,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 NO_SCORE = 0  # the level of a pixel without a finite score (masked out: -inf or NaN)
@@ -29,10 +30,8 @@ class QuantisedScores:
     high: float  # the largest
 
     @classmethod
-    def of(cls, maps: np.ndarray | QuantisedScores) -> QuantisedScores:
-        """`maps` ((R, H, W) or (H, W) scores) as levels; already quantised maps come back as they are."""
-        if isinstance(maps, QuantisedScores):
-            return maps
+    def of(cls, maps: np.ndarray) -> QuantisedScores:
+        """`maps` ((R, H, W) or (H, W) scores) as levels."""
         maps = np.asarray(maps, dtype=np.float32)
         if maps.ndim == 2:
             maps = maps[None]
@@ -44,13 +43,15 @@ class QuantisedScores:
                 return cls(np.full(maps.shape, NO_SCORE, np.uint8), 0.0, 0.0)
             low = float(np.min(maps, where=valid, initial=np.inf))
             high = float(np.max(maps, where=valid, initial=-np.inf))
-        scale = (TOP_LEVEL - 1) / (high - low) if high > low else 0.0
+        scale = np.float32((TOP_LEVEL - 1) / (high - low) if high > low else 0.0)
+        offset = np.float32(1.5 - low * scale)  # level 1 at low, and + 0.5 so that truncation rounds
+        scaled = np.multiply(maps, scale)
+        np.add(scaled, offset, out=scaled)
         levels = np.empty(maps.shape, np.uint8)
-        for rotation, out in zip(maps, levels, strict=True):  # OpenCV takes 2-D (row-strided) arrays
-            # saturate(round(|scale * q + 1 - scale * low|)): 1 .. TOP_LEVEL for low <= q <= high
-            cv2.convertScaleAbs(rotation, dst=out, alpha=scale, beta=1.0 - low * scale)
+        with np.errstate(invalid="ignore"):  # a masked-out pixel's level is garbage until set below
+            np.copyto(levels, scaled, casting="unsafe")  # 1.5 .. 255.5, truncated: rounded to nearest
         if valid is not None:
-            levels[~valid] = NO_SCORE
+            levels *= valid
         return cls(levels, low, high)
 
     @property
