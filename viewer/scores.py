@@ -3,10 +3,10 @@
 A policy's (R, H, W) float32 scores are 3.2 MB a kind a decision; its 256 colours and a recorded
 tensor need no more than a byte (a float tensor cost ~10 ms to log, its levels ~3). Level 0 marks
 a pixel without a score (masked out), so that a recording tells it from the lowest score.
-Tried and not kept: quantising in the run's forwarder thread, so that a quarter of the bytes
-crossed the sinks' ring: beside the loop's Python every numpy call there waited to take the GIL
-back, ~10 ms CPU and ~50 ms wall a decision (against ~1 ms alone, and ~2 for copying the floats),
-and the loop's simulated last-level misses did not fall (bench_loop_instructions --cache-sim).
+The sinks' process quantises. Tried and not kept: quantising in the run's forwarder thread, so
+that a quarter of the bytes crossed the sinks' ring: there, beside the loop's Python, each call
+waited to take the GIL back (~10 ms CPU and ~50 ms wall a decision, ~1 ms alone), and the loop's
+simulated last-level misses did not fall (bench_loop_instructions --cache-sim).
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 NO_SCORE = 0  # the level of a pixel without a finite score (masked out: -inf or NaN)
@@ -43,15 +44,12 @@ class QuantisedScores:
                 return cls(np.full(maps.shape, NO_SCORE, np.uint8), 0.0, 0.0)
             low = float(np.min(maps, where=valid, initial=np.inf))
             high = float(np.max(maps, where=valid, initial=-np.inf))
-        scale = np.float32((TOP_LEVEL - 1) / (high - low) if high > low else 0.0)
-        offset = np.float32(1.5 - low * scale)  # level 1 at low, and + 0.5 so that truncation rounds
-        scaled = np.multiply(maps, scale)
-        np.add(scaled, offset, out=scaled)
-        levels = np.empty(maps.shape, np.uint8)
-        with np.errstate(invalid="ignore"):  # a masked-out pixel's level is garbage until set below
-            np.copyto(levels, scaled, casting="unsafe")  # 1.5 .. 255.5, truncated: rounded to nearest
+        rows = np.ascontiguousarray(maps).reshape(-1, maps.shape[-1])  # OpenCV: one 2-D pass
+        scale = (TOP_LEVEL - 1) / (high - low) if high > low else 0.0
+        # saturate(round(|scale * q + 1 - scale * low|)): 1 .. TOP_LEVEL for low <= q <= high
+        levels = cv2.convertScaleAbs(rows, alpha=scale, beta=1.0 - low * scale).reshape(maps.shape)
         if valid is not None:
-            levels *= valid
+            levels[~valid] = NO_SCORE
         return cls(levels, low, high)
 
     @property
