@@ -2,6 +2,7 @@
 a dead link never reads as joints (let alone all-zero joints)."""
 
 import _thread
+import contextlib
 import threading
 import time
 
@@ -11,7 +12,14 @@ from helpers import full_speed_config
 
 from twin.errors import TwinError
 from twin.real.emulator import Emulator, EmulatorSettings, Fault
-from twin.real.hrss_client import AlarmError, ClientSettings, HRSSClient, HRSSError, LinkError
+from twin.real.hrss_client import (
+    AlarmError,
+    ClientSettings,
+    HRSSClient,
+    HRSSError,
+    LinkError,
+    StaleStateError,
+)
 from twin.real.hrss_protocol import ProtocolAssumptions
 from twin.real.hrss_robot import HRSSRobot
 
@@ -87,6 +95,34 @@ def test_replies_slower_than_usual_but_within_the_timeout_are_fine(emulator, rob
     robot.follow_trajectory(np.array([0.3]), target[None, :])
     np.testing.assert_allclose(robot.joint_positions(), target, atol=np.radians(0.25))
     assert robot.client.alive
+
+
+def test_a_poll_over_the_joint_age_limit_but_within_the_reply_timeout_waits_instead_of_failing(emulator):
+    """Replies 0.5 s late (within this client's 1.5 s reply timeout): between two polls the newest
+    reading grows older than the 0.25 s limit, as on a loaded machine; a reading that may wait for
+    the poll in flight gets it, one that may not calls the slow link stale."""
+    emulator.faults.clear()
+    client = HRSSClient("127.0.0.1", emulator.ports, ClientSettings(reply_timeout_s=1.5))
+    client.connect()
+    try:
+        client.start_joint_polling(200.0)
+        client.latest_joints(0.25, wait_s=1.5)
+        emulator.inject(Fault("delay", value=0.5))
+        stale = 0
+        for _ in range(5):
+            started = time.monotonic()
+            q = client.latest_joints(0.25, wait_s=1.5)
+            assert q.shape == (6,) and time.monotonic() - started < 1.5
+            time.sleep(0.3)  # the next reply is ~0.5 s after the last
+            with contextlib.suppress(StaleStateError):
+                client.latest_joints(0.25)
+                continue
+            stale += 1
+        assert stale >= 1
+        assert client.alive
+    finally:
+        emulator.faults.clear()
+        client.close()
 
 
 def test_alarm_mid_motion_raises_alarm_error_with_its_code(emulator, robot):

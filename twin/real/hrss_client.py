@@ -141,6 +141,7 @@ class HRSSClient:
         self._failure_callbacks: list[Callable[[str], None]] = []
         self._poller: threading.Thread | None = None
         self._latest: tuple[np.ndarray, float] | None = None
+        self._new_reading = threading.Condition()  # the poller notifies each reading, and its end
         self._poll_error: str | None = None
         self.event_bytes = 0
 
@@ -383,10 +384,14 @@ class HRSSClient:
                 try:
                     q = self.joints_deg()
                 except HRSSError as error:
-                    self._poll_error = str(error)
+                    with self._new_reading:
+                        self._poll_error = str(error)
+                        self._new_reading.notify_all()
                     return
                 stamp = time.monotonic()
-                self._latest = (q, stamp)
+                with self._new_reading:
+                    self._latest = (q, stamp)
+                    self._new_reading.notify_all()
                 if on_joints is not None:
                     try:
                         on_joints(q, stamp)
@@ -400,19 +405,28 @@ class HRSSClient:
         self._poller = threading.Thread(target=poll, name="hrss-joints", daemon=True)
         self._poller.start()
 
-    def latest_joints(self, max_age_s: float) -> np.ndarray:
-        """The newest polled joints (degrees) if younger than max_age_s, else StaleStateError."""
-        if self._dead is not None:
-            raise LinkError(f"controller link is down: {self._dead}")
-        latest = self._latest
-        if latest is None:
+    def latest_joints(self, max_age_s: float, wait_s: float = 0.0) -> np.ndarray:
+        """The newest polled joints (degrees) if younger than max_age_s, else StaleStateError. When
+        the newest is older, waits up to `wait_s` for the poller's next reading: a request still
+        within the reply timeout is a slow link, not a dead one (on a loaded machine a poll
+        cycle took 0.33 s, over the 0.25 s age limit but under the 0.4 s reply timeout)."""
+        deadline = time.monotonic() + wait_s
+        with self._new_reading:
+            while True:
+                if self._dead is not None:
+                    raise LinkError(f"controller link is down: {self._dead}")
+                latest = self._latest
+                age = None if latest is None else time.monotonic() - latest[1]
+                if age is not None and age <= max_age_s:
+                    return latest[0].copy()
+                remaining = deadline - time.monotonic()
+                if remaining <= 0 or self._poll_error is not None:
+                    break
+                self._new_reading.wait(remaining)
+        if age is None:
             raise StaleStateError("no joint measurement has arrived yet")
-        q, stamp = latest
-        age = time.monotonic() - stamp
-        if age > max_age_s:
-            detail = f" (poller stopped: {self._poll_error})" if self._poll_error else ""
-            raise StaleStateError(f"newest joint measurement is {age:.3f} s old, limit {max_age_s} s{detail}")
-        return q.copy()
+        detail = f" (poller stopped: {self._poll_error})" if self._poll_error else ""
+        raise StaleStateError(f"newest joint measurement is {age:.3f} s old, limit {max_age_s} s{detail}")
 
 
 def _name(cmd_id: int) -> str:

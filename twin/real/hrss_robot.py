@@ -280,7 +280,10 @@ class HRSSRobot:
     # --- the Robot interface -----------------------------------------------------------------------
 
     def joint_positions(self) -> np.ndarray:
-        return np.radians(self.client.latest_joints(self.settings.joint_max_age_s))
+        """The measured joints, no older than joint_max_age_s; waiting, if the newest is older, for
+        the poll in flight while it is within the link's reply timeout."""
+        wait = self.client.settings.reply_timeout_s
+        return np.radians(self.client.latest_joints(self.settings.joint_max_age_s, wait_s=wait))
 
     def follow_trajectory(self, times: np.ndarray, positions: np.ndarray) -> None:
         """Check the whole trajectory from the measured joints, then stream it as spline points."""
