@@ -423,9 +423,9 @@ class HRSSClient:
                 if remaining <= 0 or self._poll_error is not None:
                     break
                 self._new_reading.wait(remaining)
-        if age is None:
-            raise StaleStateError("no joint measurement has arrived yet")
         detail = f" (poller stopped: {self._poll_error})" if self._poll_error else ""
+        if age is None:
+            raise StaleStateError(f"no joint measurement has arrived yet{detail}")
         raise StaleStateError(f"newest joint measurement is {age:.3f} s old, limit {max_age_s} s{detail}")
 
 

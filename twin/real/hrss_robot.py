@@ -38,6 +38,7 @@ from twin.real.hrss_client import (
 from twin.safety import SafetyLimits
 
 log = logging.getLogger(__name__)
+FIRST_READING_S = 1.0  # how long connect waits for the poller's first joint reading
 
 
 class MotionError(HRSSError):
@@ -180,15 +181,8 @@ class HRSSRobot:
                 self._on_joints(np.radians(q_deg), stamp)
 
         self.client.start_joint_polling(self.settings.poll_hz, forward)
-        deadline = time.monotonic() + 1.0
-        while True:  # the first reading, so joint_positions() works as soon as connect returns
-            try:
-                self.joint_positions()
-                return
-            except HRSSError:
-                if time.monotonic() > deadline or not self.client.alive:
-                    raise
-                time.sleep(0.005)
+        # the first reading, so that joint_positions() works as soon as connect returns
+        self.client.latest_joints(self.settings.joint_max_age_s, wait_s=FIRST_READING_S)
 
     def close(self) -> None:
         self.client.close()
