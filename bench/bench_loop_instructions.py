@@ -132,7 +132,6 @@ def figures(arms: dict[str, dict]) -> dict:
     for name, arm in arms.items():
         actions = max(1, arm["actions"])
         per_action[name] = {"actions": arm["actions"],
-                            "loop_instructions_per_action": arm["counts"]["Ir"] / actions,
                             "loop_counts_per_action": {EVENT_NAMES.get(event, event): count / actions
                                                        for event, count in arm["counts"].items()}}
     fed, silent = (per_action[arm]["loop_counts_per_action"] for arm in ARMS)
@@ -193,8 +192,8 @@ def main() -> int:
         write_json_atomic(RESULTS, results)
     fed, silent = entry["arms"]["fed"], entry["arms"]["silent"]
     print(f"recording, {args.policy} policy, {fed['actions']} actions an arm: the loop thread executes "
-          f"{fed['loop_instructions_per_action'] / 1e6:.1f} M instructions per action fed, "
-          f"{silent['loop_instructions_per_action'] / 1e6:.1f} M silent "
+          f"{fed['loop_counts_per_action']['instructions'] / 1e6:.1f} M instructions per action fed, "
+          f"{silent['loop_counts_per_action']['instructions'] / 1e6:.1f} M silent "
           f"({100 * entry['loop_instruction_overhead']:+.2f} %); wrote {RESULTS}")
     if args.cache_sim:
         print("  fed vs silent, simulated cache misses per action: " + ", ".join(
