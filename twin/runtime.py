@@ -252,11 +252,9 @@ def build_sim_run(args: argparse.Namespace, bus: EventBus, control: RunControl) 
     sinks (--viewer, --record) started; shared with benchmarks that drive the episodes themselves."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     from twin.config import load_cell_config
-    from twin.kinematics import Kinematics
     from twin.policies import make_policy
     from twin.scenarios import get_scenario
-    from twin.sim.camera import SimCamera
-    from twin.sim.world import SimWorld
+    from twin.sim.cell_env import sim_cell_env
 
     config = load_cell_config(args.cell)
     scenario = get_scenario(args.scenario)
@@ -267,13 +265,9 @@ def build_sim_run(args: argparse.Namespace, bus: EventBus, control: RunControl) 
         calm_idle_openmp_workers()  # before the policy loads torch
     policy_options = {"checkpoint": args.checkpoint} if args.checkpoint else {}
     policy = make_policy(args.policy, **policy_options)
-    world = SimWorld(config, seed=args.seed)
-    arm = publishing_arm(world, bus, live=args.viewer != "none", recording=bool(args.record))
-    def camera_for_seed(seed: int) -> SimCamera:
-        return SimCamera(world, noise=True, seed=seed)
-
-    env = CellEnv(arm, camera_for_seed(args.seed), config, Kinematics(config.robot.tcp_offset), world,
-                  camera_for_seed=camera_for_seed)
+    env = sim_cell_env(config, args.seed, lambda world: publishing_arm(
+        world, bus, live=args.viewer != "none", recording=bool(args.record)))
+    world = env.world
     sinks, while_stepping = [], contextlib.nullcontext
     if viewing:
         from viewer.placement import off_sinks_cpus

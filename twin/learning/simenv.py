@@ -19,21 +19,11 @@ class SimTrainingEnv:
     def __init__(self, cell: str | None = None, seed: int = 0, camera_noise: bool = True) -> None:
         os.environ.setdefault("MUJOCO_GL", "egl")
         from twin.config import load_cell_config
-        from twin.env import CellEnv
-        from twin.kinematics import Kinematics
-        from twin.sim.arm import SimArm
-        from twin.sim.camera import SimCamera
-        from twin.sim.world import SimWorld
+        from twin.sim.cell_env import sim_cell_env
 
         self.config = load_cell_config(cell)
-        self.world = SimWorld(self.config, seed=seed)
-
-        def camera_for_seed(episode_seed: int) -> SimCamera:
-            return SimCamera(self.world, noise=camera_noise, seed=episode_seed)
-
-        kinematics = Kinematics(self.config.robot.tcp_offset)
-        self.env = CellEnv(SimArm(self.world), camera_for_seed(seed), self.config, kinematics,
-                           world=self.world, camera_for_seed=camera_for_seed)
+        self.env = sim_cell_env(self.config, seed, camera_noise=camera_noise)
+        self.world = self.env.world
 
     def reset(self, scenario: Any, seed: int) -> Any:
         return self.env.reset(scenario, seed)
