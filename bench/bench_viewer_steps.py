@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import json
 import os
 import random
@@ -65,74 +66,92 @@ RESULTS = RESULTS_DIR / "viewer_steps.json"
 ARMS = ("fed", "silent")
 
 
-def timed_step(env, primitive, while_stepping, child_stat: str) -> tuple[dict, object]:
-    """One env.step as the runner makes it (inside `while_stepping`): its wall and loop-thread CPU
-    seconds, the child's CPU seconds meanwhile, and the step's result."""
-    child, side = stat_cpu_s(child_stat), side_threads_cpu_s()
-    wall, cpu = time.perf_counter(), time.thread_time()
-    with while_stepping():
-        result = env.step(primitive)
-    figures = {"wall_s": time.perf_counter() - wall, "cpu_s": time.thread_time() - cpu,
-               "child_cpu_s": stat_cpu_s(child_stat) - child, "side_cpu_s": side_threads_cpu_s() - side}
-    return figures, result
+class Arms:
+    """Runs a call in an arm: fed (the bus open, the child running) or silent (the bus closed, the
+    child stopped; with `aa`, fed is run that way too), timing it on the loop thread."""
+
+    def __init__(self, run, bus: GatedBus, pid: int, aa: bool) -> None:
+        self._run, self._bus, self._pid, self._aa = run, bus, pid, aa
+        self._child_stat = f"/proc/{pid}/stat"
+
+    def timed(self, arm: str, call) -> tuple[dict, object]:
+        """`call()` in `arm`: its wall and CPU seconds, the child's CPU seconds meanwhile, its result."""
+        fed = arm == "fed"
+        self._bus.open = fed
+        try:
+            with contextlib.nullcontext() if fed and not self._aa else stopped(self._pid):
+                child, side = stat_cpu_s(self._child_stat), side_threads_cpu_s()
+                wall, cpu = time.perf_counter(), time.thread_time()
+                result = call()
+                figures = {"wall_s": time.perf_counter() - wall, "cpu_s": time.thread_time() - cpu,
+                           "child_cpu_s": stat_cpu_s(self._child_stat) - child,
+                           "side_cpu_s": side_threads_cpu_s() - side}
+        except ProcessLookupError:
+            raise SystemExit("the sinks' process ended during the run: its figures would be wrong") from None
+        finally:
+            self._bus.open = True
+        if not self._run.sinks[0].alive:
+            raise SystemExit("the sinks' process ended during the run: its figures would be wrong")
+        return figures, result
+
+
+def same_scene(a, b) -> bool:
+    """The two cells' observations are the same (the cells are still identical)."""
+    return a.heightmaps.depth.tobytes() == b.heightmaps.depth.tobytes()
 
 
 def same_outcome(a, b) -> bool:
-    """The two cells' steps ended alike (the cells are still identical)."""
+    """The two cells' steps ended alike."""
     return (a.outcome.success == b.outcome.success and a.outcome.reward == b.outcome.reward
-            and a.done == b.done
-            and a.observation.heightmaps.depth.tobytes() == b.observation.heightmaps.depth.tobytes())
+            and a.done == b.done and same_scene(a.observation, b.observation))
 
 
-def run_pairs(run, silent_env, bus: GatedBus, pid: int, pairs: int, seed: int,
-              aa: bool) -> tuple[list[dict], int]:
+def run_pairs(run, silent_env, arms: Arms, pairs: int, seed: int) -> tuple[list[dict], list[dict], int]:
     """Episodes (seed, seed + 1, ...) on both cells until `pairs` primitives were stepped in both;
-    returns the pairs and how many episodes ended on cells that differed. `aa`: the child stopped
-    in both arms too."""
+    returns the step pairs, the reset pairs (each episode's scene built in both cells) and how many
+    episodes ended on cells that differed."""
     runner, rng = run.runner, random.Random(seed)
-    fed_env, child_stat = runner.env, f"/proc/{pid}/stat"
-    measured, diverged, episode = [], 0, 0
+    envs = {"fed": runner.env, "silent": silent_env}
+    steps, resets, diverged, episode = [], [], 0, 0
     progress = tqdm(total=pairs, desc="pairs")
-    while len(measured) < pairs:
-        bus.open = True
-        observation = fed_env.reset(run.scenario, seed + episode)
-        bus.open = False
-        silent_observation = silent_env.reset(run.scenario, seed + episode)
-        bus.open = True
-        if observation.heightmaps.depth.tobytes() != silent_observation.heightmaps.depth.tobytes():
+    while len(steps) < pairs:
+        reset, observations = {}, {}
+        for arm in rng.sample(ARMS, 2):
+            reset[arm], observations[arm] = arms.timed(
+                arm, functools.partial(envs[arm].reset, run.scenario, seed + episode))
+        if not same_scene(observations["fed"], observations["silent"]):
             raise SystemExit(f"episode {seed + episode}: the two cells' scenes differ at reset")
+        resets.append(reset)
+        observation = observations["fed"]
         runner._publish_observation(observation, episode)
-        for _ in range(action_limit(fed_env.n_objects)):
+        for _ in range(action_limit(runner.env.n_objects)):
             decision = runner.policy.decide(observation.heightmaps)
             runner._publish_decision(decision, episode)
             pair, results = {}, {}
             for arm in rng.sample(ARMS, 2):
-                fed = arm == "fed"
-                bus.open = fed
-                with contextlib.nullcontext() if fed and not aa else stopped(pid):
-                    env = fed_env if fed else silent_env
-                    pair[arm], results[arm] = timed_step(env, decision.primitive, runner.while_stepping,
-                                                         child_stat)
-            bus.open = True
+                def step(env=envs[arm], primitive=decision.primitive):
+                    with runner.while_stepping():
+                        return env.step(primitive)
+                pair[arm], results[arm] = arms.timed(arm, step)
             fed_result = results["fed"]
             runner.control.record_action()
-            bus.publish(OutcomeEvent(runner.control.step_count, episode, fed_result.outcome, None))
+            runner.bus.publish(OutcomeEvent(runner.control.step_count, episode, fed_result.outcome, None))
             runner._publish_observation(fed_result.observation, episode)
             if not same_outcome(fed_result, results["silent"]):
                 diverged += 1
                 break
-            measured.append(pair)
+            steps.append(pair)
             progress.update(1)
             observation = fed_result.observation
-            if fed_result.done or len(measured) >= pairs:
+            if fed_result.done or len(steps) >= pairs:
                 break
         episode += 1
     progress.close()
-    return measured, diverged
+    return steps, resets, diverged
 
 
 def figures_of(pairs: list[dict], rng: random.Random) -> dict:
-    """fed against silent: step wall and loop CPU, median ratio (with interval) and totals."""
+    """fed against silent over `pairs`: wall and loop CPU, median ratio (with interval) and totals."""
     out = {}
     for clock in ("wall_s", "cpu_s"):
         ratios = sorted(p["fed"][clock] / p["silent"][clock] - 1.0 for p in pairs)
@@ -140,10 +159,9 @@ def figures_of(pairs: list[dict], rng: random.Random) -> dict:
         total = sum(p["fed"][clock] for p in pairs) / sum(p["silent"][clock] for p in pairs) - 1.0
         out[clock.removesuffix("_s")] = {"median_overhead": statistics.median(ratios),
                                           "interval_90": [low, high], "total_overhead": total}
-    silent_wall = statistics.median(p["silent"]["wall_s"] for p in pairs)
-    out["silent_step_wall_s"] = silent_wall
-    out["child_cpu_per_fed_step_s"] = statistics.median(p["fed"]["child_cpu_s"] for p in pairs)
-    out["side_threads_cpu_per_fed_step_s"] = statistics.median(p["fed"]["side_cpu_s"] for p in pairs)
+    out["silent_wall_s"] = statistics.median(p["silent"]["wall_s"] for p in pairs)
+    out["child_cpu_per_fed_s"] = statistics.median(p["fed"]["child_cpu_s"] for p in pairs)
+    out["side_threads_cpu_per_fed_s"] = statistics.median(p["fed"]["side_cpu_s"] for p in pairs)
     return out
 
 
@@ -177,19 +195,21 @@ def main() -> int:
             if args.aa:  # the "fed" cell silent too: no states, nothing published, the child stopped
                 run.runner.env.robot.on_state = None
                 bus.publish = lambda event: None
+            arms = Arms(run, bus, run.sinks[0].pid, args.aa)
             with open(os.devnull, "w") as devnull, contextlib.redirect_stdout(devnull):
-                pairs, diverged = run_pairs(run, silent_env, bus, run.sinks[0].pid, args.pairs, args.seed,
-                                            args.aa)
+                pairs, resets, diverged = run_pairs(run, silent_env, arms, args.pairs, args.seed)
         finally:
             run.close()
             for client in clients:
                 client.wait(timeout=30)
-    figures = figures_of(pairs, random.Random(args.seed))
+    figures_rng = random.Random(args.seed)
+    figures, reset_figures = figures_of(pairs, figures_rng), figures_of(resets, figures_rng)
     wall, cpu = figures["wall"], figures["cpu"]
     entry = {"sinks": args.sinks, "policy": args.policy, "scenario": args.scenario, "seed": args.seed,
              "pairs": len(pairs), "diverged_episodes": diverged, "aa": args.aa, "figures": figures,
+             "reset_figures": reset_figures,
              "meets_target": max(wall["median_overhead"], wall["total_overhead"]) < 0.05,
-             "steps": pairs, "commit": commit, **provenance(),
+             "steps": pairs, "resets": resets, "commit": commit, **provenance(),
              "time_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     with file_lock(RESULTS):
         results = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
@@ -201,8 +221,12 @@ def main() -> int:
           f"{100 * wall['interval_90'][0]:+.1f} .. {100 * wall['interval_90'][1]:+.1f}), "
           f"totals {100 * wall['total_overhead']:+.1f} %; loop CPU {100 * cpu['median_overhead']:+.1f} % "
           f"({100 * cpu['interval_90'][0]:+.1f} .. {100 * cpu['interval_90'][1]:+.1f}); "
-          f"silent step {1000 * figures['silent_step_wall_s']:.0f} ms, "
-          f"child {1000 * figures['child_cpu_per_fed_step_s']:.0f} ms CPU per fed step; wrote {RESULTS}")
+          f"silent step {1000 * figures['silent_wall_s']:.0f} ms, "
+          f"child {1000 * figures['child_cpu_per_fed_s']:.0f} ms CPU per fed step; "
+          f"resets ({len(resets)}): {100 * reset_figures['wall']['median_overhead']:+.1f} % "
+          f"({100 * reset_figures['wall']['interval_90'][0]:+.1f} .. "
+          f"{100 * reset_figures['wall']['interval_90'][1]:+.1f}), silent "
+          f"{1000 * reset_figures['silent_wall_s']:.0f} ms; wrote {RESULTS}")
     return 0
 
 
