@@ -4,22 +4,25 @@ sinks and one silent, in an order drawn anew for every primitive.
 
 Not a test. bench_viewer_interleaved pairs whole episodes (~3 s apart), and this machine's speed
 drifts by more than the 5 % target (issue 5) over seconds: one pair's ratio ranges -30 .. +40 %,
-and an A/A check (two silent arms, 24 pairs, 2026-12-22) gave +6.9 %. Here a pair is two
-`CellEnv.step` calls of the same primitive (motion and the observation after it, ~0.5 s each) back
-to back. Both cells are built alike (twin.sim.cell_env, same seed) and stay identical, since every
-episode is a pure function of scenario, seed and primitives: a pair whose outcomes differ is
-reported and the episode ends. The policy decides once per pair, on the fed cell's observation;
-what the run publishes around a step (the decision, outcome and observation events) goes out as
-`twin run` sends it. Silent means: the bus drops every event, the silent cell's arm builds no joint
-states, and the sinks' child process is stopped (SIGSTOP), so its work on the fed steps' events
-waits for the next fed step, as in a run it overlaps the next action. Watched: a stand-in browser
-on the sinks' CPU, as in bench_viewer_interleaved.
+and an A/A check of it (two silent arms, 24 pairs, 2026-12-22) read +6.9 %. Here a pair is two
+`CellEnv.step` calls of the same primitive (the motion and the observation after it, ~0.4 s each)
+back to back. Both cells are built alike (twin.sim.cell_env, same seed) and stay identical, since
+an episode is a pure function of scenario, seed and primitives: a pair whose outcomes differ is
+reported and ends the episode. The policy decides once per pair, on the fed cell's observation.
+What the run publishes between steps (the outcome, the observation, the next decision) goes out
+just before the fed cell's step, so that the forwarder and the sinks handle it during that step, as
+in a run (at fb256ec and 392b062 it went out between the pairs, and the forwarder's sending fell in
+whichever cell stepped first: those runs undercount). Each episode's two resets are timed the same
+way. Silent: the bus drops every event, the silent cell's arm builds no joint states, and the sinks'
+child process is stopped (SIGSTOP), so its work on the fed steps' events waits for the next fed
+step, as in a run it overlaps the next action. Watched: a stand-in browser on the sinks' CPU, as in
+bench_viewer_interleaved. `--aa`: both cells silent, what the bench itself reads as overhead.
 
 What it leaves out: the two cells share one heap, so what the fed cell's retained events do to
 where the silent cell's arrays land (bench_viewer_interleaved keeps that in) is in both arms; and
-the sinks' start and the episodes' resets. Figures: the median of the pairs' step-time ratios with
-a bootstrap 90 % interval, the ratio of the arms' total step times, and the same for the loop
-thread's CPU time. Results in bench/results/viewer_steps.json, every run kept.
+the sinks' start. Figures: the median of the pairs' ratios with a bootstrap 90 % interval, the
+ratio of the arms' totals, and the same for the loop thread's CPU time, for steps and for resets.
+Results in bench/results/viewer_steps.json, every run kept.
 
     MUJOCO_GL=egl .venv/bin/python bench/bench_viewer_steps.py --sinks recorded|on|watched \\
         [--pairs 200] [--policy heuristic|learned] [--seed N] [--aa]
@@ -109,34 +112,48 @@ def same_outcome(a, b) -> bool:
 def run_pairs(run, silent_env, arms: Arms, pairs: int, seed: int) -> tuple[list[dict], list[dict], int]:
     """Episodes (seed, seed + 1, ...) on both cells until `pairs` primitives were stepped in both;
     returns the step pairs, the reset pairs (each episode's scene built in both cells) and how many
-    episodes ended on cells that differed."""
+    episodes ended on cells that differed. What the runner publishes between steps (the outcome,
+    the observation, the next decision) goes out just before the fed cell's next step or reset, so
+    that the forwarder and the sinks work on it during that call, as they do in a run."""
     runner, rng = run.runner, random.Random(seed)
     envs = {"fed": runner.env, "silent": silent_env}
     steps, resets, diverged, episode = [], [], 0, 0
+    unpublished: list = []  # the runner's publish calls since the fed cell's last step
+
+    def in_turn(calls: dict) -> tuple[dict, dict]:
+        """Each arm's call, in a random order; the unpublished events go out before the fed one."""
+        figures, results = {}, {}
+        for arm in rng.sample(ARMS, 2):
+            if arm == "fed":
+                for publish in unpublished:
+                    publish()
+                unpublished.clear()
+            figures[arm], results[arm] = arms.timed(arm, calls[arm])
+        return figures, results
+
     progress = tqdm(total=pairs, desc="pairs")
     while len(steps) < pairs:
-        reset, observations = {}, {}
-        for arm in rng.sample(ARMS, 2):
-            reset[arm], observations[arm] = arms.timed(
-                arm, functools.partial(envs[arm].reset, run.scenario, seed + episode))
+        reset, observations = in_turn({arm: functools.partial(envs[arm].reset, run.scenario, seed + episode)
+                                       for arm in ARMS})
         if not same_scene(observations["fed"], observations["silent"]):
             raise SystemExit(f"episode {seed + episode}: the two cells' scenes differ at reset")
         resets.append(reset)
         observation = observations["fed"]
-        runner._publish_observation(observation, episode)
+        unpublished.append(functools.partial(runner._publish_observation, observation, episode))
         for _ in range(action_limit(runner.env.n_objects)):
             decision = runner.policy.decide(observation.heightmaps)
-            runner._publish_decision(decision, episode)
-            pair, results = {}, {}
-            for arm in rng.sample(ARMS, 2):
-                def step(env=envs[arm], primitive=decision.primitive):
-                    with runner.while_stepping():
-                        return env.step(primitive)
-                pair[arm], results[arm] = arms.timed(arm, step)
+            unpublished.append(functools.partial(runner._publish_decision, decision, episode))
+
+            def step(env, primitive=decision.primitive):
+                with runner.while_stepping():
+                    return env.step(primitive)
+            pair, results = in_turn({arm: functools.partial(step, envs[arm]) for arm in ARMS})
             fed_result = results["fed"]
             runner.control.record_action()
-            runner.bus.publish(OutcomeEvent(runner.control.step_count, episode, fed_result.outcome, None))
-            runner._publish_observation(fed_result.observation, episode)
+            unpublished += [
+                functools.partial(runner.bus.publish, OutcomeEvent(runner.control.step_count, episode,
+                                                                   fed_result.outcome, None)),
+                functools.partial(runner._publish_observation, fed_result.observation, episode)]
             if not same_outcome(fed_result, results["silent"]):
                 diverged += 1
                 break
