@@ -1,14 +1,18 @@
 """A one-way channel that moves numpy-laden objects to another process at little cost to the sender.
 
 Objects are pickled with protocol 5: the big array buffers stay out of the pickle and are copied
-(by numpy, which releases the GIL while it copies) into a ring of shared memory, and only the
-small pickle header and the buffers' places in the ring go through the pipe. So shipping a
-2 x 16 x 224 x 224 Q-map costs the sender a ~2 ms memcpy, not a pickle copy plus a hundred 64 KB
-pipe writes. An array that is not contiguous (numpy would pickle its data in-band: the learned
-policy's Q-maps are views) is gathered into its ring span by numpy. The receiver copies the
-buffers out at once and writes up to where the ring is free again into the ring's own header, in
-the shared memory, where the sender looks when it needs room: no message back, so no thread of the
-sender's process wakes (and takes the GIL from its loop) for every message read.
+into a ring of shared memory, and only the small pickle header and the buffers' places in the ring
+go through the pipe. So shipping a 2 x 16 x 224 x 224 Q-map costs the sender a ~2 ms memcpy, not a
+pickle copy plus a hundred 64 KB pipe writes. A contiguous buffer is copied by a memoryview, which
+keeps the GIL: numpy's copy lets it go, and taking it back while the run's loop steps MuJoCo (which
+lets it go and takes it back at every physics step) cost the sending thread ~100 futex calls a copy
+and the loop a wake-up at every step meanwhile (bench_viewer_steps, recording: the step time
++2.8 % with numpy's copies, +1.1 % with these). An array that is not contiguous (numpy would pickle
+its data in-band: the learned policy's Q-maps are views) is gathered into its ring span by numpy.
+The receiver copies the buffers out at once and writes up to where the ring is free again into the
+ring's own header, in the shared memory, where the sender looks when it needs room: no message
+back, so no thread of the sender's process wakes (and takes the GIL from its loop) for every
+message read.
 """
 
 from __future__ import annotations
@@ -155,7 +159,7 @@ class _RingPickler(pickle.Pickler):
             return True  # in the pickle
         source = np.frombuffer(raw, dtype=np.uint8)
         if source.ctypes.data != self._gathered:  # not already in the ring
-            np.copyto(self._take(raw.nbytes), source)
+            self._take(raw.nbytes).data[:] = raw  # keeps the GIL (see the module's docstring)
         self._gathered = None
         return False
 
