@@ -99,3 +99,18 @@ def test_a_message_whose_buffers_do_not_fit_the_ring_together_is_refused_not_stu
     with pytest.raises(ValueError, match="do not fit"):
         sender.send({"a": half, "b": half.copy()})
     assert pipe.sent == []
+
+
+def test_a_view_goes_with_the_memory_it_spans_and_arrives_with_its_strides(channel):
+    sender, receiver, pipe, _ = channel
+    padded = np.random.default_rng(1).random((1, 16, 320, 320), dtype=np.float32)
+    q_maps = padded[0, :, 48:-48, 48:-48]  # as the learned policy's: a crop of its padded maps
+    flipped = np.random.default_rng(2).random((300, 300))[::-1]  # negative strides: gathered instead
+    sender.send({"q": q_maps, "flipped": flipped})
+    _, spans = pipe.sent[0]
+    spanned = (15 * 320 * 320 + 223 * 320 + 224) * 4  # from its first element to its last
+    assert [size for _, size in spans] == [spanned, flipped.nbytes]
+    received = receiver.receive()
+    assert received["q"].strides == q_maps.strides and received["q"].shape == (16, 224, 224)
+    np.testing.assert_array_equal(received["q"], q_maps)
+    np.testing.assert_array_equal(received["flipped"], flipped)

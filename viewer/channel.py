@@ -131,12 +131,31 @@ def _array_from_buffer(buffer: Any, dtype: np.dtype, shape: tuple[int, ...]) -> 
     return np.frombuffer(buffer, dtype=dtype).reshape(shape)
 
 
+def _view_from_buffer(buffer: Any, dtype: np.dtype, shape: tuple[int, ...],
+                      strides: tuple[int, ...]) -> np.ndarray:
+    """Rebuilds, in the receiver, a view that _RingPickler sent with the memory it spans."""
+    return np.lib.stride_tricks.as_strided(np.frombuffer(buffer, dtype=dtype), shape, strides)
+
+
+def _spanned_memory(array: np.ndarray) -> np.ndarray | None:
+    """The memory a view with positive strides spans, from its first element to its last, as one
+    contiguous array of its dtype (None for any other view, or one that spans over 4x its data)."""
+    if min(array.strides) <= 0 or any(stride % array.itemsize for stride in array.strides):
+        return None
+    extent = sum((n - 1) * stride for n, stride in zip(array.shape, array.strides, strict=True))
+    count = extent // array.itemsize + 1
+    if count > 4 * array.size:
+        return None
+    return np.lib.stride_tricks.as_strided(array, (count,), (array.itemsize,))
+
+
 class _RingPickler(pickle.Pickler):
     """Pickles with the big buffers copied straight into `ring` as they come, each in its span
-    (`spans`, in order). A big array that is not contiguous is gathered into its span by numpy:
-    numpy itself pickles such an array in-band, so the learned policy's Q-maps (views, 6.4 MB per
-    decision) went through the pipe (~8 ms of the sender's CPU, 3 of them holding the GIL); a
-    contiguous copy first costs ~1600 fresh pages per decision."""
+    (`spans`, in order). numpy pickles a big array that is not contiguous in-band (the learned
+    policy's Q-maps, views into padded maps, 6.4 MB per decision, went through the pipe: ~8 ms of
+    the sender's CPU), and a contiguous copy first costs ~1600 fresh pages per decision. So such a
+    view goes with the memory it spans (the Q-maps: twice their data), copied by a memoryview, and
+    is rebuilt with its strides; any other is gathered into its span by numpy."""
 
     def __init__(self, file: io.BytesIO, ring: SharedRing) -> None:
         super().__init__(file, protocol=5, buffer_callback=self._out_of_band)
@@ -147,6 +166,12 @@ class _RingPickler(pickle.Pickler):
     def reducer_override(self, obj: Any) -> Any:
         if (isinstance(obj, np.ndarray) and obj.nbytes >= INLINE_BYTES and not obj.dtype.hasobject
                 and not (obj.flags.c_contiguous or obj.flags.f_contiguous)):
+            spanned = _spanned_memory(obj)
+            if spanned is not None:
+                span = self._take(spanned.nbytes)
+                span.data[:] = spanned.view(np.uint8).data  # keeps the GIL (see the module's docstring)
+                self._gathered = span.ctypes.data
+                return _view_from_buffer, (pickle.PickleBuffer(span), obj.dtype, obj.shape, obj.strides)
             span = self._take(obj.nbytes)
             np.copyto(span.view(obj.dtype).reshape(obj.shape), obj)
             self._gathered = span.ctypes.data
