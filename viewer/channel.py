@@ -8,7 +8,8 @@ keeps the GIL: numpy's copy lets it go, and taking it back while the run's loop 
 lets it go and takes it back at every physics step) cost the sending thread ~100 futex calls a copy
 and the loop a wake-up at every step meanwhile (bench_viewer_steps, recording: the step time
 +2.8 % with numpy's copies, +1.1 % with these). An array that is not contiguous (numpy would pickle
-its data in-band: the learned policy's Q-maps are views) is gathered into its ring span by numpy.
+its data in-band: the learned policy's Q-maps are views) goes with the memory it spans, copied the
+same way (a view with negative strides, or spanning over 4x its data, is gathered by numpy).
 The receiver copies the buffers out at once and writes up to where the ring is free again into the
 ring's own header, in the shared memory, where the sender looks when it needs room: no message
 back, so no thread of the sender's process wakes (and takes the GIL from its loop) for every
