@@ -34,7 +34,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
-from bench_viewer_interleaved import GatedBus, stopped  # noqa: E402
+from bench_viewer_interleaved import GatedBus, side_threads_cpu_s, stopped  # noqa: E402
 from bench_viewer_steps import figures_of  # noqa: E402
 from benchlib import RESULTS_DIR, file_lock, provenance, source_commit, stat_cpu_s  # noqa: E402
 from tqdm import tqdm  # noqa: E402
@@ -109,12 +109,13 @@ def main() -> int:
                     trainer, global_random = trainers[arm]
                     quiet = arm == "silent" or args.aa
                     with stopped(sinks[0].pid) if quiet else contextlib.nullcontext(), global_random.active():
-                        child = stat_cpu_s(child_stat)
+                        child, side = stat_cpu_s(child_stat), side_threads_cpu_s()
                         wall, cpu = time.perf_counter(), time.thread_time()
                         rows[arm] = trainer.train_step()
                         trainer.save()
                         pair[arm] = {"wall_s": time.perf_counter() - wall, "cpu_s": time.thread_time() - cpu,
-                                     "child_cpu_s": stat_cpu_s(child_stat) - child, "side_cpu_s": 0.0}
+                                     "child_cpu_s": stat_cpu_s(child_stat) - child,
+                                     "side_cpu_s": side_threads_cpu_s() - side}
                     if not sinks[0].alive:
                         raise SystemExit("the sinks' process ended mid-run: its figures would be wrong")
                 if any(rows["recorded"][key] != rows["silent"][key] for key in SAME_ROW):
