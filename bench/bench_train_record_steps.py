@@ -35,7 +35,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from bench_viewer_interleaved import GatedBus, side_threads_cpu_s, stopped  # noqa: E402
-from bench_viewer_steps import figures_of  # noqa: E402
+from bench_viewer_steps import CHILD_GONE, figures_of  # noqa: E402
 from benchlib import RESULTS_DIR, file_lock, provenance, source_commit, stat_cpu_s  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
@@ -117,7 +117,7 @@ def main() -> int:
                                      "child_cpu_s": stat_cpu_s(child_stat) - child,
                                      "side_cpu_s": side_threads_cpu_s() - side}
                     if not sinks[0].alive:
-                        raise SystemExit("the sinks' process ended mid-run: its figures would be wrong")
+                        raise SystemExit(CHILD_GONE)
                 if any(rows["recorded"][key] != rows["silent"][key] for key in SAME_ROW):
                     diverged = rows["recorded"]["step"]
                     break

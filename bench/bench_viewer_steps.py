@@ -67,6 +67,7 @@ from viewer.placement import sinks_cpus  # noqa: E402
 
 RESULTS = RESULTS_DIR / "viewer_steps.json"
 ARMS = ("fed", "silent")
+CHILD_GONE = "the sinks' process ended during the run: its figures would be wrong"
 
 
 class Arms:
@@ -90,11 +91,11 @@ class Arms:
                            "child_cpu_s": stat_cpu_s(self._child_stat) - child,
                            "side_cpu_s": side_threads_cpu_s() - side}
         except ProcessLookupError:
-            raise SystemExit("the sinks' process ended during the run: its figures would be wrong") from None
+            raise SystemExit(CHILD_GONE) from None
         finally:
             self._bus.open = True
         if not self._run.sinks[0].alive:
-            raise SystemExit("the sinks' process ended during the run: its figures would be wrong")
+            raise SystemExit(CHILD_GONE)
         return figures, result
 
 
