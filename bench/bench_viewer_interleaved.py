@@ -142,6 +142,16 @@ def side_threads_cpu_s() -> float:
     return total
 
 
+def watch_beside_the_sinks(port: int, clients: list) -> None:
+    """A stand-in browser on the viewer at `port` (appended to `clients`), kept to the sinks' CPU,
+    off the loop's: a real browser runs on the user's machine (or on cores of its own), and its
+    work is not the viewer's."""
+    connect_stand_in_browser(port, clients)
+    if not clients:
+        raise SystemExit(f"the viewer on port {port} did not answer: no stand-in browser")
+    os.sched_setaffinity(clients[0].pid, sinks_cpus())
+
+
 def timed_episode(run, bus: GatedBus, phases: PhaseClocks, seed: int, episode: int, child_stat: str,
                   browser_stat: str | None) -> dict:
     """Run one episode; its wall and loop-thread CPU per action (and of that, in publishing and in
@@ -266,13 +276,7 @@ def main() -> int:
         clients: list = []
         try:
             if browser:
-                connector = threading.Thread(target=connect_stand_in_browser,
-                                             args=(run_args_.viewer_port, clients), daemon=True)
-                connector.start()
-                connector.join()
-                # beside the sinks, off the loop's CPU: a real browser runs on the user's machine
-                # (or on cores of its own), and its work is not the viewer's
-                os.sched_setaffinity(clients[0].pid, sinks_cpus())
+                watch_beside_the_sinks(run_args_.viewer_port, clients)
             pid, browser_pid = run.sinks[0].pid, (clients[0].pid if clients else None)
             with open(os.devnull, "w") as devnull, contextlib.redirect_stdout(devnull):  # progress lines
                 arm_episode(run, bus, phases, "fed", args.seed, 0, pid)  # warm caches (GL, meshes, the child)

@@ -39,14 +39,19 @@ import random
 import statistics
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from bench_viewer_interleaved import SINKS, GatedBus, side_threads_cpu_s, stopped  # noqa: E402
-from bench_viewer_overhead import connect_stand_in_browser, run_args  # noqa: E402
+from bench_viewer_interleaved import (  # noqa: E402
+    SINKS,
+    GatedBus,
+    side_threads_cpu_s,
+    stopped,
+    watch_beside_the_sinks,
+)
+from bench_viewer_overhead import run_args  # noqa: E402
 from benchlib import (  # noqa: E402
     RESULTS_DIR,
     bootstrap_median_interval,
@@ -63,7 +68,6 @@ from twin.events import OutcomeEvent  # noqa: E402
 from twin.metrics import action_limit  # noqa: E402
 from twin.runtime import RunControl, build_sim_run  # noqa: E402
 from twin.sim.cell_env import sim_cell_env  # noqa: E402
-from viewer.placement import sinks_cpus  # noqa: E402
 
 RESULTS = RESULTS_DIR / "viewer_steps.json"
 ARMS = ("fed", "silent")
@@ -205,11 +209,7 @@ def main() -> int:
         clients: list = []
         try:
             if browser:
-                connector = threading.Thread(target=connect_stand_in_browser,
-                                             args=(run_args_.viewer_port, clients), daemon=True)
-                connector.start()
-                connector.join()
-                os.sched_setaffinity(clients[0].pid, sinks_cpus())  # as in bench_viewer_interleaved
+                watch_beside_the_sinks(run_args_.viewer_port, clients)
             if args.aa:  # the "fed" cell silent too: no states, nothing published, the child stopped
                 run.runner.env.robot.on_state = None
                 bus.publish = lambda event: None
