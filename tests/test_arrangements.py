@@ -132,7 +132,7 @@ GOOD_OBJECT = {"shape": "cube", "size": [0.025, 0.025, 0.025], "pose": [0.0, 0.4
         ("{not json", "not valid JSON"),
         ({"objects": []}, "objects = []"),
         ({"objects": [GOOD_OBJECT], "colour": 1}, "unknown key 'colour'"),
-        ({"objects": [{**GOOD_OBJECT, "shape": "sphere"}]}, "objects[0]: shape 'sphere'"),
+        ({"objects": [{**GOOD_OBJECT, "shape": "sphere"}]}, 'objects[0].shape = "sphere": expected one of'),
         ({"objects": [GOOD_OBJECT, {**GOOD_OBJECT, "size": [0.02, 0.02]}]}, "objects[1].size = [0.02, 0.02]"),
         ({"objects": [{**GOOD_OBJECT, "pose": [0.0, "a", 0.0]}]}, "objects[0].pose"),
         ({"objects": [{**GOOD_OBJECT, "color": [2, 0, 0]}]}, "objects[0].color"),

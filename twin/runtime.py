@@ -257,7 +257,7 @@ def build_sim_run(args: argparse.Namespace, bus: EventBus, control: RunControl) 
     from twin.sim.cell_env import sim_cell_env
 
     config = load_cell_config(args.cell)
-    scenario = get_scenario(args.scenario)
+    scenario = get_scenario(args.scenario, config.workspace.bounds)
     viewing = args.viewer != "none" or bool(args.record)
     if viewing:
         from viewer.placement import calm_idle_openmp_workers

@@ -7,6 +7,7 @@ arrangements and the random training scenes.
   more cylinders lie on their side so that they roll.
 - packed-<name>: a shipped arrangement (twin/data/arrangements/<name>.json) of touching objects.
 - random-N, N = 1..16: N random objects, for training.
+- a path to a twin-arrangement/1 JSON file (twin.sim.arrangements): that arrangement, static.
 
 A scenario plus a seed fixes the scene bit for bit (twin.sim.world.SimWorld.reset).
 """
@@ -14,12 +15,14 @@ A scenario plus a seed fixes the scene bit for bit (twin.sim.world.SimWorld.rese
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from twin.errors import ConfigError
 from twin.sim.arrangements import list_arrangements, load_arrangement
 from twin.sim.objects import ObjectSpec, Shape, random_objects
+from twin.types import Workspace
 
 MAX_RANDOM_OBJECTS = 16
 
@@ -32,7 +35,7 @@ class Scenario:
     description: str
     num_objects: int
     dynamic: bool = False
-    arrangement: str | None = None  # a shipped arrangement's name; None = random objects
+    arrangement: str | None = None  # a shipped arrangement's name or a file's path; None = random
     lying_probability: float = 0.3  # chance that a random cylinder lies on its side
     shape_weights: tuple[tuple[Shape, float], ...] = ()  # relative shape odds (uniform if empty)
     perturb_probability: float = 0.0  # chance per object of a nudge between actions
@@ -74,9 +77,16 @@ def _build_registry() -> dict[str, Scenario]:
 SCENARIOS: dict[str, Scenario] = _build_registry()
 
 
-def get_scenario(name: str) -> Scenario:
-    """The scenario called `name`; ConfigError listing the valid names otherwise."""
-    try:
+def get_scenario(name: str, workspace: Workspace | None = None) -> Scenario:
+    """The scenario called `name`, or, for a path to a `twin-arrangement/1` JSON file (one ending in
+    .json, or an existing file), a static scene of that arrangement named by the path (so that the
+    name finds it again: `twin train` stores it, resume and eval look it up). ConfigError listing the
+    valid names, or naming the file and its fault; with `workspace`, also when it does not fit."""
+    if name in SCENARIOS:
         return SCENARIOS[name]
-    except KeyError:
-        raise ConfigError(f"unknown scenario {name!r}; valid: {', '.join(SCENARIOS)}") from None
+    if name.endswith(".json") or Path(name).is_file():
+        arrangement = load_arrangement(Path(name), workspace)
+        return Scenario(name, arrangement.description or f"arrangement file {name}", len(arrangement.objects),
+                        arrangement=name)
+    raise ConfigError(f"unknown scenario {name!r}; expected a twin-arrangement/1 JSON file or one of: "
+                      f"{', '.join(SCENARIOS)}")

@@ -11,7 +11,8 @@ from twin.errors import ConfigError
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("eval", help="evaluate a trained policy on scenarios in simulation")
     parser.add_argument("--checkpoint", help="checkpoint.pt or run folder (default: the shipped model)")
-    parser.add_argument("--scenario", default="static-hard", help="a name, or several separated by commas")
+    parser.add_argument("--scenario", default="static-hard",
+                        help="a name (see `twin scenarios`) or a twin-arrangement/1 JSON file; several: a,b")
     parser.add_argument("--trials", type=int, default=20)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--mask", help="override the checkpoint's mask (none|binary|centre|centre-on-object)")
@@ -31,6 +32,7 @@ def run(args: argparse.Namespace) -> int:
 
     import torch
 
+    from twin.config import load_cell_config
     from twin.learning.agent import load_policy
     from twin.learning.evaluation import evaluate
     from twin.learning.learner import Learner
@@ -43,7 +45,8 @@ def run(args: argparse.Namespace) -> int:
     if not 0.0 <= args.epsilon <= 1.0:
         raise ConfigError(f"--epsilon {args.epsilon}: expected a probability in [0, 1]")
     names = [name.strip() for name in args.scenario.split(",") if name.strip()]
-    scenarios = [get_scenario(name) for name in names]
+    workspace = load_cell_config(args.cell).workspace.bounds
+    scenarios = [get_scenario(name, workspace) for name in names]
     torch.set_num_threads(max(1, args.threads))
     checkpoint = Path(args.checkpoint) if args.checkpoint else None
     if checkpoint is not None and checkpoint.is_dir():

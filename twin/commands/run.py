@@ -11,7 +11,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--cell", help="cell config TOML (default: the shipped twin/data/cell.toml)")
     parser.add_argument("--policy", default="learned", help="heuristic | learned")
     parser.add_argument("--checkpoint", help="policy checkpoint (default: the shipped model)")
-    parser.add_argument("--scenario", default="static-medium", help="scenario name (see `twin scenarios`)")
+    parser.add_argument("--scenario", default="static-medium",
+                        help="a name (see `twin scenarios`) or a twin-arrangement/1 JSON file")
     parser.add_argument("--episodes", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON line, last")

@@ -19,12 +19,15 @@ File format (one JSON object; lengths in metres, positions in the Base frame, ya
 `size` follows twin.sim.objects: cube [e, e, e]; cuboid [length, width, height]; cylinder
 [diameter, diameter, height]; prism [base, length, height]; arch [length, depth, height]. Objects
 start resting on the table at their pose; packed scenes put them about 0.2 mm apart (touching, with
-no initial overlap for the physics to push apart). Any malformed file is a ConfigError naming the
-file and the bad key or value.
+no initial overlap for the physics to push apart). The format's JSON Schema is
+twin/data/schemas/twin-arrangement-1.schema.json; every file is checked against it, then for what
+it cannot say (a cube's equal sides, a cylinder's round section). Any malformed file is a
+ConfigError naming the file, the bad key, its value and what was expected.
 """
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from dataclasses import dataclass
@@ -41,8 +44,6 @@ from twin.types import Workspace
 
 ARRANGEMENTS_DIR = DATA_DIR / "arrangements"
 FORMAT = "twin-arrangement/1"
-_TOP_KEYS = {"format", "name", "description", "objects"}
-_OBJECT_KEYS = {"shape", "size", "pose", "color", "lying"}
 
 
 @dataclass(frozen=True)
@@ -79,56 +80,73 @@ def arrangement_path(name_or_path: str | Path) -> Path:
     return path
 
 
-def _numbers(value: Any, count: int, where: str) -> tuple[float, ...]:
-    def is_number(v: Any) -> bool:
-        return not isinstance(v, bool) and isinstance(v, int | float) and math.isfinite(v)
-
-    if not isinstance(value, list) or len(value) != count or not all(is_number(v) for v in value):
-        raise ConfigError(f"{where} = {json.dumps(value)}: expected a list of {count} numbers")
-    return tuple(float(v) for v in value)
+SCHEMA_PATH = DATA_DIR / "schemas" / "twin-arrangement-1.schema.json"
 
 
-def _parse_object(raw: Any, where: str, default_color: tuple[float, float, float]) -> ArrangedObject:
-    if not isinstance(raw, dict):
-        raise ConfigError(f"{where} = {json.dumps(raw)}: expected an object with keys {sorted(_OBJECT_KEYS)}")
-    unknown = sorted(set(raw) - _OBJECT_KEYS)
-    if unknown:
-        raise ConfigError(f"{where} has unknown key {unknown[0]!r}; expected keys {sorted(_OBJECT_KEYS)}")
-    for key in ("shape", "size", "pose"):
-        if key not in raw:
-            raise ConfigError(f"{where} is missing key {key!r}")
-    shape, size = raw["shape"], _numbers(raw["size"], 3, f"{where}.size")
-    problem = validate_size(shape, size) if isinstance(shape, str) else f"shape {shape!r} is not a string"
-    if problem:
-        raise ConfigError(f"{where}: {problem}")
-    x, y, yaw_deg = _numbers(raw["pose"], 3, f"{where}.pose")
-    color = _numbers(raw["color"], 3, f"{where}.color") if "color" in raw else default_color
-    if any(not 0.0 <= c <= 1.0 for c in color):
-        raise ConfigError(f"{where}.color = {list(color)}: expected RGB values in 0..1")
-    lying = raw.get("lying", False)
-    if not isinstance(lying, bool) or (lying and shape != "cylinder"):
-        raise ConfigError(f"{where}.lying = {json.dumps(lying)}: expected true or false (cylinders only)")
-    return ArrangedObject(ObjectSpec(shape, size, color, lying), x, y, math.radians(yaw_deg))
+@functools.cache
+def _validator() -> Any:
+    import jsonschema  # only where a file is read: not on `twin --help`
+
+    return jsonschema.Draft202012Validator(json.loads(SCHEMA_PATH.read_text()))
+
+
+def _where(path: list[str | int]) -> str:
+    """objects[1].size for the path ["objects", 1, "size"]."""
+    return "".join(f"[{key}]" if isinstance(key, int) else f".{key}" for key in path).lstrip(".")
+
+
+def _schema_fault(data: Any) -> str | None:
+    """The most relevant fault the schema finds, as one line naming the key, its value and what was expected
+    (the schema's description of the nearest described key), or None."""
+    import jsonschema
+
+    error = jsonschema.exceptions.best_match(_validator().iter_errors(data))
+    if error is None:
+        return None
+    path = list(error.absolute_path)
+    where = _where(path) or "the top level"
+    if error.validator == "additionalProperties":
+        expected = sorted(error.schema["properties"])
+        unknown = sorted(set(error.instance) - set(expected))[0]
+        return f"{where} has unknown key {unknown!r}; expected keys {expected}"
+    if error.validator == "required":
+        missing = next(key for key in error.validator_value if key not in error.instance)
+        return f"{where} is missing key {missing!r}"
+    schemas = [_validator().schema]  # the schema of each key along the path
+    for key in path:
+        schemas.append(schemas[-1]["properties"][key] if isinstance(key, str) else schemas[-1]["items"])
+    depth = max(i for i, schema in enumerate(schemas) if "description" in schema)
+    value = data
+    for key in path[:depth]:
+        value = value[key]
+    where = _where(path[:depth]) or "the top level"
+    return f"{where} = {json.dumps(value)}: expected {schemas[depth]['description']}"
+
+
+def _not_a_number(constant: str) -> float:
+    """json.loads's hook for NaN and Infinity, which Python accepts but a length cannot be."""
+    raise ValueError(f"{constant} is not a number")
 
 
 def parse_arrangement(data: Any, name: str) -> Arrangement:
-    """An Arrangement from decoded JSON; ConfigError (without the file name) when malformed."""
-    if not isinstance(data, dict):
-        raise ConfigError("expected a JSON object at the top level")
-    unknown = sorted(set(data) - _TOP_KEYS)
-    if unknown:
-        raise ConfigError(f"unknown key {unknown[0]!r}; expected keys {sorted(_TOP_KEYS)}")
-    if data.get("format", FORMAT) != FORMAT:
-        raise ConfigError(f"format = {json.dumps(data['format'])}: expected {FORMAT!r}")
-    objects = data.get("objects")
-    if not isinstance(objects, list) or not objects:
-        raise ConfigError(f"objects = {json.dumps(objects)}: expected a non-empty list")
+    """An Arrangement from decoded JSON, checked against the format's JSON Schema (SCHEMA_PATH) and
+    then for what a schema cannot say (a cube's equal sides); ConfigError (without the file name)."""
+    fault = _schema_fault(data)
+    if fault:
+        raise ConfigError(fault)
+    objects = data["objects"]
     colors = distinct_colors(len(objects), np.random.default_rng(0))
-    parsed = tuple(_parse_object(raw, f"objects[{i}]", colors[i]) for i, raw in enumerate(objects))
-    for key in ("name", "description"):
-        if key in data and not isinstance(data[key], str):
-            raise ConfigError(f"{key} = {json.dumps(data[key])}: expected a string")
-    return Arrangement(data.get("name", name), data.get("description", ""), parsed)
+    parsed = []
+    for i, raw in enumerate(objects):
+        size = tuple(float(v) for v in raw["size"])
+        problem = validate_size(raw["shape"], size)
+        if problem:
+            raise ConfigError(f"objects[{i}]: {problem}")
+        x, y, yaw_deg = (float(v) for v in raw["pose"])
+        color = tuple(float(v) for v in raw.get("color", colors[i]))
+        parsed.append(ArrangedObject(ObjectSpec(raw["shape"], size, color, raw.get("lying", False)), x, y,
+                                     math.radians(yaw_deg)))
+    return Arrangement(data.get("name", name), data.get("description", ""), tuple(parsed))
 
 
 def check_inside(arrangement: Arrangement, workspace: Workspace) -> None:
@@ -148,10 +166,12 @@ def load_arrangement(name_or_path: str | Path, workspace: Workspace | None = Non
     """Read a shipped arrangement (by name) or a file; with `workspace`, also check it fits."""
     path = arrangement_path(name_or_path)
     try:
-        data = json.loads(path.read_text())
+        data = json.loads(path.read_text(), parse_constant=_not_a_number)
     except FileNotFoundError:
         raise ConfigError(f"arrangement file {path} does not exist") from None
-    except json.JSONDecodeError as error:
+    except OSError as error:
+        raise ConfigError(f"{path}: cannot be read: {error.strerror or error}") from None
+    except ValueError as error:  # bad JSON, bad UTF-8, NaN or Infinity
         raise ConfigError(f"{path}: not valid JSON: {error}") from None
     try:
         arrangement = parse_arrangement(data, path.stem)
