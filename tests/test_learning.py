@@ -13,7 +13,7 @@ from twin.config import load_cell_config
 from twin.env import DONE_LEFT
 from twin.learning.agent import choose
 from twin.learning.config import LearningConfig
-from twin.learning.labels import executed_rotations, has_future, masked_max, pixel_loss, target_value
+from twin.learning.labels import executed_rotations, has_future, huber_at_pixels, masked_max, target_value
 from twin.learning.replay import PrioritisedReplay, Transition
 from twin.learning.trainer import Trainer, TrainSettings
 from twin.types import Heightmaps, Outcome
@@ -49,7 +49,8 @@ def test_grasp_trains_the_opposite_rotation_too():
 
 def test_loss_touches_only_the_executed_pixel():
     q = torch.rand(2, 32, 32, requires_grad=True)
-    loss = pixel_loss(q, (7, 19), label=1.0)
+    loss, predicted = huber_at_pixels(q, [(7, 19), (7, 19)], [1.0, 1.0])
+    torch.testing.assert_close(predicted, q[:, 7, 19])
     (grad,) = torch.autograd.grad(loss, q)
     nonzero = torch.nonzero(grad)
     assert {tuple(i) for i in nonzero.tolist()} == {(0, 7, 19), (1, 7, 19)}

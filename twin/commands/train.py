@@ -25,6 +25,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--epsilon", type=float, default=0.5, help="probability of a random primitive")
     parser.add_argument("--epsilon-decay", type=float, default=1.0, help="per step (VPG's code: 0.9998)")
     parser.add_argument("--no-replay", action="store_true", help="no prioritised replay sample")
+    parser.add_argument("--replay-batch", type=int, default=1, help="replayed samples per update (VPG: 1)")
+    parser.add_argument("--replay-updates", type=int, default=1, help="replayed updates per action (VPG: 1)")
+    parser.add_argument("--replay-rule", default="vpg", choices=("vpg", "balanced"),
+                        help="vpg: same primitive, opposite outcome; balanced: every primitive and outcome")
+    parser.add_argument("--augment", action="store_true",
+                        help="replayed samples under random symmetries of the square (not in the paper)")
+    parser.add_argument("--border", default="zeros", choices=("zeros", "table"),
+                        help="what the network sees past the map: zeros (VPG) or the table's colour")
     parser.add_argument("--recompute-replay-labels", action="store_true",
                         help="relabel replayed samples with the current network (not in the paper)")
     parser.add_argument("--clear-jaws", action="store_true",
@@ -72,7 +80,9 @@ def run(args: argparse.Namespace) -> int:
         config = LearningConfig(
             backbone=args.backbone, mask=args.mask, optimiser=args.optimiser, lr=args.lr,
             epsilon=args.epsilon, epsilon_decay=args.epsilon_decay, replay=not args.no_replay,
-            recompute_replay_labels=args.recompute_replay_labels, clear_jaws=args.clear_jaws,
+            recompute_replay_labels=args.recompute_replay_labels, replay_batch=args.replay_batch,
+            replay_updates=args.replay_updates, replay_rule=args.replay_rule, augment=args.augment,
+            border=args.border, clear_jaws=args.clear_jaws,
             lost_object_fails=args.lost_object_fails, precision=args.precision)
         settings = TrainSettings(scenario=scenario, steps=steps, seed=args.seed, cell=args.cell,
                                  camera_noise=not args.no_camera_noise)

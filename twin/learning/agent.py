@@ -212,7 +212,7 @@ def load_policy(checkpoint: str | Path | None = None, mask: str | None = None, e
     config = LearningConfig.from_dict(payload["config"])
     if mask is not None:
         config = LearningConfig.from_dict({**config.to_dict(), "mask": mask})
-    net = PushGraspNet(config.backbone, config.num_rotations)
+    net = config.make_network()
     net.load_state_dict(payload["model"])
     return LearnedPolicy(net, config, np.random.default_rng(seed), pick_device(device), epsilon=epsilon,
                          avoid_repeats=avoid_repeats, max_pushes=max_pushes, keep_in=keep_in)

@@ -4,15 +4,17 @@ option that is off by default, so the paper's configuration is always reproducib
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Any
 
 from twin.errors import ConfigError
 from twin.learning.device import PRECISIONS
-from twin.learning.network import BACKBONES, NUM_ROTATIONS
+from twin.learning.network import BACKBONES, BORDERS, NUM_ROTATIONS, PushGraspNet
 
 MASKS = ("none", "binary", "centre", "centre-on-object")
 OPTIMISERS = ("sgd", "adam")
+REPLAY_RULES = ("vpg", "balanced")
 
 
 @dataclass(frozen=True)
@@ -28,7 +30,12 @@ class LearningConfig:
     epsilon: float = 0.5  # probability of a random primitive type
     epsilon_decay: float = 1.0  # per training step (VPG's own code: 0.9998)
     epsilon_min: float = 0.1
-    replay: bool = True  # one prioritised replay sample per step
+    replay: bool = True  # prioritised replay after each executed action
+    replay_batch: int = 1  # replayed transitions per optimiser step (VPG: 1)
+    replay_updates: int = 1  # optimiser steps on replayed minibatches per executed action (VPG: 1)
+    replay_rule: str = "vpg"  # vpg: same primitive, opposite outcome; balanced: every (primitive, outcome)
+    augment: bool = False  # improvement: each replayed sample seen under a random symmetry of the square
+    border: str = "zeros"  # what the trunk sees past the map: zeros (VPG) or the table's colour
     recompute_replay_labels: bool = False  # improvement: relabel replayed samples with the current net
     clear_jaws: bool = False  # improvement: grasp only at rotations whose open jaws land on nothing
     lost_object_fails: bool = False  # improvement: no reward for an action after which an object left
@@ -36,14 +43,30 @@ class LearningConfig:
 
     def __post_init__(self) -> None:
         checks = [("backbone", BACKBONES), ("mask", MASKS), ("optimiser", OPTIMISERS),
-                  ("precision", PRECISIONS)]
+                  ("precision", PRECISIONS), ("replay_rule", REPLAY_RULES), ("border", BORDERS)]
         for name, allowed in checks:
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"{name} {getattr(self, name)!r}: expected one of {list(allowed)}")
         if not 0.0 <= self.epsilon <= 1.0:
             raise ConfigError(f"epsilon {self.epsilon}: expected a probability in [0, 1]")
+        for name in ("lr", "weight_decay", "momentum"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ConfigError(f"{name} {value}: expected a finite number >= 0")
+        if not (math.isfinite(self.gamma) and 0.0 <= self.gamma < 1.0):
+            raise ConfigError(f"gamma {self.gamma}: expected a discount in [0, 1)")
+        if not (0.0 < self.epsilon_decay <= 1.0 and 0.0 <= self.epsilon_min <= 1.0):
+            raise ConfigError(f"epsilon_decay {self.epsilon_decay} / epsilon_min {self.epsilon_min}: "
+                              "expected a decay in (0, 1] and a probability")
+        for name in ("replay_batch", "replay_updates"):
+            if not 1 <= getattr(self, name) <= 256:
+                raise ConfigError(f"{name} {getattr(self, name)}: expected 1..256")
         if self.num_rotations % 4 or self.num_rotations <= 0:
             raise ConfigError(f"num_rotations {self.num_rotations}: expected a positive multiple of 4")
+
+    def make_network(self) -> PushGraspNet:
+        """A freshly initialised network of this configuration (seed torch first)."""
+        return PushGraspNet(self.backbone, self.num_rotations, border=self.border)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

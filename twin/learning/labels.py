@@ -35,11 +35,10 @@ def masked_max(q_maps: dict[str, np.ndarray], masks: dict[str, np.ndarray]) -> f
     return best
 
 
-def pixel_loss(q_maps: torch.Tensor, pixel: tuple[int, int], label: float) -> torch.Tensor:
-    """Huber loss of the Q values at one pixel, summed over the trained rotations.
-
-    q_maps: (K, H, W), one map per trained rotation; only q_maps[:, row, col] receives gradient.
-    """
-    row, col = pixel
-    predicted = q_maps[:, row, col]
-    return F.smooth_l1_loss(predicted, torch.full_like(predicted, float(label)), reduction="sum")
+def huber_at_pixels(q_rows: torch.Tensor, pixels: list[tuple[int, int]],
+                    labels: list[float]) -> tuple[torch.Tensor, torch.Tensor]:
+    """Huber loss of map i of q_rows (N, H, W) at pixels[i] against labels[i], summed, and the (N,)
+    values there; only those pixels receive gradient."""
+    index = torch.tensor(pixels, dtype=torch.long, device=q_rows.device).reshape(-1, 2)
+    predicted = q_rows[torch.arange(q_rows.shape[0], device=q_rows.device), index[:, 0], index[:, 1]]
+    return F.smooth_l1_loss(predicted, predicted.new_tensor(labels), reduction="sum"), predicted

@@ -1,5 +1,6 @@
 """The Q-learning update: label each executed action, backpropagate the Huber loss at its pixel and
-rotation(s) only, then replay one prioritised sample.
+rotation(s) only, then replay prioritised samples (VPG: one; the config may ask for minibatches,
+several updates, a balanced draw and the square's symmetries).
 
 VPG's order is kept so a step needs a single 16-rotation forward pass: the label of an action whose
 outcome has a future, r + gamma * max Q(s'), is computed from the forward pass that the next
@@ -12,9 +13,11 @@ import numpy as np
 import torch
 
 from twin.learning.agent import LearnedPolicy, action_masks, heightmaps_to_tensors
+from twin.learning.augment import Symmetry, random_symmetry
 from twin.learning.config import LearningConfig
 from twin.learning.device import autocast
-from twin.learning.labels import executed_rotations, has_future, masked_max, pixel_loss, target_value
+from twin.learning.labels import executed_rotations, has_future, huber_at_pixels, masked_max, target_value
+from twin.learning.network import PRIMITIVES
 from twin.learning.observations import ObservationStore
 from twin.learning.replay import PrioritisedReplay, Transition
 from twin.policies.base import Decision
@@ -83,17 +86,31 @@ class Learner:
 
     # -- updates ---------------------------------------------------------------------------------
     def _learn(self, transition: Transition) -> None:
-        self.last_loss = self.backprop(transition, transition.label)
+        """VPG: one step on the executed action, then replay (the config says how much and how)."""
+        self.last_loss = self.backprop([transition], [transition.label])
         self.replay.add(transition)
         if self.config.replay:
-            sample = self.replay.sample(transition.kind, transition.success, self.policy.rng)
-            if sample is not None:
-                label = self._relabel(sample) if self.config.recompute_replay_labels else sample.label
-                self.backprop(sample, label)
+            for _ in range(self.config.replay_updates):
+                self._replay_once(transition)
         self.updates += 1
         if self.config.epsilon_decay < 1.0:
             decayed = self.policy.epsilon * self.config.epsilon_decay
             self.policy.epsilon = max(self.config.epsilon_min, decayed)
+
+    def _replay_once(self, transition: Transition) -> None:
+        config, rng = self.config, self.policy.rng
+        if config.replay_rule == "balanced":
+            samples = self.replay.sample_balanced(config.replay_batch, rng)
+        else:
+            drawn = [self.replay.sample(transition.kind, transition.success, rng)
+                     for _ in range(config.replay_batch)]
+            samples = [sample for sample in drawn if sample is not None]
+        if not samples:
+            return
+        labels = [self._relabel(sample) if config.recompute_replay_labels else sample.label
+                  for sample in samples]
+        symmetries = [random_symmetry(rng) for _ in samples] if config.augment else None
+        self.backprop(samples, labels, symmetries)
 
     def _relabel(self, sample: Transition) -> float:
         if not has_future(sample.success, sample.terminal):
@@ -103,20 +120,46 @@ class Learner:
         sample.label = target_value(sample.reward, self.config.gamma, future)
         return sample.label
 
-    def backprop(self, transition: Transition, label: float) -> float:
-        """One SGD step on the Huber loss at the executed pixel and rotation(s); returns the loss and
-        refreshes the transition's predicted Q (its surprise for the replay ranking)."""
-        state = self.store.get(transition.state_id)
-        color, depth = heightmaps_to_tensors(state, self.policy.device)
-        rotations = executed_rotations(transition.kind, transition.rotation, self.config.num_rotations)
+    def backprop(self, transitions: list[Transition], labels: list[float],
+                 symmetries: list[Symmetry] | None = None) -> float:
+        """One optimiser step on the mean over `transitions` of each one's Huber loss at its executed
+        pixel and rotation(s), each seen under its symmetry if given; returns that loss and refreshes
+        the transitions' predicted Q (their surprise for the replay ranking)."""
+        device, num_rotations = self.policy.device, self.config.num_rotations
         self.net.train()
-        with autocast(self.policy.device, self.config.precision):
-            q = self.net.nets[transition.kind](color, depth, rotations)[0]
-        loss = pixel_loss(q.float(), transition.pixel, label)
+        losses = []
+        for kind in PRIMITIVES:
+            rows = [i for i, t in enumerate(transitions) if t.kind == kind]
+            if not rows:
+                continue
+            colors, depths, rotations, pixels, targets, firsts = [], [], [], [], [], []
+            for i in rows:
+                state, pixel, rotation = self.store.get(transitions[i].state_id), transitions[i].pixel, \
+                    transitions[i].rotation
+                if symmetries is not None:
+                    symmetry = symmetries[i]
+                    state = symmetry.heightmaps(state)
+                    pixel = symmetry.pixel(pixel, state.depth.shape[0])
+                    rotation = symmetry.rotation(rotation, num_rotations)
+                color, depth = heightmaps_to_tensors(state, device)
+                firsts.append(len(rotations))
+                for trained in executed_rotations(kind, rotation, num_rotations):
+                    colors.append(color)
+                    depths.append(depth)
+                    rotations.append(trained)
+                    pixels.append(pixel)
+                    targets.append(labels[i])
+            with autocast(device, self.config.precision):
+                q = self.net.nets[kind].forward_rows(torch.cat(colors), torch.cat(depths), rotations)
+            loss, predicted = huber_at_pixels(q.float(), pixels, targets)
+            losses.append(loss)
+            values = predicted.detach().tolist()
+            for i, first in zip(rows, firsts, strict=True):
+                transitions[i].predicted = float(values[first])
+        loss = torch.stack(losses).sum() / len(transitions)
         self.optimiser.zero_grad(set_to_none=True)
         loss.backward()
         self.optimiser.step()
-        transition.predicted = float(q[0, transition.pixel[0], transition.pixel[1]].detach())
         return float(loss.detach())
 
     # -- checkpointing ---------------------------------------------------------------------------

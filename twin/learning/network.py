@@ -172,14 +172,31 @@ def make_trunk(backbone: str, trunk_weights: Path | None = None) -> nn.Module:
     raise ConfigError(f"unknown backbone {backbone!r}; expected one of {list(BACKBONES)}")
 
 
+BORDERS = ("zeros", "table")
+
+
+def table_colour(color: torch.Tensor) -> torch.Tensor:
+    """(B, 3, 1, 1): each heightmap's median colour, the table's (objects cover a minority of it)."""
+    return color.flatten(2).median(dim=-1).values[..., None, None]
+
+
 class QNetwork(nn.Module):
-    """Q-maps of one primitive: heightmaps (B, H, W) -> (B, K, H, W) for the K requested rotations."""
+    """Q-maps of one primitive: heightmaps (B, H, W) -> (B, K, H, W) for the K requested rotations.
+
+    `border` is what the trunk sees beyond the heightmap (the padding to the diagonal and the corners
+    a rotation brings in): "zeros" (VPG) is black at table height, which the trunk reads as an
+    object's edge all around the map (the untrained and the no-mask policies then act on the
+    border); "table" continues the table's own colour at its height.
+    """
 
     def __init__(self, backbone: str = "fast", num_rotations: int = NUM_ROTATIONS,
-                 trunk_weights: Path | None = None) -> None:
+                 trunk_weights: Path | None = None, border: str = "zeros") -> None:
         super().__init__()
+        if border not in BORDERS:
+            raise ConfigError(f"border {border!r}: expected one of {list(BORDERS)}")
         self.backbone = backbone
         self.num_rotations = num_rotations
+        self.border = border
         self.trunk = make_trunk(backbone, trunk_weights)
         self.channels_last = False  # set by twin.learning.device.prepare_model
         self.register_buffer("color_mean", torch.tensor(COLOR_MEAN).view(1, 3, 1, 1), persistent=False)
@@ -189,11 +206,23 @@ class QNetwork(nn.Module):
                 rotations: Sequence[int] | None = None) -> torch.Tensor:
         """color (B, 3, H, W) in [0, 1], depth (B, 1, H, W) metres above the table (H == W)."""
         rotations = list(range(self.num_rotations)) if rotations is None else list(rotations)
+        batch = depth.shape[0]
+        per_row = torch.arange(batch, device=depth.device).repeat_interleave(len(rotations))
+        q = self.forward_rows(color[per_row], depth[per_row], rotations * batch)
+        return q.reshape(batch, len(rotations), *q.shape[-2:])
+
+    def forward_rows(self, color: torch.Tensor, depth: torch.Tensor,
+                     rotations: Sequence[int]) -> torch.Tensor:
+        """One map per row: row i scored at rotation bin rotations[i] -> (N, H, W). The learner's
+        minibatches use it, each sample at its own executed rotation."""
         batch, _, size, width = depth.shape
         if size != width:
             raise ValueError(f"heightmaps must be square, got {size}x{width}")
+        if len(rotations) != batch:
+            raise ValueError(f"{len(rotations)} rotations for {batch} rows; expected one per row")
         stride, scale = self.trunk.stride, self.trunk.input_scale
-        maps = torch.cat([color, depth], 1)
+        background = table_colour(color) if self.border == "table" else torch.zeros_like(color[:, :, :1, :1])
+        maps = torch.cat([color - background, depth], 1)  # the border's colour is 0 from here on
         if scale != 1.0:
             maps = F.avg_pool2d(maps, round(1 / scale))
         scaled = maps.shape[-1]
@@ -202,31 +231,29 @@ class QNetwork(nn.Module):
         maps = F.pad(maps, (pad, padded - scaled - pad, pad, padded - scaled - pad))
         angles = torch.tensor([2 * math.pi * k / self.num_rotations for k in rotations],
                               dtype=maps.dtype, device=maps.device)
-        per_input = angles.repeat(batch)
-        maps = rotate_maps(maps.repeat_interleave(len(rotations), 0), per_input)
-        color_n = (maps[:, :3] - self.color_mean) / self.color_std
+        maps = rotate_maps(maps, angles)
+        color_n = (maps[:, :3] + background - self.color_mean) / self.color_std
         depth_n = (maps[:, 3:] - DEPTH_MEAN) / DEPTH_STD
         if self.channels_last:
             color_n = color_n.contiguous(memory_format=torch.channels_last)
             depth_n = depth_n.contiguous(memory_format=torch.channels_last)
         q = self.trunk(color_n, depth_n).float()
-        q = rotate_maps(q, -per_input)
+        q = rotate_maps(q, -angles)
         full = round(padded / scale)
         q = F.interpolate(q, size=(full, full), mode="bilinear", align_corners=False)
         crop = round(pad / scale)
-        q = q[:, 0, crop:crop + size, crop:crop + size]
-        return q.reshape(batch, len(rotations), size, size)
+        return q[:, 0, crop:crop + size, crop:crop + size]
 
 
 class PushGraspNet(nn.Module):
     """The two Q-networks of the policy, one per primitive."""
 
     def __init__(self, backbone: str = "fast", num_rotations: int = NUM_ROTATIONS,
-                 trunk_weights: Path | None = None) -> None:
+                 trunk_weights: Path | None = None, border: str = "zeros") -> None:
         super().__init__()
         self.backbone = backbone
         self.num_rotations = num_rotations
-        self.nets = nn.ModuleDict({kind: QNetwork(backbone, num_rotations, trunk_weights)
+        self.nets = nn.ModuleDict({kind: QNetwork(backbone, num_rotations, trunk_weights, border)
                                    for kind in PRIMITIVES})
 
     def forward(self, color: torch.Tensor, depth: torch.Tensor) -> dict[str, torch.Tensor]:

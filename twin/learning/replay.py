@@ -1,8 +1,11 @@
 """Transitions and VPG's prioritised replay.
 
-After each training step one extra transition is replayed: drawn from past transitions of the same
-primitive with the opposite outcome, ranked by surprise |predicted - label| and picked with a
-power-law bias towards the most surprising (numpy's power(2) distribution over the ascending rank).
+VPG's rule (`sample`): after each training step one extra transition is replayed, drawn from past
+transitions of the same primitive with the opposite outcome, ranked by surprise |predicted - label|
+and picked with a power-law bias towards the most surprising (numpy's power(2) distribution over the
+ascending rank). `sample_balanced` draws a minibatch: each sample from a (primitive, outcome) group
+chosen at random, ranked the same way within it, so rare outcomes (early successes) are seen as
+often as common ones.
 The heightmaps live in an ObservationStore; the buffer holds only small records, so it goes into
 every checkpoint whole.
 """
@@ -50,9 +53,19 @@ class PrioritisedReplay:
                       if t.kind == kind and t.success != success and t.label is not None]
         if not candidates:
             return None
-        ranked = sorted(candidates, key=lambda t: (t.surprise, t.step))
-        index = int(np.round(rng.power(2) * (len(ranked) - 1)))
-        return ranked[index]
+        return _draw_by_surprise(candidates, rng)
+
+    def sample_balanced(self, size: int, rng: np.random.Generator) -> list[Transition]:
+        """`size` labelled transitions, each from a random (primitive, outcome) group (may repeat)."""
+        groups: dict[tuple[str, bool], list[Transition]] = {}
+        for t in self.transitions:
+            if t.label is not None:
+                groups.setdefault((t.kind, t.success), []).append(t)
+        if not groups:
+            return []
+        keys = sorted(groups)
+        ranked = {key: sorted(groups[key], key=lambda t: (t.surprise, t.step)) for key in keys}
+        return [_pick_ranked(ranked[keys[int(rng.integers(len(keys)))]], rng) for _ in range(size)]
 
     @staticmethod
     def row(transition: Transition) -> dict:
@@ -67,3 +80,12 @@ class PrioritisedReplay:
 
     def load_state_dict(self, rows: list[dict]) -> None:
         self.transitions = [self.from_row(row) for row in rows]
+
+
+def _draw_by_surprise(candidates: list[Transition], rng: np.random.Generator) -> Transition:
+    return _pick_ranked(sorted(candidates, key=lambda t: (t.surprise, t.step)), rng)
+
+
+def _pick_ranked(ranked: list[Transition], rng: np.random.Generator) -> Transition:
+    """Power-law bias towards the end of the ascending ranking (VPG: numpy's power(2))."""
+    return ranked[int(np.round(rng.power(2) * (len(ranked) - 1)))]

@@ -40,7 +40,6 @@ from twin.learning.checkpoint import capture_rng_states, load_checkpoint, restor
 from twin.learning.config import LearningConfig
 from twin.learning.curves import WINDOW, rolling_grasp_success, save_learning_curve, steps_to_threshold
 from twin.learning.learner import Learner
-from twin.learning.network import PushGraspNet
 from twin.learning.observations import ObservationStore
 from twin.types import Primitive, Workspace
 
@@ -130,7 +129,7 @@ class Trainer:
 
         random.seed(settings.seed)
         env = make_env(settings)
-        policy = LearnedPolicy(PushGraspNet(config.backbone, config.num_rotations), config,
+        policy = LearnedPolicy(config.make_network(), config,
                                np.random.default_rng(settings.seed))
         learner = Learner(policy, ObservationStore(run_dir / "observations", workspace_of(settings)))
         write_json_atomic(run_dir / RUN_INFO, {"settings": asdict(settings), "config": config.to_dict(),
@@ -148,7 +147,7 @@ class Trainer:
             settings = TrainSettings(**{**asdict(settings), "steps": steps})
         config = LearningConfig.from_dict(payload["config"])
         env = make_env(settings)
-        net = PushGraspNet(config.backbone, config.num_rotations)
+        net = config.make_network()
         net.load_state_dict(payload["model"])
         policy = LearnedPolicy(net, config, np.random.default_rng(settings.seed))
         learner = Learner(policy, ObservationStore(run_dir / "observations", workspace_of(settings)))
