@@ -21,8 +21,12 @@ class CameraUnavailableError(TwinError):
 
 
 def _rs():
-    import pyrealsense2 as rs
-
+    """pyrealsense2, an extra (only the real cell's camera needs it)."""
+    try:
+        import pyrealsense2 as rs
+    except ImportError:
+        raise CameraUnavailableError("the RealSense camera needs pyrealsense2, which is not installed; "
+                                     "install the extra: pip install '.[realsense]'") from None
     return rs
 
 
