@@ -91,3 +91,25 @@ def test_bad_input_is_one_line_and_leaves_nothing(run_dir, tmp_path, capsys):
     error = capsys.readouterr().err
     assert error.count("\n") == 1 and "observations: observation 1 unreadable" in error
     assert sorted(p.name for p in tmp_path.iterdir()) == ["broken"]
+
+
+def test_a_real_runs_folder_exports_with_the_same_columns(run_dir, tmp_path):
+    """`twin run --mode real --train` logs fewer columns and writes no run.json: those are null."""
+    real = tmp_path / "real"
+    real.mkdir()
+    (real / "checkpoint.pt").write_bytes((run_dir / "checkpoint.pt").read_bytes())
+    (real / "observations").mkdir()
+    for stored in (run_dir / "observations").iterdir():
+        (real / "observations" / stored.name).write_bytes(stored.read_bytes())
+    keep = ("step", "episode", "kind", "rotation", "reward", "success", "refused", "reason", "loss")
+    logged = [json.loads(line) for line in (run_dir / "transitions.jsonl").read_text().splitlines()]
+    real_rows = [{**{k: row[k] for k in keep}, "pixel": [row["row"], row["col"]]} for row in logged]
+    (real / "transitions.jsonl").write_text("".join(json.dumps(row) + "\n" for row in real_rows))
+    out = tmp_path / "dataset"
+    assert main(["export", str(real), "--out", str(out)]) == 0
+    info = json.loads((out / "meta" / "info.json").read_text())
+    paths = sorted(out.glob("data/chunk-000/*.parquet"))
+    rows = [row for path in paths for row in pq.read_table(path).to_pylist()]
+    assert list(rows[0]) == list(info["features"]) and len(rows) == STEPS
+    assert all(r["q_value"] is None and r["action.position"] is None for r in rows)
+    assert [r["next.done"] for r in rows] == [log["done"] for log in logged]  # each episode's last action
