@@ -1,22 +1,30 @@
-"""Learning speed (the paper's Tables 3 and 5): training steps until grasp success over the last 200
-grasp attempts reaches 80 %, per mask and number of objects, over several seeds.
+"""Learning speed (the paper's Tables 3 and 5), measured against learning switched off.
 
-    .venv/bin/python bench/bench_learning_speed.py --profile quick      # 10 objects, 3 seeds, 3 masks
-    .venv/bin/python bench/bench_learning_speed.py --profile full       # 8/10/12/16 objects
-    .venv/bin/python bench/bench_learning_speed.py --masks centre --objects 10 --seeds 0 --max-steps 600
+For each mask, object count and seed: a `twin train` run from scratch until grasp success over the
+last 200 grasp attempts reaches 80 % (and at least --min-steps, so the 500-1000 window is there), or
+--max-steps; and the same configuration with learning off (learning rate 0, same seed) for
+--untrained-grasps grasp attempts. A configuration whose untrained success is already near 80 % is
+a prior, not learning: its entry says so.
 
-Every run is a `twin train` run folder under --work (checkpointed each step, so an interrupted
-benchmark resumes where it stopped); a run stops at max_steps or as soon as it reaches 80 %. When a
-run ends its seed is added to its entry in bench/results/learning_speed.json:
-{"mask", "objects", "seeds", "steps_to_80" (null = not reached within max_steps), "max_steps",
-"backbone", "machine", "config"}; its curve goes to learning_speed_curves.json and all curves are
-drawn in learning_speed.png. Not a test.
+    .venv/bin/python bench/bench_learning_speed.py --masks centre --objects 10 --seeds 0,1,2
+    .venv/bin/python bench/bench_learning_speed.py --preset paper --masks centre --seeds 0
+    .venv/bin/python bench/bench_learning_speed.py --set augment=false --masks centre --seeds 0,1,2
+
+Every run is a run folder under --work (checkpointed each step: an interrupted benchmark resumes
+where it stopped). Each finished seed goes into its entry of bench/results/learning_speed.json:
+{"mask", "objects", "preset", "config", "max_steps", "seeds", "steps_to_80" (null: not reached),
+"untrained_grasp_success", "success_0_500", "success_500_1000", "median_steps_to_80", "reached",
+"prior", "commits", "machine"}; curves go to learning_speed_curves.json and are drawn, trained solid
+and untrained dashed, in learning_speed.png. Not a test.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import hashlib
 import json
+import math
 import os
 import sys
 from pathlib import Path
@@ -28,28 +36,27 @@ import torch  # noqa: E402
 from benchlib import file_lock, provenance, source_commit  # noqa: E402
 
 from twin.atomic import write_json_atomic  # noqa: E402
-from twin.learning.checkpoint import load_checkpoint  # noqa: E402
-from twin.learning.config import LearningConfig  # noqa: E402
-from twin.learning.curves import save_curves_by_group, steps_to_threshold  # noqa: E402
+from twin.learning.config import PRESETS, LearningConfig, preset  # noqa: E402
+from twin.learning.curves import THRESHOLD, save_curves_by_group, steps_to_threshold  # noqa: E402
 from twin.learning.simenv import SimTrainingEnv  # noqa: E402
 from twin.learning.trainer import CHECKPOINT, Trainer, TrainSettings, TrainState  # noqa: E402
 
 RESULTS_DIR = Path(__file__).resolve().parent / "results"
-PROFILES = {"quick": {"objects": [10], "seeds": [0, 1, 2]},
-            "full": {"objects": [8, 10, 12, 16], "seeds": [0, 1, 2]}}
+PRIOR_LEVEL = 0.7  # untrained grasp success at or above this: the configuration is a prior
 
 
 def _load(path: Path, default):
     return json.loads(path.read_text()) if path.exists() else default
 
 
-def _reached(trainer: Trainer) -> bool:
-    return steps_to_threshold(trainer.state.grasp_steps, trainer.state.grasp_successes) is not None
+def config_id(config: LearningConfig) -> str:
+    return hashlib.sha1(json.dumps(config.to_dict(), sort_keys=True).encode()).hexdigest()[:8]
 
 
-def run_one(work: Path, mask: str, objects: int, seed: int, max_steps: int, config: LearningConfig,
-            progress: bool) -> Trainer:
-    run_dir = work / f"{mask}{'-clear' if config.clear_jaws else ''}-o{objects}-s{seed}"
+def run_one(work: Path, config: LearningConfig, objects: int, seed: int, max_steps: int,
+            stop_when, progress: bool) -> Trainer:
+    """Train (or resume) the run of this configuration, object count and seed in its own folder."""
+    run_dir = work / f"{config.mask}-o{objects}-s{seed}-{config_id(config)}"
 
     def make_env(settings: TrainSettings) -> SimTrainingEnv:
         return SimTrainingEnv(settings.cell, settings.seed, settings.camera_noise)
@@ -59,119 +66,157 @@ def run_one(work: Path, mask: str, objects: int, seed: int, max_steps: int, conf
     else:
         settings = TrainSettings(scenario=f"random-{objects}", steps=max_steps, seed=seed)
         trainer = Trainer.new(run_dir, make_env, settings, config)
-    if trainer.state.step < max_steps and not _reached(trainer):
-        trainer.run(progress=progress, stop_when=_reached)
+    if trainer.state.step < max_steps and not stop_when(trainer):
+        trainer.run(progress=progress, stop_when=stop_when)
     return trainer
 
 
-def record(results_dir: Path, config: LearningConfig, state: TrainState, objects: int, seed: int,
-           max_steps: int, commit: str | None) -> int | None:
-    """Add this run's seed (and the commit its code came from) to its (mask, objects, max_steps,
-    config) entry; redraw the curves."""
+def success_between(state: TrainState, first: int, last: int) -> float | None:
+    """Grasp success over the grasp attempts made at steps first..last-1 (None: no attempt there)."""
+    outcomes = [ok for step, ok in zip(state.grasp_steps, state.grasp_successes, strict=True)
+                if first <= step < last]
+    return float(np.mean(outcomes)) if outcomes else None
+
+
+def record(results_dir: Path, preset_name: str, config: LearningConfig, objects: int, seed: int,
+           max_steps: int, trained: TrainState, untrained: TrainState, commit: str | None) -> dict:
     with file_lock(results_dir / "learning_speed.json"):
-        return _record_locked(results_dir, config, state, objects, seed, max_steps, commit)
+        return _record_locked(results_dir, preset_name, config, objects, seed, max_steps, trained, untrained,
+                              commit)
 
 
-def _record_locked(results_dir: Path, config: LearningConfig, state: TrainState, objects: int, seed: int,
-                   max_steps: int, commit: str | None) -> int | None:
-    mask = config.mask
-    steps = steps_to_threshold(state.grasp_steps, state.grasp_successes)
+def _record_locked(results_dir: Path, preset_name: str, config: LearningConfig, objects: int, seed: int,
+                   max_steps: int, trained: TrainState, untrained: TrainState, commit: str | None) -> dict:
     results_path = results_dir / "learning_speed.json"
     entries = _load(results_path, [])
-    key = {"mask": mask, "objects": objects, "max_steps": max_steps, "backbone": config.backbone}
-    entry = next((e for e in entries if all(e.get(k) == v for k, v in key.items())
-                  and e.get("config") == config.to_dict()), None)
+    key = {"mask": config.mask, "objects": objects, "max_steps": max_steps, "config": config.to_dict()}
+    entry = next((e for e in entries if all(e.get(k) == v for k, v in key.items())), None)
     if entry is None:
-        entry = {**key, "seeds": [], "steps_to_80": [], "commits": [], "machine": provenance(),
-                 "config": config.to_dict()}
+        entry = {**key, "preset": preset_name, "seeds": [], "steps_to_80": [], "untrained_grasp_success": [],
+                 "untrained_grasp_attempts": [], "success_0_500": [], "success_500_1000": [],
+                 "steps_run": [], "commits": [], "machine": provenance()}
         entries.append(entry)
-    entry.setdefault("commits", [None] * len(entry["seeds"]))
+    values = {
+        "steps_to_80": steps_to_threshold(trained.grasp_steps, trained.grasp_successes),
+        "untrained_grasp_success": float(np.mean(untrained.grasp_successes)),
+        "untrained_grasp_attempts": len(untrained.grasp_successes),
+        "success_0_500": success_between(trained, 0, 500),
+        "success_500_1000": success_between(trained, 500, 1000),
+        "steps_run": trained.step,
+        "commits": commit,
+    }
     if seed in entry["seeds"]:
-        entry["steps_to_80"][entry["seeds"].index(seed)] = steps
-        entry["commits"][entry["seeds"].index(seed)] = commit
+        index = entry["seeds"].index(seed)
+        for name, value in values.items():
+            entry[name][index] = value
     else:
         entry["seeds"].append(seed)
-        entry["steps_to_80"].append(steps)
-        entry["commits"].append(commit)
+        for name, value in values.items():
+            entry[name].append(value)
     reached = [s for s in entry["steps_to_80"] if s is not None]
-    entry["mean"] = float(np.mean(reached)) if reached else None
-    entry["std"] = float(np.std(reached)) if reached else None
+    entry["median_steps_to_80"] = median_steps(entry["steps_to_80"])
     entry["reached"] = f"{len(reached)}/{len(entry['steps_to_80'])}"
+    entry["median_untrained_grasp_success"] = float(np.median(entry["untrained_grasp_success"]))
+    entry["prior"] = entry["median_untrained_grasp_success"] >= PRIOR_LEVEL
     write_json_atomic(results_path, entries)
 
     curves_path = results_dir / "learning_speed_curves.json"
     curves = _load(curves_path, {})
-    label = f"{mask} + clear jaws" if config.clear_jaws else mask
-    curves[f"{label} o{objects} s{seed}"] = {"grasp_steps": state.grasp_steps,
-                                             "successes": [int(s) for s in state.grasp_successes],
-                                             "steps": state.step}
+    for learning, state in (("trained", trained), ("untrained", untrained)):
+        curves[f"{preset_name}|{config_id(config)}|{config.mask}|{objects}|{seed}|{learning}"] = {
+            "grasp_steps": state.grasp_steps, "successes": [int(s) for s in state.grasp_successes],
+            "steps": state.step}
     write_json_atomic(curves_path, curves)
-    save_curves_by_objects(results_dir / "learning_speed.png", curves)
-    return steps
+    draw_curves(results_dir / "learning_speed.png", curves)
+    return entry
 
 
-def save_curves_by_objects(path: Path, curves: dict[str, dict]) -> None:
-    """The curves (keys "MASK oN sS") one panel per object count, one colour per mask."""
+def median_steps(steps: list[int | None]) -> float | None:
+    """The median with a seed that never reached 80 % counted as slower than any (None if the median
+    is such a seed)."""
+    median = float(np.median([math.inf if s is None else s for s in steps]))
+    return None if math.isinf(median) else median
+
+
+def draw_curves(path: Path, curves: dict[str, dict]) -> None:
+    """One panel per object count, one colour per configuration and mask; learning off dashed."""
     groups: dict[tuple[str, int], list] = {}
     for name, curve in sorted(curves.items()):
-        label, rest = name.rsplit(" o", 1)
-        run = (curve["grasp_steps"], curve["successes"])
-        groups.setdefault((label, int(rest.split(" s")[0])), []).append(run)
-    save_curves_by_group(path, groups, "grasp success while training (bench_learning_speed; a line per seed)")
+        preset_name, cid, mask, objects, _seed, learning = name.split("|")
+        label = f"{mask} ({preset_name} {cid})" + (", learning off" if learning == "untrained" else "")
+        groups.setdefault((label, int(objects)), []).append((curve["grasp_steps"], curve["successes"]))
+    styles = {label: {"linestyle": "--"} for label, _ in groups if label.endswith("learning off")}
+    save_curves_by_group(path, groups, "grasp success while training (bench_learning_speed; a line per seed)",
+                         styles=styles)
+
+
+def parse_overrides(pairs: list[str]) -> dict:
+    """key=value pairs typed by LearningConfig's own defaults (bool, int, float or str)."""
+    defaults = LearningConfig()
+    overrides = {}
+    for pair in pairs:
+        name, _, text = pair.partition("=")
+        if not hasattr(defaults, name) or not text:
+            raise SystemExit(f"--set {pair!r}: expected KEY=VALUE with KEY one of "
+                             f"{[f.name for f in dataclasses.fields(LearningConfig)]}")
+        kind = type(getattr(defaults, name))
+        if kind is bool:
+            if text.lower() not in ("true", "false"):
+                raise SystemExit(f"--set {pair!r}: expected true or false")
+            overrides[name] = text.lower() == "true"
+        else:
+            overrides[name] = kind(text)
+    return overrides
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--profile", choices=sorted(PROFILES), default="quick")
+    parser.add_argument("--preset", choices=sorted(PRESETS), default="twin")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override one learning setting of the preset (repeatable)")
     parser.add_argument("--masks", default="none,binary,centre")
-    parser.add_argument("--objects", help="comma-separated counts (default: the profile's)")
-    parser.add_argument("--seeds", help="comma-separated seeds (default: the profile's)")
-    parser.add_argument("--max-steps", type=int, default=1000)
-    parser.add_argument("--optimiser", default="adam")
-    parser.add_argument("--lr", type=float, default=1e-3)
-    parser.add_argument("--backbone", default="fast")
-    parser.add_argument("--clear-jaws", action="store_true",
-                        help="grasp only where the open jaws land on nothing (twin train --clear-jaws)")
+    parser.add_argument("--objects", default="10", help="comma-separated counts")
+    parser.add_argument("--seeds", default="0,1,2", help="comma-separated seeds")
+    parser.add_argument("--max-steps", type=int, default=2500)
+    parser.add_argument("--min-steps", type=int, default=1000,
+                        help="train at least this long, so the 500-1000 window is measured")
+    parser.add_argument("--untrained-grasps", type=int, default=100,
+                        help="grasp attempts of the learning-off run")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--work", type=Path, default=Path("/tmp/twin-bench-learning"))
     parser.add_argument("--results", type=Path, default=RESULTS_DIR)
     parser.add_argument("--quiet", action="store_true")
-    parser.add_argument("--import-run", type=Path, metavar="RUN_DIR",
-                        help="record a finished `twin train` run (random-N scenario) instead of training")
-    parser.add_argument("--commit", help="with --import-run: the commit the run was trained at")
     args = parser.parse_args()
-    commit = args.commit if args.import_run else source_commit()  # the code this process runs
-    if args.import_run:
-        payload = load_checkpoint(args.import_run / CHECKPOINT)
-        settings, state = TrainSettings(**payload["settings"]), TrainState(**payload["state"])
-        objects = int(settings.scenario.removeprefix("random-"))
-        steps = record(args.results, LearningConfig.from_dict(payload["config"]), state, objects,
-                       settings.seed, settings.steps, commit)
-        print(f"{args.import_run}: steps to 80 % = {steps} (ran {state.step} of max {settings.steps})")
-        return 0
+    commit = source_commit()
     torch.set_num_threads(args.threads)
-    profile = PROFILES[args.profile]
-    objects = [int(v) for v in args.objects.split(",")] if args.objects else profile["objects"]
-    seeds = [int(v) for v in args.seeds.split(",")] if args.seeds else profile["seeds"]
-    masks = [m.strip() for m in args.masks.split(",")]
+    overrides = parse_overrides(args.set)
     args.work.mkdir(parents=True, exist_ok=True)
     args.results.mkdir(parents=True, exist_ok=True)
-    done = _load(args.results / "learning_speed.json", [])
-    for n in objects:
-        for seed in seeds:
-            for mask in masks:
-                config = LearningConfig(backbone=args.backbone, mask=mask, optimiser=args.optimiser,
-                                        lr=args.lr, clear_jaws=args.clear_jaws)
-                label = f"{mask} + clear jaws" if args.clear_jaws else mask
-                if any(e["mask"] == mask and e["objects"] == n and e["max_steps"] == args.max_steps
-                       and e.get("config") == config.to_dict() and seed in e["seeds"] for e in done):
-                    print(f"{label} mask, {n} objects, seed {seed}: already in the results")
-                    continue
-                trainer = run_one(args.work, mask, n, seed, args.max_steps, config, not args.quiet)
-                steps = record(args.results, trainer.policy.config, trainer.state, n, seed, args.max_steps,
-                               commit)
-                print(f"{label} mask, {n} objects, seed {seed}: steps to 80 % = {steps} "
-                      f"(ran {trainer.state.step} of max {args.max_steps})", flush=True)
+    min_steps = min(args.min_steps, args.max_steps)
+
+    def trained_enough(trainer: Trainer) -> bool:
+        state = trainer.state
+        reached = steps_to_threshold(state.grasp_steps, state.grasp_successes) is not None
+        return state.step >= min_steps and reached
+
+    def grasped_enough(trainer: Trainer) -> bool:
+        return len(trainer.state.grasp_successes) >= args.untrained_grasps
+
+    for n in [int(v) for v in args.objects.split(",")]:
+        for seed in [int(v) for v in args.seeds.split(",")]:
+            for mask in [m.strip() for m in args.masks.split(",")]:
+                config = preset(args.preset, **{**overrides, "mask": mask})
+                untrained = run_one(args.work, dataclasses.replace(config, lr=0.0), n, seed, args.max_steps,
+                                    grasped_enough, not args.quiet)
+                trained = run_one(args.work, config, n, seed, args.max_steps, trained_enough, not args.quiet)
+                entry = record(args.results, args.preset, config, n, seed, args.max_steps, trained.state,
+                               untrained.state, commit)
+                index = entry["seeds"].index(seed)
+                print(f"{mask} mask, {n} objects, seed {seed}: steps to 80 % = {entry['steps_to_80'][index]} "
+                      f"(ran {trained.state.step} of max {args.max_steps}); learning off: grasp success "
+                      f"{entry['untrained_grasp_success'][index]:.0%} over "
+                      f"{entry['untrained_grasp_attempts'][index]} attempts; threshold {THRESHOLD:.0%}",
+                      flush=True)
     return 0
 
 

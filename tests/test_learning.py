@@ -80,6 +80,56 @@ def test_replay_draws_the_opposite_outcome_of_the_same_primitive_biased_to_surpr
     assert replay.sample("push", False, rng) is None  # no successful push yet
 
 
+def test_balanced_replay_draws_every_primitive_and_outcome_alike():
+    replay = PrioritisedReplay()
+    for i in range(40):  # mostly failed grasps, as early in training
+        replay.add(_transition(i, "grasp", False, predicted=0.1, label=0.0))
+    replay.add(_transition(40, "grasp", True, predicted=0.2, label=1.0))
+    for i in range(41, 45):
+        replay.add(_transition(i, "push", i % 2 == 0, predicted=0.0, label=0.5 * (i % 2 == 0)))
+    replay.add(_transition(45, "push", True, predicted=0.0, label=None))  # still waiting for its label
+    draws = replay.sample_balanced(4000, np.random.default_rng(0))
+    groups = np.array([[t.kind == "grasp", t.success] for t in draws], dtype=int)
+    counts = np.bincount(groups[:, 0] * 2 + groups[:, 1], minlength=4)
+    assert counts.min() > 900 and counts.max() < 1100, counts  # a quarter each, the lone success too
+    assert all(t.label is not None for t in draws)
+
+
+def test_a_minibatch_step_is_the_mean_of_its_samples_steps(tmp_path):
+    """One optimiser step on two samples at their own pixels and rotations moves the weights as the
+    mean of the two samples' losses would (plain SGD, so the step is the gradient)."""
+    from twin.learning.agent import LearnedPolicy
+    from twin.learning.learner import Learner
+    from twin.learning.observations import ObservationStore
+
+    env = BarEnv()
+    config = LearningConfig(mask="binary", lr=0.1, momentum=0.0, weight_decay=0.0, precision="fp32")
+
+    def learner_with_two_states():
+        torch.manual_seed(0)
+        policy = LearnedPolicy(config.make_network(), config, np.random.default_rng(0))
+        learner = Learner(policy, ObservationStore(None, env.workspace))
+        for obs_id, seed in enumerate((1, 2)):
+            learner.store.put(obs_id, env.reset("bar", seed).heightmaps)
+        return learner
+
+    samples = [Transition(0, "grasp", (30, 20), 3, 1.0, True, False, 0, 0, 0.0, 1.0),
+               Transition(1, "grasp", (12, 40), 9, 0.0, False, False, 1, 1, 0.0, 0.0)]
+    together = learner_with_two_states()
+    together.backprop(samples, [1.0, 0.0])
+    apart = learner_with_two_states()
+    start = [p.detach().clone() for p in apart.net.parameters()]
+    steps = []
+    for sample, label in zip(samples, [1.0, 0.0], strict=True):
+        apart.backprop([sample], [label])
+        steps.append([p.detach() - s for p, s in zip(apart.net.parameters(), start, strict=True)])
+        with torch.no_grad():
+            for p, s in zip(apart.net.parameters(), start, strict=True):
+                p.copy_(s)
+    for moved, first, second, s in zip(together.net.parameters(), *steps, start, strict=True):
+        torch.testing.assert_close(moved.detach() - s, (first + second) / 2, atol=1e-6, rtol=1e-4)
+
+
 def test_a_masked_out_pixel_is_never_chosen():
     rng = np.random.default_rng(3)
     q = {"push": rng.random((16, 20, 20)), "grasp": rng.random((16, 20, 20))}

@@ -8,10 +8,14 @@ from pathlib import Path
 
 from twin.errors import ConfigError
 
+LEARNING_FLAGS = ("backbone", "optimiser", "lr", "epsilon", "epsilon_decay", "replay", "replay_batch",
+                  "replay_updates", "replay_rule", "augment", "border", "recompute_replay_labels",
+                  "clear_jaws", "lost_object_fails", "precision")
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("train", help="train the push/grasp Q-policy in simulation")
-    parser.add_argument("--mask", default="centre", help="none | binary | centre | centre-on-object")
+    parser.add_argument("--mask", default="centre", choices=("none", "binary", "centre", "centre-on-object"))
     parser.add_argument("--objects", type=int, default=10, help="objects per scene (scenario random-N)")
     parser.add_argument("--scenario", help="train on this scenario instead of random-N")
     parser.add_argument("--steps", type=int, help="steps (default 1000; --resume: the run's)")
@@ -19,27 +23,31 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--out", metavar="RUN_DIR", help="run folder for checkpoints, log and curve")
     parser.add_argument("--resume", metavar="RUN_DIR", help="continue the run in this folder exactly")
     parser.add_argument("--cell", help="cell config TOML (default: the shipped one)")
-    parser.add_argument("--backbone", default="fast", help="fast | densenet121")
-    parser.add_argument("--optimiser", default="sgd", help="sgd (the paper's) | adam")
-    parser.add_argument("--lr", type=float, default=1e-4)
-    parser.add_argument("--epsilon", type=float, default=0.5, help="probability of a random primitive")
-    parser.add_argument("--epsilon-decay", type=float, default=1.0, help="per step (VPG's code: 0.9998)")
-    parser.add_argument("--no-replay", action="store_true", help="no prioritised replay sample")
-    parser.add_argument("--replay-batch", type=int, default=1, help="replayed samples per update (VPG: 1)")
-    parser.add_argument("--replay-updates", type=int, default=1, help="replayed updates per action (VPG: 1)")
-    parser.add_argument("--replay-rule", default="vpg", choices=("vpg", "balanced"),
-                        help="vpg: same primitive, opposite outcome; balanced: every primitive and outcome")
-    parser.add_argument("--augment", action="store_true",
-                        help="replayed samples under random symmetries of the square (not in the paper)")
-    parser.add_argument("--border", default="zeros", choices=("zeros", "table"),
-                        help="what the network sees past the map: zeros (VPG) or the table's colour")
-    parser.add_argument("--recompute-replay-labels", action="store_true",
-                        help="relabel replayed samples with the current network (not in the paper)")
-    parser.add_argument("--clear-jaws", action="store_true",
-                        help="grasp only at rotations whose open jaws land on nothing (not in the paper)")
-    parser.add_argument("--lost-object-fails", action="store_true",
-                        help="no reward for an action after which an object left the workspace (not VPG)")
-    parser.add_argument("--precision", default="auto", help="auto | fp32 | bf16")
+    parser.add_argument("--preset", default="twin", choices=("twin", "paper"),
+                        help="learning settings to start from: twin (the best measured here, default) or "
+                        "paper (VPG's: SGD 1e-4, one replay sample); the flags below override it")
+    learning = parser.add_argument_group("learning settings (default: the preset's)")
+    learning.add_argument("--backbone", choices=("fast", "densenet121"))
+    learning.add_argument("--optimiser", choices=("sgd", "adam"))
+    learning.add_argument("--lr", type=float)
+    learning.add_argument("--epsilon", type=float, help="probability of a random primitive")
+    learning.add_argument("--epsilon-decay", type=float, help="per step (VPG's code: 0.9998)")
+    learning.add_argument("--replay", action=argparse.BooleanOptionalAction, help="prioritised replay")
+    learning.add_argument("--replay-batch", type=int, help="replayed samples per update (VPG: 1)")
+    learning.add_argument("--replay-updates", type=int, help="replayed updates per executed action (VPG: 1)")
+    learning.add_argument("--replay-rule", choices=("vpg", "balanced"),
+                          help="vpg: same primitive, opposite outcome; balanced: every primitive and outcome")
+    learning.add_argument("--augment", action=argparse.BooleanOptionalAction,
+                          help="replayed samples under random symmetries of the square (not in the paper)")
+    learning.add_argument("--border", choices=("zeros", "table"),
+                          help="what the network sees past the map: zeros (VPG) or the table's colour")
+    learning.add_argument("--recompute-replay-labels", action=argparse.BooleanOptionalAction,
+                          help="relabel replayed samples with the current network (not in the paper)")
+    learning.add_argument("--clear-jaws", action=argparse.BooleanOptionalAction,
+                          help="grasp only where the open jaws land on nothing (a prior, not in the paper)")
+    learning.add_argument("--lost-object-fails", action=argparse.BooleanOptionalAction,
+                          help="no reward for an action after which an object left the workspace (not VPG)")
+    learning.add_argument("--precision", choices=("auto", "fp32", "bf16"))
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     parser.add_argument("--no-camera-noise", action="store_true", help="render depth without D415 noise")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -50,7 +58,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    from twin.learning.config import LearningConfig
+    from twin.learning.config import preset
     from twin.learning.simenv import SimTrainingEnv
     from twin.learning.trainer import Trainer, TrainSettings
 
@@ -77,13 +85,8 @@ def run(args: argparse.Namespace) -> int:
         from twin.scenarios import get_scenario
 
         get_scenario(scenario)
-        config = LearningConfig(
-            backbone=args.backbone, mask=args.mask, optimiser=args.optimiser, lr=args.lr,
-            epsilon=args.epsilon, epsilon_decay=args.epsilon_decay, replay=not args.no_replay,
-            recompute_replay_labels=args.recompute_replay_labels, replay_batch=args.replay_batch,
-            replay_updates=args.replay_updates, replay_rule=args.replay_rule, augment=args.augment,
-            border=args.border, clear_jaws=args.clear_jaws,
-            lost_object_fails=args.lost_object_fails, precision=args.precision)
+        given = {name: getattr(args, name) for name in LEARNING_FLAGS if getattr(args, name) is not None}
+        config = preset(args.preset, mask=args.mask, **given)
         settings = TrainSettings(scenario=scenario, steps=steps, seed=args.seed, cell=args.cell,
                                  camera_noise=not args.no_camera_noise)
         trainer = Trainer.new(Path(args.out), make_env, settings, config)

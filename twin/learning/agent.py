@@ -6,8 +6,9 @@ primitive is random), then the argmax pixel and rotation of that primitive's Q u
 masked-out pixel is never chosen. When a Learner is attached the policy also trains (the training
 loop and `twin run --train`).
 
-`avoid_repeats` (an improvement, off in training so the paper's loop is unchanged): a greedy policy
-that does not learn would repeat a failed action forever on an unchanged scene; with this option an
+`avoid_repeats` (an improvement; in training only where the config asks it, so the paper's loop is
+unchanged): a greedy policy that does not learn would repeat a failed action forever on an
+unchanged scene, and one that learns slowly repeats it until its Q has sunk; with this option an
 action that failed is excluded (its rotation and, for grasps, the symmetric one, within
 REPEAT_RADIUS_PX of its pixel) until an action succeeds; after GIVE_UP_AFTER failed grasps there, no
 rotation is tried there (a neighbour blocking the one rotation that would work kept a replayed
@@ -179,6 +180,14 @@ class LearnedPolicy:
         r = REPEAT_RADIUS_PX
         return sum(kind == "grasp" and abs(row - row_) <= r and abs(col - col_) <= r
                    for kind, _, row_, col_ in self.failed)
+
+    def state_dict(self) -> dict:
+        """What the guards remember within an episode (a resumed run must remember it too)."""
+        return {"failed": [list(entry) for entry in self.failed], "pushes_in_a_row": self.pushes_in_a_row}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.failed = [tuple(entry) for entry in state.get("failed", [])]
+        self.pushes_in_a_row = int(state.get("pushes_in_a_row", 0))
 
     def observe_outcome(self, decision: Decision, outcome: Outcome, next_heightmaps: Heightmaps,
                         terminal: bool = False) -> None:

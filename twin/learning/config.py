@@ -38,6 +38,7 @@ class LearningConfig:
     border: str = "zeros"  # what the trunk sees past the map: zeros (VPG) or the table's colour
     recompute_replay_labels: bool = False  # improvement: relabel replayed samples with the current net
     clear_jaws: bool = False  # improvement: grasp only at rotations whose open jaws land on nothing
+    avoid_repeats: bool = False  # improvement: no failed action again on an unchanged scene (training too)
     lost_object_fails: bool = False  # improvement: no reward for an action after which an object left
     precision: str = "auto"
 
@@ -78,3 +79,19 @@ class LearningConfig:
         if unknown:
             raise ConfigError(f"learning config has unknown key {unknown[0]!r}")
         return cls(**values)
+
+
+# Named configurations: `paper` is the paper's (VPG's) settings, `twin` the best one measured here
+# (docs/learning.md has the ablation behind it). `twin train` starts from `twin` unless told.
+PRESETS: dict[str, LearningConfig] = {
+    "paper": LearningConfig(),
+    "twin": LearningConfig(optimiser="adam", lr=1e-3, replay_batch=8, replay_rule="balanced", augment=True,
+                           border="table", epsilon_decay=0.9998, avoid_repeats=True),
+}
+
+
+def preset(name: str, **overrides: Any) -> LearningConfig:
+    """A preset with some values replaced (each override is range-checked like any config)."""
+    if name not in PRESETS:
+        raise ConfigError(f"preset {name!r}: expected one of {sorted(PRESETS)}")
+    return dataclasses.replace(PRESETS[name], **overrides)

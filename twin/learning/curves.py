@@ -84,9 +84,11 @@ Run = tuple[Sequence[int], Sequence[bool]]  # (grasp_steps, successes)
 
 
 def save_curves_by_group(path: Path, curves: dict[tuple[str, int], list[Run]], title: str,
-                         window: int = WINDOW) -> None:
+                         window: int = WINDOW, styles: dict[str, dict] | None = None) -> None:
     """One panel per count, one colour per label, a thin line per run: curves[(label, count)] is a
-    list of (grasp_steps, successes), e.g. one per seed. One legend entry per label, not per run."""
+    list of (grasp_steps, successes), e.g. one per seed. One legend entry per label, not per run;
+    styles[label] adds matplotlib line options (e.g. dashed for learning switched off)."""
+    styles = styles or {}
     plt = _pyplot()
     counts, labels = sorted({n for _, n in curves}), sorted({label for label, _ in curves})
     colours = {label: f"C{i}" for i, label in enumerate(labels)}
@@ -97,11 +99,11 @@ def save_curves_by_group(path: Path, curves: dict[tuple[str, int], list[Run]], t
             if objects == n:
                 for grasp_steps, successes in runs:
                     _draw_rolling(ax, grasp_steps, successes, window, color=colours[label], linewidth=0.9,
-                                  alpha=0.8)
+                                  alpha=0.8, **styles.get(label, {}))
         _frame_axes(ax, window, ylabel=column == 0)
         ax.set_title(f"{n} objects")
-    figure.legend(handles=[plt.Line2D([], [], color=colours[label], label=label) for label in labels],
-                  loc="lower center", ncol=len(labels), fontsize=9)
+    figure.legend(handles=[plt.Line2D([], [], color=colours[label], label=label, **styles.get(label, {}))
+                           for label in labels], loc="lower center", ncol=min(len(labels), 2), fontsize=8)
     figure.suptitle(title)
     figure.tight_layout(rect=(0, 0.08, 1, 1))
     _save_figure(plt, figure, path)

@@ -129,8 +129,8 @@ class Trainer:
 
         random.seed(settings.seed)
         env = make_env(settings)
-        policy = LearnedPolicy(config.make_network(), config,
-                               np.random.default_rng(settings.seed))
+        policy = LearnedPolicy(config.make_network(), config, np.random.default_rng(settings.seed),
+                               avoid_repeats=config.avoid_repeats)
         learner = Learner(policy, ObservationStore(run_dir / "observations", workspace_of(settings)))
         write_json_atomic(run_dir / RUN_INFO, {"settings": asdict(settings), "config": config.to_dict(),
                                                "machine": machine_info()})
@@ -149,7 +149,9 @@ class Trainer:
         env = make_env(settings)
         net = config.make_network()
         net.load_state_dict(payload["model"])
-        policy = LearnedPolicy(net, config, np.random.default_rng(settings.seed))
+        policy = LearnedPolicy(net, config, np.random.default_rng(settings.seed),
+                               avoid_repeats=config.avoid_repeats)
+        policy.load_state_dict(payload.get("policy", {}))
         learner = Learner(policy, ObservationStore(run_dir / "observations", workspace_of(settings)))
         learner.load_state_dict(payload["learner"])
         state = TrainState(**payload["state"])
@@ -254,6 +256,7 @@ class Trainer:
             "config": self.policy.config.to_dict(),
             "settings": asdict(self.settings),
             "learner": self.learner.state_dict(),
+            "policy": self.policy.state_dict(),
             "state": asdict(self.state),
             "rng": capture_rng_states(self.policy.rng),
         })
