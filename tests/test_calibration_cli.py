@@ -27,10 +27,9 @@ def test_board_command_writes_the_board_and_its_parameters(tmp_path, capsys) -> 
 
 
 def test_bad_board_arguments_are_one_line_errors(tmp_path, capsys) -> None:
-    with pytest.raises(SystemExit) as exit_info:
-        main(["calibrate", "board", "--out", str(tmp_path / "b.png"), "--squares", "8by6"])
-    assert exit_info.value.code == 2
-    assert "8by6" in capsys.readouterr().err
+    assert main(["calibrate", "board", "--out", str(tmp_path / "b.png"), "--squares", "8by6"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "8by6" in err[0]
     assert main(["calibrate", "board", "--out", str(tmp_path / "b.png"), "--marker-mm", "30"]) == 2
     assert "marker_length" in capsys.readouterr().err
 

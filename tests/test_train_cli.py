@@ -11,8 +11,8 @@ from twin.cli import main
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (["train", "--mask", "square", "--out", "{tmp}/r"], "mask 'square': expected one of"),
-        (["train", "--backbone", "resnet", "--out", "{tmp}/r"], "backbone 'resnet': expected one of"),
+        (["train", "--mask", "square", "--out", "{tmp}/r"], "--mask: invalid choice: 'square'"),
+        (["train", "--backbone", "resnet", "--out", "{tmp}/r"], "--backbone: invalid choice: 'resnet'"),
         (["train", "--objects", "40", "--out", "{tmp}/r"], "--objects 40: expected 1..16"),
         (["train", "--steps", "0", "--out", "{tmp}/r"], "--steps 0: expected a positive"),
         (["train"], "--out RUN_DIR is required"),

@@ -12,13 +12,22 @@ import importlib
 import os
 import pkgutil
 import sys
+from typing import NoReturn
 
 from twin import commands
 from twin.errors import TwinError
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """Bad usage is one line, `twin CMD: error: ...`, and exit status 2, as every other bad input
+    (argparse's own would print the whole usage first)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="twin", description="A digital twin of a HIWIN RA605 push-and-grasp cell: simulate, train, "
         "calibrate, watch, and drive the real arm with the same policy.")
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -31,7 +40,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as stop:  # --help (0) or bad usage (2), already printed
+        return stop.code if isinstance(stop.code, int) else 2
     try:
         return int(args.func(args) or 0)
     except TwinError as error:
