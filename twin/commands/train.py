@@ -17,7 +17,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("train", help="train the push/grasp Q-policy in simulation")
     parser.add_argument("--mask", default="centre", choices=("none", "binary", "centre", "centre-on-object"))
     parser.add_argument("--objects", type=int, default=10, help="objects per scene (scenario random-N)")
-    parser.add_argument("--scenario", help="train on this scenario instead of random-N")
+    parser.add_argument("--scenario", help="train on this scenario (a name or a twin-arrangement/1 JSON "
+                        "file) instead of random-N")
     parser.add_argument("--steps", type=int, help="steps (default 1000; --resume: the run's)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", metavar="RUN_DIR", help="run folder for checkpoints, log and curve")
@@ -82,9 +83,10 @@ def run(args: argparse.Namespace) -> int:
         if not 1 <= args.objects <= 16:
             raise ConfigError(f"--objects {args.objects}: expected 1..16")
         scenario = args.scenario or f"random-{args.objects}"
+        from twin.config import load_cell_config
         from twin.scenarios import get_scenario
 
-        get_scenario(scenario)
+        get_scenario(scenario, load_cell_config(args.cell).workspace.bounds)
         given = {name: getattr(args, name) for name in LEARNING_FLAGS if getattr(args, name) is not None}
         config = preset(args.preset, mask=args.mask, **given)
         settings = TrainSettings(scenario=scenario, steps=steps, seed=args.seed, cell=args.cell,
