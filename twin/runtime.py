@@ -136,9 +136,11 @@ class Runner:
         progress: ProgressFn | None = None,
         max_actions: int | None = None,
         while_stepping: Callable[[], AbstractContextManager[Any]] = contextlib.nullcontext,
+        learner: Any = None,
     ) -> None:
         self.env = env
         self.policy = policy
+        self.learner = learner  # a twin.learning.learner.Learner to keep training (`--train`, `--learn`)
         self.bus = bus if bus is not None else EventBus()
         self.control = control if control is not None else RunControl()
         self.progress = progress
@@ -167,10 +169,15 @@ class Runner:
                 break
             decision = self.policy.decide(observation.heightmaps)
             self._publish_decision(decision, episode)
+            if self.learner is not None:
+                self.learner.label_pending(decision)
             with self.while_stepping():
                 result = self.env.step(decision.primitive)
             self.policy.observe_outcome(decision, result.outcome, result.observation.heightmaps,
                                         terminal=result.done)
+            if self.learner is not None:
+                self.learner.record(observation.heightmaps, decision, result.outcome,
+                                    result.observation.heightmaps, terminal=result.done)
             trial.add(result.outcome)
             self.control.record_action()
             if result.outcome.primitive.kind == "grasp":

@@ -53,12 +53,11 @@ def run(args: argparse.Namespace) -> int:
         checkpoint = checkpoint / "checkpoint.pt"
     policy = load_policy(checkpoint, mask=args.mask, epsilon=args.epsilon, seed=args.seed)
     env = SimTrainingEnv(args.cell, args.seed, camera_noise=not args.no_camera_noise)
-    if args.learn:
-        Learner(policy, ObservationStore(None, env.config.workspace.bounds))
+    learner = Learner(policy, ObservationStore(None, env.config.workspace.bounds)) if args.learn else None
     results = []
     for scenario in scenarios:
         result = evaluate(env, policy, scenario.name, args.trials, args.seed, args.max_actions,
-                          progress=not args.json)
+                          progress=not args.json, learner=learner)
         results.append(result)
         s = result.summary
         print(f"{scenario.name}: completion {s.completion:.1%}, grasp success {s.grasp_success:.1%} "

@@ -3,8 +3,8 @@
 decide(): Q-maps for both primitives at all rotations (one batch each), masks from
 twin.perception.masks, epsilon-greedy over the primitive type (VPG: with probability epsilon the
 primitive is random), then the argmax pixel and rotation of that primitive's Q under its mask. A
-masked-out pixel is never chosen. When a Learner is attached the policy also trains (the training
-loop and `twin run --train`).
+masked-out pixel is never chosen. The policy does not learn: a twin.learning.learner.Learner is
+given its decisions and outcomes by the loop that owns both (`twin train`, `twin run --train`).
 
 `avoid_repeats` (an improvement; in training only where the config asks it, so the paper's loop is
 unchanged): a greedy policy that does not learn would repeat a failed action forever on an
@@ -103,8 +103,6 @@ class LearnedPolicy:
         self.net = prepare_model(net, self.device, config.precision)
         self.rng = rng
         self.epsilon = config.epsilon if epsilon is None else epsilon
-        self.learner = None  # a twin.learning.learner.Learner when training
-        self.last_heightmaps: Heightmaps | None = None
         self.avoid_repeats = avoid_repeats
         self.max_pushes = max_pushes
         self.keep_in = keep_in
@@ -124,8 +122,6 @@ class LearnedPolicy:
         q_maps = self.q_maps(heightmaps)
         masks = action_masks(heightmaps, self.config.mask)
         allowed_q = self._with_clear_jaws(q_maps, masks, heightmaps) if self.config.clear_jaws else q_maps
-        if self.learner is not None:
-            self.learner.finish_pending(allowed_q, masks)
         explored = bool(self.rng.random() < self.epsilon)
         explore_kind = PRIMITIVES[int(self.rng.integers(len(PRIMITIVES)))] if explored else None
         if self.max_pushes is not None and self.pushes_in_a_row >= self.max_pushes:
@@ -147,9 +143,8 @@ class LearnedPolicy:
         angle = 2 * math.pi * rotation / self.config.num_rotations
         primitive = Primitive(kind=kind, position=tuple(float(v) for v in position), angle=angle,
                               pixel=(row, col), rotation=rotation)
-        self.last_heightmaps = heightmaps
         return Decision(primitive=primitive, q_value=q_value, q_maps=q_maps, masks=masks,
-                        explored=explored, epsilon=self.epsilon)
+                        explored=explored, epsilon=self.epsilon, value_maps=allowed_q)
 
     def _with_clear_jaws(self, q_maps: dict[str, np.ndarray], masks: dict[str, np.ndarray],
                          heightmaps: Heightmaps) -> dict[str, np.ndarray]:
@@ -200,8 +195,6 @@ class LearnedPolicy:
                 self.failed.clear()
             else:
                 self.failed.append((primitive.kind, primitive.rotation, *primitive.pixel))
-        if self.learner is not None and self.last_heightmaps is not None:
-            self.learner.record(self.last_heightmaps, decision, outcome, next_heightmaps, terminal)
 
 
 def heightmaps_to_tensors(heightmaps: Heightmaps, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:

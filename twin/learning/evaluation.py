@@ -36,13 +36,14 @@ def trial_seed(seed: int, scenario: str, trial: int) -> int:
 
 
 def evaluate(env: Any, policy: Any, scenario: str, trials: int, seed: int, max_actions: int | None,
-             progress: bool = True) -> ScenarioResult:
+             progress: bool = True, learner: Any = None) -> ScenarioResult:
+    """The policy greedy over `trials` seeded trials; with a learner, it keeps learning meanwhile."""
     from tqdm import tqdm
 
     from twin.runtime import Runner
 
     started = time.perf_counter()
-    runner = Runner(env, policy, max_actions=max_actions)  # the loop of `twin run`, without viewers
+    runner = Runner(env, policy, max_actions=max_actions, learner=learner)  # `twin run`'s, no viewers
     records = []
     bar = tqdm(range(trials), desc=f"eval {scenario}", unit="trial", disable=not progress)
     for trial in bar:

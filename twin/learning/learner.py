@@ -4,12 +4,13 @@ several updates, a balanced draw and the square's symmetries).
 
 VPG's order is kept so a step needs a single 16-rotation forward pass: the label of an action whose
 outcome has a future, r + gamma * max Q(s'), is computed from the forward pass that the next
-decision makes on s' anyway (`finish_pending`); actions without a future are trained at once.
+decision makes on s' anyway (`label_pending`, given that decision); actions without a future are
+trained at once (`record`). The learner owns the optimiser and the replay, and moves the policy's
+network and epsilon; the loop that owns both calls it (the policy never does).
 """
 
 from __future__ import annotations
 
-import numpy as np
 import torch
 
 from twin.learning.agent import LearnedPolicy, action_masks, heightmaps_to_tensors
@@ -45,7 +46,6 @@ class Learner:
         self.recorded = 0
         self.last_loss: float | None = None
         self._last_next: tuple[Heightmaps, int] | None = None
-        policy.learner = self
 
     # -- recording -------------------------------------------------------------------------------
     def _obs_id(self, heightmaps: Heightmaps) -> int:
@@ -76,12 +76,14 @@ class Learner:
             self._learn(transition)
         return transition
 
-    def finish_pending(self, next_q_maps: dict[str, np.ndarray], next_masks: dict[str, np.ndarray]) -> None:
+    def label_pending(self, next_decision: Decision) -> None:
+        """Label the previous action with the best value of the decision just made on its outcome's
+        state, then train on it (nothing when no action waits)."""
         if self.pending is None:
             return
         transition, self.pending = self.pending, None
         transition.label = target_value(transition.reward, self.config.gamma,
-                                        masked_max(next_q_maps, next_masks))
+                                        masked_max(next_decision.value_maps, next_decision.masks))
         self._learn(transition)
 
     # -- updates ---------------------------------------------------------------------------------

@@ -193,6 +193,7 @@ class Trainer:
         return self.summary()
 
     def train_step(self) -> dict:
+        """One step, in order: observe, decide, label the previous action, act, learn from this one."""
         started = time.perf_counter()
         state = self.state
         if not state.in_episode:
@@ -206,6 +207,7 @@ class Trainer:
         decision = self.policy.decide(self.observation)
         self._publish(DecisionEvent(state.step, state.episode, decision.primitive, decision.q_value,
                                     decision.q_maps, decision.masks, decision.epsilon, decision.explored))
+        self.learner.label_pending(decision)  # its target needed this state's values
         with self.while_stepping():
             result = self.env.step(decision.primitive)
         outcome = result.outcome
@@ -213,6 +215,8 @@ class Trainer:
             # VPG rewards a push for any change, one that sweeps an object off the table included
             outcome = replace(outcome, reward=0.0)
         self.policy.observe_outcome(decision, outcome, result.observation.heightmaps, terminal=result.done)
+        self.learner.record(self.observation, decision, outcome, result.observation.heightmaps,
+                            terminal=result.done)
         primitive = decision.primitive
         if primitive.kind == "grasp":
             state.grasp_steps.append(state.step)

@@ -18,6 +18,9 @@ class Decision:
     q_value: float
     q_maps: dict[str, np.ndarray] = field(default_factory=dict)  # kind -> (R, H, W) scores
     masks: dict[str, np.ndarray] = field(default_factory=dict)  # kind -> (H, W) bool
+    # kind -> (R, H, W): the scores the policy chose among (q_maps with what it rules out at -inf);
+    # a learner takes the next state's best value from them
+    value_maps: dict[str, np.ndarray] = field(default_factory=dict)
     explored: bool = False  # True when exploration, not the argmax, chose it
     epsilon: float = 0.0
 

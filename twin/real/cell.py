@@ -274,7 +274,8 @@ def run_real(args: argparse.Namespace) -> int:
         # on 2 cores (more in a bigger process), a good part of the 0.25 s the driver allows a joint
         # reading to age. Frozen, they are never scanned again.
         gc.freeze()
-        runner = Runner(env, policy, bus, control, progress=progress)
+        runner = Runner(env, policy, bus, control, progress=progress,
+                        learner=online.learner if online is not None else None)
         trials = runner.run(None, args.episodes, args.seed)
         stop.raise_if_tripped()
     except KeyboardInterrupt:

@@ -19,7 +19,7 @@ TRANSITIONS = "transitions.jsonl"
 
 
 class OnlineTraining:
-    """Attach a Learner to `policy` and checkpoint it into `run_dir` after each action."""
+    """A Learner for `policy` (the run's loop feeds it) checkpointed into `run_dir` after each action."""
 
     def __init__(self, policy, run_dir: Path, workspace) -> None:
         from twin.learning.learner import Learner
