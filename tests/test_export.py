@@ -93,17 +93,19 @@ def test_bad_input_is_one_line_and_leaves_nothing(run_dir, tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["broken"]
 
 
-def test_a_real_runs_folder_exports_with_the_same_columns(run_dir, tmp_path):
-    """`twin run --mode real --train` logs fewer columns and writes no run.json: those are null."""
+def test_an_older_log_without_ids_exports_with_the_same_columns(run_dir, tmp_path):
+    """A log from before the rows named their observations, with fewer columns and no run.json (an
+    early real run's): the ids come from the checkpoint, the missing columns are null."""
     real = tmp_path / "real"
     real.mkdir()
     (real / "checkpoint.pt").write_bytes((run_dir / "checkpoint.pt").read_bytes())
     (real / "observations").mkdir()
     for stored in (run_dir / "observations").iterdir():
         (real / "observations" / stored.name).write_bytes(stored.read_bytes())
-    keep = ("step", "episode", "kind", "rotation", "reward", "success", "refused", "reason", "loss")
+    keep = ("step", "episode", "kind", "row", "col", "rotation", "reward", "success", "refused", "reason",
+            "loss")
     logged = [json.loads(line) for line in (run_dir / "transitions.jsonl").read_text().splitlines()]
-    real_rows = [{**{k: row[k] for k in keep}, "pixel": [row["row"], row["col"]]} for row in logged]
+    real_rows = [{k: row[k] for k in keep} for row in logged]
     (real / "transitions.jsonl").write_text("".join(json.dumps(row) + "\n" for row in real_rows))
     out = tmp_path / "dataset"
     assert main(["export", str(real), "--out", str(out)]) == 0

@@ -148,6 +148,8 @@ def test_online_training_on_the_emulated_cell_checkpoints_every_action(fast_cell
     summary = json.loads(result.stdout.strip().splitlines()[-1])
     rows = [json.loads(line) for line in (run_dir / "transitions.jsonl").read_text().splitlines()]
     assert len(rows) == summary["actions"] > 0
+    assert {"row", "col", "q", "explored", "state_id", "next_id"} <= set(rows[0])  # twin train's schema
+    assert all((run_dir / "observations" / f"{row['next_id']:07d}.npz").is_file() for row in rows)
     trained = load_checkpoint(run_dir / "checkpoint.pt")
     assert trained["state"]["step"] == len(rows)
     changed = [name for name, value in trained["model"].items()

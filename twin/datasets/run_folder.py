@@ -1,8 +1,9 @@
 """A training run folder read as one record per executed action, the same for `twin train` runs and
-`twin run --mode real --train` runs (whose log has fewer columns: those are None).
+`twin run --mode real --train` runs (both write twin.learning.transitions_log's schema).
 
-The log (transitions.jsonl) says what each action was and did; which stored heightmaps it was chosen
-from and led to is only in the checkpoint's replay records (state_id, next_id by learner step).
+The log (transitions.jsonl) says what each action was and did, and which stored heightmaps it was
+chosen from and led to (state_id, next_id); logs written before the rows carried those (the shipped
+model's training record among them) take them from the checkpoint's replay records instead.
 Rows after the checkpoint's step count are left out: `twin train --resume` cuts them too (a run
 killed between the log write and the checkpoint).
 """
@@ -112,10 +113,11 @@ def _read_rows(path: Path) -> list[dict]:
 
 def _record(row: dict, frames: dict[int, int], ids: dict[int, tuple[int, int]]) -> ActionRecord:
     step, episode = int(row["step"]), int(row["episode"])
+    if "state_id" in row:
+        ids = {**ids, step: (int(row["state_id"]), int(row["next_id"]))}
     if step not in ids:
-        raise ValueError("observation ids: the checkpoint has no replay record of this step")
+        raise ValueError("observation ids: neither the row nor the checkpoint's replay records have them")
     frames[episode] = frames.get(episode, -1) + 1
-    pixel = row["pixel"] if "pixel" in row else (row["row"], row["col"])  # real runs log "pixel"
 
     def optional(key: str, kind: type) -> Any:
         return None if row.get(key) is None else kind(row[key])
@@ -123,7 +125,7 @@ def _record(row: dict, frames: dict[int, int], ids: dict[int, tuple[int, int]]) 
     return ActionRecord(
         step=step, episode=episode, frame=frames[episode], kind=str(row["kind"]),
         rotation=int(row["rotation"]),
-        pixel=(int(pixel[0]), int(pixel[1])), reward=float(row["reward"]), success=bool(row["success"]),
+        pixel=(int(row["row"]), int(row["col"])), reward=float(row["reward"]), success=bool(row["success"]),
         refused=bool(row["refused"]), reason=str(row["reason"]), state_id=ids[step][0], next_id=ids[step][1],
         position=None if row.get("position") is None else tuple(float(v) for v in row["position"]),
         angle=optional("angle", float), q=optional("q", float), explored=optional("explored", bool),

@@ -41,10 +41,10 @@ from twin.learning.config import LearningConfig
 from twin.learning.curves import WINDOW, rolling_grasp_success, save_learning_curve, steps_to_threshold
 from twin.learning.learner import Learner
 from twin.learning.observations import ObservationStore
+from twin.learning.transitions_log import TRANSITIONS, transition_row
 from twin.types import Primitive, Workspace
 
 CHECKPOINT = "checkpoint.pt"
-TRANSITIONS = "transitions.jsonl"
 CURVE = "learning_curve.png"
 RUN_INFO = "run.json"
 
@@ -215,22 +215,17 @@ class Trainer:
             # VPG rewards a push for any change, one that sweeps an object off the table included
             outcome = replace(outcome, reward=0.0)
         self.policy.observe_outcome(decision, outcome, result.observation.heightmaps, terminal=result.done)
-        self.learner.record(self.observation, decision, outcome, result.observation.heightmaps,
-                            terminal=result.done)
+        transition = self.learner.record(self.observation, decision, outcome, result.observation.heightmaps,
+                                         terminal=result.done)
         primitive = decision.primitive
         if primitive.kind == "grasp":
             state.grasp_steps.append(state.step)
             state.grasp_successes.append(bool(outcome.success))
-        row = {
-            "step": state.step, "episode": state.episode, "kind": primitive.kind,
-            "row": primitive.pixel[0], "col": primitive.pixel[1], "rotation": primitive.rotation,
-            "angle": round(primitive.angle, 6), "position": [round(v, 5) for v in primitive.position],
-            "q": decision.q_value, "reward": outcome.reward, "success": bool(outcome.success),
-            "refused": bool(outcome.refused), "reason": outcome.reason, "explored": decision.explored,
-            "epsilon": decision.epsilon, "loss": self.learner.last_loss,
-            "grasp_success_rolling": self.rolling_success(), "done": bool(result.done),
-            "done_reason": result.done_reason or "", "wall_s": round(time.perf_counter() - started, 4),
-        }
+        row = transition_row(state.step, state.episode, transition, outcome, q=decision.q_value,
+                             explored=decision.explored, epsilon=decision.epsilon,
+                             loss=self.learner.last_loss,
+                             grasp_success_rolling=self.rolling_success(), done=result.done,
+                             done_reason=result.done_reason, wall_s=time.perf_counter() - started)
         self._publish(OutcomeEvent(state.step, state.episode, outcome, row["grasp_success_rolling"],
                                    self.learner.last_loss))
         self._publish_observation(result.observation)

@@ -264,18 +264,13 @@ def run_real(args: argparse.Namespace) -> int:
             online = OnlineTraining(policy, run_dir, config.workspace.bounds)
             print(f"training online: checkpoints and transitions in {run_dir}", flush=True)
 
-        def progress(episode, step, result, trial) -> None:
-            print_progress(episode, step, result, trial)
-            if online is not None:
-                online.after_action(episode, result.outcome)
 
         # Start-up's ~240k objects (torch, MuJoCo, the policy) live as long as the run: a full
         # garbage collection over them stalls every thread, the joint poller included, for ~50-100 ms
         # on 2 cores (more in a bigger process), a good part of the 0.25 s the driver allows a joint
         # reading to age. Frozen, they are never scanned again.
         gc.freeze()
-        runner = Runner(env, policy, bus, control, progress=progress,
-                        learner=online.learner if online is not None else None)
+        runner = Runner(env, policy, bus, control, progress=print_progress, learner=online)
         trials = runner.run(None, args.episodes, args.seed)
         stop.raise_if_tripped()
     except KeyboardInterrupt:

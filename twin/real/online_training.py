@@ -10,16 +10,20 @@ so a stopped run continues from its checkpoint as a new run (`--checkpoint RUN/c
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 from twin.errors import ConfigError
+from twin.learning.transitions_log import TRANSITIONS, transition_row
+from twin.policies.base import Decision
+from twin.types import Heightmaps, Outcome
 
 CHECKPOINT = "checkpoint.pt"
-TRANSITIONS = "transitions.jsonl"
 
 
 class OnlineTraining:
-    """A Learner for `policy` (the run's loop feeds it) checkpointed into `run_dir` after each action."""
+    """The run's learner on the real cell: labels and trains like `twin train`'s, then logs the action
+    in the same schema and checkpoints into `run_dir` (the Runner calls it at the same two points)."""
 
     def __init__(self, policy, run_dir: Path, workspace) -> None:
         from twin.learning.learner import Learner
@@ -33,18 +37,27 @@ class OnlineTraining:
         self.policy = policy
         self.learner = Learner(policy, ObservationStore(self.run_dir / "observations", workspace))
         self.steps = 0
+        self.episode = 0
+        self._started = time.perf_counter()
 
-    def after_action(self, episode: int, outcome) -> None:
-        """Log the action and checkpoint: called once per action, after the learner saw it."""
+    def label_pending(self, decision: Decision) -> None:
+        self._started = time.perf_counter()
+        self.learner.label_pending(decision)
+
+    def record(self, state: Heightmaps, decision: Decision, outcome: Outcome, next_state: Heightmaps,
+               terminal: bool) -> None:
         from twin.learning.checkpoint import capture_rng_states, save_checkpoint
 
-        primitive = outcome.primitive
-        row = {"step": self.steps, "episode": episode, "kind": primitive.kind, "pixel": primitive.pixel,
-               "rotation": primitive.rotation, "reward": outcome.reward, "success": bool(outcome.success),
-               "refused": bool(outcome.refused), "reason": outcome.reason, "loss": self.learner.last_loss}
+        transition = self.learner.record(state, decision, outcome, next_state, terminal)
+        row = transition_row(self.steps, self.episode, transition, outcome, q=decision.q_value,
+                             explored=decision.explored, epsilon=decision.epsilon,
+                             loss=self.learner.last_loss,
+                             grasp_success_rolling=None, done=terminal, done_reason="",
+                             wall_s=time.perf_counter() - self._started)
         with open(self.run_dir / TRANSITIONS, "a") as log:
             log.write(json.dumps(row) + "\n")
         self.steps += 1
+        self.episode += bool(terminal)
         save_checkpoint(self.run_dir / CHECKPOINT, {
             "model": self.policy.net.state_dict(),
             "config": self.policy.config.to_dict(),
