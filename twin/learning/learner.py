@@ -73,7 +73,7 @@ class Learner:
             self.pending = transition
         else:
             transition.label = target_value(transition.reward, self.config.gamma, None)
-            self._learn(transition)
+            self.learn(transition)
         return transition
 
     def label_pending(self, next_decision: Decision) -> None:
@@ -84,10 +84,10 @@ class Learner:
         transition, self.pending = self.pending, None
         transition.label = target_value(transition.reward, self.config.gamma,
                                         masked_max(next_decision.value_maps, next_decision.masks))
-        self._learn(transition)
+        self.learn(transition)
 
     # -- updates ---------------------------------------------------------------------------------
-    def _learn(self, transition: Transition) -> None:
+    def learn(self, transition: Transition) -> None:
         """VPG: one step on the executed action, then replay (the config says how much and how)."""
         self.last_loss = self.backprop([transition], [transition.label])
         self.replay.add(transition)
