@@ -5,8 +5,9 @@ files are generated here from the same joint table, geometry and inertias, so th
 tests/test_description.py checks that the committed robots/ra605/ files are current. Regenerate them
 with `python -m twin.description`.
 
-Numbers come from ../shared/reference/cell-hardware.md (HIWIN's hiwin_ros2 joint table and link
-extents, hiwin_ros XEG-32 support package); masses, inertias, gains and the grip force are estimates
+Numbers come from HIWIN's own descriptions (github HIWINCorporation/hiwin_ros2, humble-devel,
+hiwin_description: joint table and link extents; HIWINCorporation/hiwin_ros, hiwin_xeg_32_support:
+the gripper); masses, inertias, gains and the grip force are estimates
 (robots/ra605/README.md lists which).
 
 Frames: base_link is the arm's mounting face and the model origin. The HIWIN controller Base frame
