@@ -70,6 +70,26 @@ def test_a_recording_plays_back_in_metres_with_its_intrinsics(tmp_path):
     assert second.timestamp - first.timestamp == pytest.approx(0.033, abs=1e-6)
 
 
+def _depths(camera, reads: int) -> list[float]:
+    try:
+        return [round(float(np.median(camera.read().depth)), 6) for _ in range(reads)]
+    finally:
+        camera.close()
+
+
+def test_every_frame_plays_back_once_in_order_and_a_repeated_recording_starts_over(tmp_path):
+    path = tmp_path / "table.db3"
+    _record(path, frames=6)
+    assert _depths(RecordingCamera(path, repeat=True), 14) == [0.400 + 0.001 * (i % 6) for i in range(14)]
+
+
+def test_a_recording_without_repeat_ends_with_a_clear_error(tmp_path):
+    path = tmp_path / "table.db3"
+    _record(path, frames=3)
+    with pytest.raises(CameraUnavailableError, match="has no more frames"):
+        _depths(RecordingCamera(path, repeat=False), 4)
+
+
 def test_a_missing_recording_is_a_clear_error(tmp_path):
     with pytest.raises(CameraUnavailableError, match="does not exist"):
         RecordingCamera(tmp_path / "none.bag")
