@@ -10,7 +10,7 @@ from twin.errors import ConfigError
 
 LEARNING_FLAGS = ("backbone", "optimiser", "lr", "epsilon", "epsilon_decay", "replay", "replay_batch",
                   "replay_updates", "replay_rule", "augment", "border", "recompute_replay_labels",
-                  "clear_jaws", "lost_object_fails", "precision")
+                  "clear_jaws", "lost_object_fails", "avoid_repeats", "precision")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -48,6 +48,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                           help="grasp only where the open jaws land on nothing (a prior, not in the paper)")
     learning.add_argument("--lost-object-fails", action=argparse.BooleanOptionalAction,
                           help="no reward for an action after which an object left the workspace (not VPG)")
+    learning.add_argument("--avoid-repeats", action=argparse.BooleanOptionalAction,
+                          help="never retry a failed action on an unchanged scene (not in the paper)")
     learning.add_argument("--precision", choices=("auto", "fp32", "bf16"))
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     parser.add_argument("--no-camera-noise", action="store_true", help="render depth without D415 noise")
