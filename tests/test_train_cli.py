@@ -14,6 +14,10 @@ from twin.cli import main
         (["train", "--mask", "square", "--out", "{tmp}/r"], "--mask: invalid choice: 'square'"),
         (["train", "--backbone", "resnet", "--out", "{tmp}/r"], "--backbone: invalid choice: 'resnet'"),
         (["train", "--objects", "40", "--out", "{tmp}/r"], "--objects 40: expected 1..16"),
+        (["train", "--lr", "nan", "--out", "{tmp}/r"], "lr nan: expected a finite number >= 0"),
+        (["train", "--lr", "-1", "--out", "{tmp}/r"], "lr -1.0: expected a finite number >= 0"),
+        (["train", "--replay-batch", "0", "--out", "{tmp}/r"], "replay_batch 0: expected 1..256"),
+        (["train", "--preset", "vpg", "--out", "{tmp}/r"], "--preset: invalid choice: 'vpg'"),
         (["train", "--steps", "0", "--out", "{tmp}/r"], "--steps 0: expected a positive"),
         (["train"], "--out RUN_DIR is required"),
         (["train", "--resume", "{tmp}/nothing"], "checkpoint {tmp}/nothing/checkpoint.pt does not exist"),
@@ -28,6 +32,16 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, argv, message):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1
     assert message.replace("{tmp}", str(tmp_path)) in err[0]
+    assert not (tmp_path / "r").exists()  # nothing half-written
+
+
+def test_a_preset_with_overrides_keeps_the_rest():
+    from twin.learning.config import PRESETS, preset
+
+    config = preset("paper", lr=0.01, augment=True)
+    assert (config.lr, config.augment, config.optimiser) == (0.01, True, "sgd")
+    assert PRESETS["paper"].lr == 1e-4  # the preset itself is untouched
+    assert PRESETS["twin"].replay_batch > 1 and PRESETS["paper"].replay_batch == 1
 
 
 @pytest.mark.slow
