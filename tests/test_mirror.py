@@ -1,6 +1,7 @@
 """The twin mirror follows the measured joints at >= 100 Hz, and a dead link or a diverging arm
 stops it with a reason instead of mirroring zeros."""
 
+import sys
 import threading
 import time
 
@@ -92,4 +93,46 @@ def test_pushed_measurements_are_mirrored_and_their_absence_trips_the_watchdog(w
     assert faults == []
     time.sleep(0.3)  # the driver stops pushing
     mirror.stop()
+    assert len(faults) == 1 and "watchdog" in faults[0]
+
+
+def _hold_the_gil(seconds: float) -> None:
+    """What importing torch does to the other threads: this one keeps the GIL for `seconds`."""
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(4 * seconds)  # a thread waiting for the GIL asks for it only after this
+    try:
+        end = time.perf_counter() + seconds
+        while time.perf_counter() < end:
+            pass
+    finally:
+        sys.setswitchinterval(interval)
+
+
+def test_a_stalled_process_is_not_a_silent_link_but_silence_after_the_stall_trips(world):
+    faults = []
+    mirror = TwinMirror(world.model, world.data, world.arm_qpos_adr, faults.append, stale_after_s=0.1).start()
+    q, pushing, scheduled = np.zeros(6), threading.Event(), threading.Event()
+    pushing.set()
+    scheduled.set()
+
+    def driver() -> None:  # a healthy link: a reading every 5 ms whenever the process runs
+        while pushing.is_set():
+            scheduled.wait()
+            mirror.push(q, time.monotonic())
+            time.sleep(0.005)
+
+    thread = threading.Thread(target=driver)
+    thread.start()
+    time.sleep(0.1)
+    scheduled.clear()
+    _hold_the_gil(0.5)  # five times the watchdog's limit
+    time.sleep(0.02)  # the driver's first reading after the stall is a round trip away
+    scheduled.set()
+    time.sleep(0.1)
+    faults_during_the_stall = list(faults)
+    pushing.clear()
+    thread.join()
+    time.sleep(0.3)  # the link falls silent
+    mirror.stop()
+    assert faults_during_the_stall == []
     assert len(faults) == 1 and "watchdog" in faults[0]

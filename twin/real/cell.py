@@ -231,18 +231,15 @@ def run_real(args: argparse.Namespace) -> int:
                         commanded=lambda: guarded.commanded, deviation=guarded.deviation, bus=bus,
                         stale_after_s=config.safety.watchdog_s)
     camera = CalibratedCamera(open_camera(args.camera, host), calibration)
+
+    def run_preview(plan, heightmaps) -> None:
+        preview.update_scene(heightmaps)
+        preview.check(plan)
+
     sinks, started = [], time.perf_counter()
     try:
-        robot.connect()
-        robot.client.on_failure(stop.trip)
-        mirror.start()
-        if not args.dry_run:
-            robot.enable()
-
-        def run_preview(plan, heightmaps) -> None:
-            preview.update_scene(heightmaps)
-            preview.check(plan)
-
+        # Everything slow comes before connect() starts the joint poller and the watchdog: importing
+        # torch alone holds the GIL for 250-510 ms (more under load), starving the poller.
         kinematics = robot.safety.kinematics
         env = CellEnv(guarded, camera, config, kinematics, world=None, camera_pose=calibration.camera_pose,
                       preview=run_preview)
@@ -263,14 +260,18 @@ def run_real(args: argparse.Namespace) -> int:
             run_dir = Path(args.out) if args.out else Path("runs") / time.strftime("real-%Y%m%d-%H%M%S")
             online = OnlineTraining(policy, run_dir, config.workspace.bounds)
             print(f"training online: checkpoints and transitions in {run_dir}", flush=True)
-
+        runner = Runner(env, policy, bus, control, progress=print_progress, learner=online)
 
         # Start-up's ~240k objects (torch, MuJoCo, the policy) live as long as the run: a full
         # garbage collection over them stalls every thread, the joint poller included, for ~50-100 ms
         # on 2 cores (more in a bigger process), a good part of the 0.25 s the driver allows a joint
         # reading to age. Frozen, they are never scanned again.
         gc.freeze()
-        runner = Runner(env, policy, bus, control, progress=print_progress, learner=online)
+        robot.connect()
+        robot.client.on_failure(stop.trip)
+        mirror.start()
+        if not args.dry_run:
+            robot.enable()
         trials = runner.run(None, args.episodes, args.seed)
         stop.raise_if_tripped()
     except KeyboardInterrupt:

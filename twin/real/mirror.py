@@ -7,8 +7,8 @@ so the viewer and the preview always start from where the real arm is. The mirro
 (measurement taken -> twin updated) and the tracking error (`deviation(q)`, by default the distance to
 the commanded joints), and calls
 `on_fault` once, with the reason, when the link fails, when no measurement arrives for
-`stale_after_s` (the watchdog), or when the arm diverges from its command for `divergence_s`:
-the caller stops the arm.
+`stale_after_s` of the time the process ran (the watchdog: its own oversleep is not silence), or
+when the arm diverges from its command for `divergence_s`: the caller stops the arm.
 """
 
 from __future__ import annotations
@@ -134,9 +134,21 @@ class TwinMirror:
             self._stop.wait(max(0.0, next_tick - time.monotonic()))
 
     def _watch(self) -> None:
-        while not self._stop.wait(self._stale_after_s / 4):
-            age = time.monotonic() - self._last_measured_at
-            if age > self._stale_after_s:
+        """Fault when the link stays silent for `stale_after_s` of the time this thread was running.
+
+        A tick that comes late means the process was not scheduled (the GIL held by an import, the
+        CPU taken): the driver's poller could not deliver either, so that oversleep is not silence
+        of the link, and it is taken off the reading's age until the next reading arrives."""
+        tick = self._stale_after_s / 4
+        newest, overslept, woke = self._last_measured_at, 0.0, time.monotonic()
+        while not self._stop.wait(tick):
+            now, measured_at = time.monotonic(), self._last_measured_at
+            if measured_at != newest:
+                newest, overslept = measured_at, 0.0
+            overslept += max(0.0, now - woke - tick)
+            woke = now
+            age = now - measured_at
+            if age - overslept > self._stale_after_s:
                 self._fault(f"no joint state from the arm for {age:.2f} s (watchdog limit "
                             f"{self._stale_after_s} s)")
                 return
