@@ -55,7 +55,7 @@ from tqdm import tqdm  # noqa: E402
 
 from twin.atomic import write_json_atomic  # noqa: E402
 from twin.runtime import run_command  # noqa: E402
-from viewer.sinks import free_port  # noqa: E402
+from viewer.sink import free_port  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "viewer_overhead.json"
 

@@ -17,7 +17,8 @@ from twin.events import EventBus
 from twin.runtime import RunControl
 from viewer import placement
 from viewer.placement import confine_this_thread, off_sinks_cpus, sinks_cpus
-from viewer.sinks import free_port, start_sinks
+from viewer.sink import free_port
+from viewer.sinks import start_sinks
 
 TWO_CPUS = pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two CPUs")
 

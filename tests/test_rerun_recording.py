@@ -28,7 +28,7 @@ from twin.sim.world import SimWorld
 from twin.types import Outcome, Primitive
 from viewer.rerun_recorder import RerunSink
 from viewer.rerun_server import RERUN_BINARY
-from viewer.sinks import free_port
+from viewer.sink import free_port
 from viewer.synthetic import SyntheticRun
 
 STEPS = 3

@@ -32,7 +32,8 @@ from viewer.primitive_pose import GripperPlacer
 from viewer.qmaps import QMapChoice, heat_rgba, masks_rgba, select_scores
 from viewer.run_state import RunState
 from viewer.scores import NO_SCORE, TOP_LEVEL, QuantisedScores
-from viewer.sinks import Sink, ensure_port_free, start_sinks
+from viewer.sink import Sink, ensure_port_free
+from viewer.sinks import start_sinks
 from viewer.stand_in_browser import StandInBrowser
 
 
@@ -63,13 +64,16 @@ def test_a_slow_sink_never_slows_the_publisher_and_keeps_the_newest_events():
     bus = EventBus()
     sink = SlowSink(bus)
     sink.start()
-    started = time.perf_counter()
+    started, started_cpu = time.perf_counter(), time.thread_time()
     for i in range(2000):
         bus.publish(JointStateEvent(time=float(i), measured=np.zeros(6)))
-    publish_s = time.perf_counter() - started
+    publish_s, publish_cpu_s = time.perf_counter() - started, time.thread_time() - started_cpu
     assert sink.wait_idle(timeout=5.0)
     sink.close()
-    assert publish_s < 0.2, f"publishing 2000 events took {publish_s:.3f} s"
+    # waiting for the sink would take 2000 x 20 ms = 40 s; the publisher's own CPU time does not
+    # grow when other processes share the cores, its wall time does
+    assert publish_s < 4.0, f"publishing 2000 events took {publish_s:.3f} s: it waited for the sink"
+    assert publish_cpu_s < 0.2, f"publishing 2000 events cost {publish_cpu_s:.3f} s of CPU"
     assert sink.dropped > 1000  # the sink lost the old events ...
     assert sink.handled[-1] == 1999.0  # ... and saw the newest one
     assert len(sink.handled) < 100
@@ -236,7 +240,7 @@ def test_a_run_of_states_poses_the_bodies_as_setting_each_state_in_turn_does():
 def test_body_frames_nest_as_the_bodies_do_and_one_joint_resends_one_orientation(robot_model):
     import viser
 
-    from viewer.sinks import free_port
+    from viewer.sink import free_port
 
     server = viser.ViserServer(port=free_port(), verbose=False)
     try:
@@ -282,7 +286,7 @@ def test_gripper_ghost_closes_its_jaws_along_the_primitive_angle(robot_model):
 
 
 def _viser_sink(bus: EventBus):
-    from viewer.sinks import free_port
+    from viewer.sink import free_port
     from viewer.viser_viewer import ViserSink
 
     return ViserSink(bus, None, None, load_cell_config(), port=free_port(), announce=False)
@@ -464,7 +468,8 @@ def test_a_new_scene_redraws_only_the_objects():
 def test_the_commanded_ghost_starts_shown_in_real_mode_only(mode, shown):
     """On the real arm the ghost shows where the controller was told to go; in the simulation only
     the servo lag, at ~18 % of the redraws' CPU, so it starts hidden there (the box still shows it)."""
-    from viewer.sinks import SinkRequest, free_port, open_sinks
+    from viewer.sink import SinkRequest, free_port
+    from viewer.sinks import open_sinks
 
     request = SinkRequest.from_args(_args(viewer="viser", viewer_port=free_port(), mode=mode))
     assert request.mode == mode

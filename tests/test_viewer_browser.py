@@ -26,7 +26,7 @@ from twin.events import EventBus, JointStateEvent
 from twin.runtime import RunControl
 from twin.sim.world import SimWorld
 from viewer.process_host import CLOSE_TIMEOUT_S, DRAIN_TIMEOUT_S
-from viewer.sinks import free_port
+from viewer.sink import free_port
 from viewer.synthetic import SyntheticRun, synthetic_decision
 from viewer.viser_viewer import ViserSink, wait_for_clients
 

@@ -39,7 +39,8 @@ from twin.runtime import RunControl
 from twin.sim.world import SimWorld
 from twin.types import Outcome, Primitive
 from viewer import sinks as sinks_module
-from viewer.sinks import free_port, start_sinks
+from viewer.sink import free_port
+from viewer.sinks import start_sinks
 
 REPO = Path(__file__).resolve().parents[1]
 browser = pages.browser  # the headless Chromium fixture of the viewer's browser tests

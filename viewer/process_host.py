@@ -43,7 +43,7 @@ from viewer.heap import keep_freed_memory
 from viewer.joint_columns import pack_joint_states
 from viewer.joint_ring import JointStateRing
 from viewer.placement import confine_this_thread, sinks_cpus
-from viewer.sinks import Sink, SinkRequest
+from viewer.sink import Sink, SinkRequest
 
 log = logging.getLogger(__name__)
 

@@ -56,7 +56,7 @@ from viewer.qmaps import (
 )
 from viewer.rerun_server import RerunWebServer
 from viewer.scores import QuantisedScores
-from viewer.sinks import Sink
+from viewer.sink import Sink
 
 MOTION_BUFFER = 256  # joint-state samples buffered before they are sent as columns ...
 MOTION_FLUSH_S = 0.5  # ... or this many wall seconds after the last send (a live viewer lags by this)

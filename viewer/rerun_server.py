@@ -19,7 +19,7 @@ from urllib.parse import quote
 import rerun_cli
 
 from twin.errors import TwinError
-from viewer.sinks import ensure_port_free, free_port
+from viewer.sink import ensure_port_free, free_port
 
 RERUN_BINARY = Path(rerun_cli.__file__).parent / "rerun"
 START_TIMEOUT = 15.0

@@ -23,7 +23,7 @@ from twin.events import EventBus, JointStateEvent  # noqa: E402
 from twin.sim.world import SimWorld  # noqa: E402
 from viewer.rerun_recorder import RerunSink  # noqa: E402
 from viewer.rerun_server import RerunWebServer  # noqa: E402
-from viewer.sinks import free_port  # noqa: E402
+from viewer.sink import free_port  # noqa: E402
 from viewer.synthetic import SyntheticRun  # noqa: E402
 from viewer.viser_viewer import ViserSink  # noqa: E402
 

@@ -42,7 +42,7 @@ from viewer.model_scene import BodyNodes, ModelPose, drawable_model, pose_to_pos
 from viewer.primitive_pose import PUSH_LENGTH, GripperPlacer, primitive_tcp_pose
 from viewer.qmaps import QMapChoice, heat_rgba, masks_rgba, qmap_choices, select_scores, spread_sparse
 from viewer.run_state import RunState
-from viewer.sinks import Sink, ensure_port_free
+from viewer.sink import Sink, ensure_port_free
 
 JOINT_RATE_HZ = 36.0  # scene updates per wall second from joint states: the 30, with a margin
 # (a redraw of the moving arm costs the viewer's process ~3 ms of CPU, its sending thread's included)
