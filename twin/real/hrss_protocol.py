@@ -1,8 +1,8 @@
 """The HRSS command-port wire format: 500-byte little-endian frames of uint16 words.
 
 Facts come from HIWIN's open client library (github HIWINCorporation/hiwin_robot_client_library)
-and HIWIN's HRSDK manual; nothing here was verified on a controller. Every parameter the spec marks unclear is a
-field of `ProtocolAssumptions`, so a user with a real controller corrects one place.
+and HIWIN's HRSDK manual; nothing here was verified on a controller. Every parameter the spec marks
+unclear is a field of `ProtocolAssumptions`, so a user with a real controller corrects one place.
 
 Request frame: word 0 = cmd_id, words 1..249 = param[0..248].
 Reply frame:   word 0 = cmd_id (echo), word 1 = result, words 2..249 = data[0..247]; data[0] is a
