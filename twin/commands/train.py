@@ -10,7 +10,7 @@ from twin.errors import ConfigError
 
 LEARNING_FLAGS = ("backbone", "optimiser", "lr", "epsilon", "epsilon_decay", "replay", "replay_batch",
                   "replay_updates", "replay_rule", "augment", "border", "recompute_replay_labels",
-                  "clear_jaws", "lost_object_fails", "avoid_repeats", "precision")
+                  "clear_jaws", "lost_object_fails", "avoid_repeats", "max_pushes", "precision")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -50,6 +50,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                           help="no reward for an action after which an object left the workspace (not VPG)")
     learning.add_argument("--avoid-repeats", action=argparse.BooleanOptionalAction,
                           help="never retry a failed action on an unchanged scene (not in the paper)")
+    learning.add_argument("--max-pushes", type=int,
+                          help="after this many pushes in a row the next action is a grasp (0: no limit)")
     learning.add_argument("--precision", choices=("auto", "fp32", "bf16"))
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     parser.add_argument("--no-camera-noise", action="store_true", help="render depth without D415 noise")

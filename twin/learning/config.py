@@ -39,6 +39,7 @@ class LearningConfig:
     recompute_replay_labels: bool = False  # improvement: relabel replayed samples with the current net
     clear_jaws: bool = False  # improvement: grasp only at rotations whose open jaws land on nothing
     avoid_repeats: bool = False  # improvement: no failed action again on an unchanged scene (training too)
+    max_pushes: int = 0  # improvement: after this many pushes in a row the next action is a grasp (0: never)
     lost_object_fails: bool = False  # improvement: no reward for an action after which an object left
     precision: str = "auto"
 
@@ -59,6 +60,8 @@ class LearningConfig:
         if not (0.0 < self.epsilon_decay <= 1.0 and 0.0 <= self.epsilon_min <= 1.0):
             raise ConfigError(f"epsilon_decay {self.epsilon_decay} / epsilon_min {self.epsilon_min}: "
                               "expected a decay in (0, 1] and a probability")
+        if not 0 <= self.max_pushes <= 100:
+            raise ConfigError(f"max_pushes {self.max_pushes}: expected 0 (no limit) .. 100")
         for name in ("replay_batch", "replay_updates"):
             if not 1 <= getattr(self, name) <= 256:
                 raise ConfigError(f"{name} {getattr(self, name)}: expected 1..256")

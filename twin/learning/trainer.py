@@ -40,6 +40,7 @@ from twin.learning.checkpoint import capture_rng_states, load_checkpoint, restor
 from twin.learning.config import LearningConfig
 from twin.learning.curves import WINDOW, rolling_grasp_success, save_learning_curve, steps_to_threshold
 from twin.learning.learner import Learner
+from twin.learning.network import PushGraspNet
 from twin.learning.observations import ObservationStore
 from twin.learning.transitions_log import TRANSITIONS, transition_row
 from twin.types import Primitive, Workspace
@@ -94,6 +95,12 @@ def primitive_from_dict(row: dict) -> Primitive:
                      pixel=tuple(row["pixel"]) if row["pixel"] else None, rotation=row["rotation"])
 
 
+def training_policy(net: PushGraspNet, config: LearningConfig, seed: int) -> LearnedPolicy:
+    """The policy that explores while the run learns, with the guards the config asks for."""
+    return LearnedPolicy(net, config, np.random.default_rng(seed), avoid_repeats=config.avoid_repeats,
+                         max_pushes=config.max_pushes or None)
+
+
 def machine_info() -> dict:
     return {"machine": platform.machine(), "processor": platform.processor() or platform.machine(),
             "cpus": os.cpu_count(), "torch": torch.__version__, "python": platform.python_version(),
@@ -129,8 +136,7 @@ class Trainer:
 
         random.seed(settings.seed)
         env = make_env(settings)
-        policy = LearnedPolicy(config.make_network(), config, np.random.default_rng(settings.seed),
-                               avoid_repeats=config.avoid_repeats)
+        policy = training_policy(config.make_network(), config, settings.seed)
         learner = Learner(policy, ObservationStore(run_dir / "observations", workspace_of(settings)))
         write_json_atomic(run_dir / RUN_INFO, {"settings": asdict(settings), "config": config.to_dict(),
                                                "machine": machine_info()})
@@ -149,8 +155,7 @@ class Trainer:
         env = make_env(settings)
         net = config.make_network()
         net.load_state_dict(payload["model"])
-        policy = LearnedPolicy(net, config, np.random.default_rng(settings.seed),
-                               avoid_repeats=config.avoid_repeats)
+        policy = training_policy(net, config, settings.seed)
         policy.load_state_dict(payload.get("policy", {}))
         learner = Learner(policy, ObservationStore(run_dir / "observations", workspace_of(settings)))
         learner.load_state_dict(payload["learner"])
