@@ -1,10 +1,17 @@
 """Checkpoints: model, optimiser, replay records, every RNG state, counters and config in one file,
 written atomically (temp file in the same folder, fsync, os.replace): a kill -9 at any moment leaves
-either the previous checkpoint or the new one, never a torn file."""
+either the previous checkpoint or the new one, never a torn file.
+
+Checkpoints load with `torch.load(weights_only=True)`: a checkpoint is often a file from someone
+else, and unpickling an arbitrary object can run code. So a payload holds only tensors and plain
+Python types (the numpy RNG state is stored with its key as a list of ints); a file holding any
+other object is refused, naming it.
+"""
 
 from __future__ import annotations
 
 import random
+import re
 from pathlib import Path
 from typing import Any
 
@@ -27,12 +34,22 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
     if not path.is_file():
         raise ConfigError(f"checkpoint {path} does not exist")
     try:
-        payload = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as error:  # torch raises many types for a torn or foreign file
-        raise ConfigError(f"checkpoint {path} cannot be read: {error}") from None
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:  # torch raises many types for a torn, foreign or unsafe file
+        raise ConfigError(_unreadable(path, error)) from None
     if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
         raise ConfigError(f"checkpoint {path} is not a twin checkpoint (format {CHECKPOINT_FORMAT})")
     return payload
+
+
+def _unreadable(path: Path, error: Exception) -> str:
+    """One line for a checkpoint torch cannot load; torch's own message spans many."""
+    unsafe = re.search(r"Unsupported global: GLOBAL (\S+)", str(error))
+    if unsafe:
+        return (f"checkpoint {path} refused: it holds a pickled {unsafe.group(1)}, which could run "
+                f"code when loaded (expected only tensors and plain types)")
+    first_line = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+    return f"checkpoint {path} cannot be read: {first_line}"
 
 
 def capture_rng_states(generator: np.random.Generator) -> dict[str, Any]:
@@ -40,7 +57,7 @@ def capture_rng_states(generator: np.random.Generator) -> dict[str, Any]:
     states = {
         "generator": generator.bit_generator.state,
         "python": random.getstate(),
-        "numpy": np.random.get_state(),
+        "numpy": _plain_numpy_state(np.random.get_state()),
         "torch": torch.get_rng_state(),
     }
     if torch.cuda.is_available():
@@ -55,3 +72,9 @@ def restore_rng_states(states: dict[str, Any], generator: np.random.Generator) -
     torch.set_rng_state(states["torch"])
     if "cuda" in states and torch.cuda.is_available():
         torch.cuda.set_rng_state_all(states["cuda"])
+
+
+def _plain_numpy_state(state: tuple) -> tuple:
+    """np.random.get_state() with its key array as a list of ints (set_state takes it back)."""
+    name, key, *rest = state
+    return (name, np.asarray(key).tolist(), *rest)
