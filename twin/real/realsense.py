@@ -167,15 +167,15 @@ class RecordingCamera(_AlignedCamera):
         return self._to_rgbd(self._joined.wait_for_frame(int(self._timeout_s * 1000)).as_frameset())
 
     def close(self) -> None:
-        """Let the reader thread run to the end of the recording, dropping frames, and stop there."""
+        """Let the reader thread run to the end of the recording, dropping frames, and stop there.
+        Never raises (callers close the arm after the camera): a reader still going after
+        `_CLOSE_TIMEOUT_S` keeps the device, which this object holds on to."""
         with self._ready:
             self._closing = True
             self._queued.clear()
             self._ready.notify_all()
-            if not self._ready.wait_for(lambda: self._ended, timeout=_CLOSE_TIMEOUT_S):
-                raise CameraUnavailableError(f"recording {self._path} did not stop "
-                                             f"within {_CLOSE_TIMEOUT_S} s of close")
-        self._sensors, self._pair = [], {}
+            self._ready.wait_for(lambda: self._ended, timeout=_CLOSE_TIMEOUT_S)
+            self._pair = {}
 
     def _start_streams(self) -> None:
         for sensor in self._sensors:
