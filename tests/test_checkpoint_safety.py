@@ -59,3 +59,14 @@ def test_the_shipped_model_loads_as_a_plain_checkpoint():
     assert payload["rng"]["numpy"][0] == "MT19937"
     policy = load_policy()
     assert sum(p.numel() for p in policy.net.parameters()) > 0
+
+
+def test_numpy_numbers_in_a_payload_are_saved_as_plain_python_and_load(tmp_path):
+    path = tmp_path / "checkpoint.pt"
+    model = {"w": torch.ones(2)}
+    save_checkpoint(path, {"model": model, "failed": [("grasp", np.int64(3), np.int32(7), 9)],
+                           "mean": np.float32(0.5), "key": np.arange(3, dtype=np.uint32)})
+    payload = load_checkpoint(path)
+    assert payload["failed"] == [("grasp", 3, 7, 9)] and type(payload["failed"][0][1]) is int
+    assert payload["mean"] == 0.5 and payload["key"] == [0, 1, 2]
+    assert torch.equal(payload["model"]["w"], model["w"])

@@ -4,8 +4,9 @@ either the previous checkpoint or the new one, never a torn file.
 
 Checkpoints load with `torch.load(weights_only=True)`: a checkpoint is often a file from someone
 else, and unpickling an arbitrary object can run code. So a payload holds only tensors and plain
-Python types (the numpy RNG state is stored with its key as a list of ints); a file holding any
-other object is refused, naming it.
+Python types (save turns numpy scalars and arrays into numbers and lists: the numpy RNG state's key
+becomes a list of ints, which np.random.set_state takes back); a file holding any other object is
+refused, naming it.
 """
 
 from __future__ import annotations
@@ -26,7 +27,21 @@ CHECKPOINT_FORMAT = 1
 
 def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
     with atomic_path(path) as tmp:  # fsyncs before the rename
-        torch.save({"format": CHECKPOINT_FORMAT, **payload}, tmp)
+        torch.save(_plain({"format": CHECKPOINT_FORMAT, **payload}), tmp)
+
+
+def _plain(value: Any) -> Any:
+    """numpy scalars and arrays inside plain dicts, lists and tuples as Python numbers and lists, so
+    the file loads with weights_only (a state_dict, an OrderedDict of tensors, is kept as it is)."""
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if type(value) is dict:
+        return {key: _plain(item) for key, item in value.items()}
+    if type(value) in (list, tuple):
+        return type(value)(_plain(item) for item in value)
+    return value
 
 
 def load_checkpoint(path: Path) -> dict[str, Any]:
@@ -57,7 +72,7 @@ def capture_rng_states(generator: np.random.Generator) -> dict[str, Any]:
     states = {
         "generator": generator.bit_generator.state,
         "python": random.getstate(),
-        "numpy": _plain_numpy_state(np.random.get_state()),
+        "numpy": np.random.get_state(),  # its key array is saved as a list (_plain)
         "torch": torch.get_rng_state(),
     }
     if torch.cuda.is_available():
@@ -73,8 +88,3 @@ def restore_rng_states(states: dict[str, Any], generator: np.random.Generator) -
     if "cuda" in states and torch.cuda.is_available():
         torch.cuda.set_rng_state_all(states["cuda"])
 
-
-def _plain_numpy_state(state: tuple) -> tuple:
-    """np.random.get_state() with its key array as a list of ints (set_state takes it back)."""
-    name, key, *rest = state
-    return (name, np.asarray(key).tolist(), *rest)
