@@ -121,7 +121,7 @@ class RecordingCamera(_AlignedCamera):
     The playback device is driven here, not through `rs.pipeline`: a pipeline starts playing in real
     time, and drops the frames a slow reader has not taken, before real time can be switched off;
     and its stop() tears the device down while the playback's reader thread may still be reading,
-    which aborts the process ("pure virtual method called", about one close in 30 with librealsense
+    which aborts the process ("pure virtual method called", 3 closes in 145 in a loop, librealsense
     2.59). Here real time is off before the first frame is read, and the device is only let go once
     its reader thread has stopped on its own, at the end of the recording. Frames reach Python on
     that thread, so nothing here waits for it while holding the GIL (playback.pause() would).
