@@ -89,7 +89,7 @@ class LearningConfig:
 PRESETS: dict[str, LearningConfig] = {
     "paper": LearningConfig(),
     "twin": LearningConfig(optimiser="adam", lr=1e-3, replay_batch=8, replay_rule="balanced", augment=True,
-                           border="table", epsilon_decay=0.9998, avoid_repeats=True),
+                           border="table", epsilon_decay=0.9998, avoid_repeats=True, max_pushes=3),
 }
 
 
