@@ -22,7 +22,7 @@ if [ ! -x .venv/bin/python ]; then
 fi
 # torch first, as the CPU build (any other request pulls a multi-GB CUDA build on these machines).
 .venv/bin/pip install -q --disable-pip-version-check "torch==2.13.0" 2>&1 | grep -v '^WARNING: Location' || true
-.venv/bin/pip install -q --disable-pip-version-check -c constraints.txt -e ".[test,realsense]" 2>&1 \
+.venv/bin/pip install -q --disable-pip-version-check -c constraints.txt -e ".[test,realsense,ray]" 2>&1 \
   | grep -v '^WARNING: Location' || true
 .venv/bin/python -c "import mujoco, pinocchio, torch, viser, rerun, cv2" \
   || { echo "setup: the Python stack did not import" >&2; exit 1; }

@@ -50,7 +50,8 @@ def test_every_import_is_declared_and_realsense_is_an_extra():
     undeclared = {module: path for module, path in _imports().items() if not provided_by(module) & declared}
     assert undeclared == {}
     assert "pyrealsense2" not in required and extras["realsense"] == {"pyrealsense2"}
-    assert '".[test,realsense]"' in (ROOT / "scripts" / "setup.sh").read_text()
+    assert extras["ray"] == {"ray"}
+    assert '".[test,realsense,ray]"' in (ROOT / "scripts" / "setup.sh").read_text()
 
 
 def test_the_realsense_camera_without_pyrealsense2_is_one_line_naming_the_extra(monkeypatch):
