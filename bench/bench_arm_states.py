@@ -2,8 +2,8 @@
 motions with no states, with a recording's states (25 per simulated second, batched) and with a live
 viewer's (one event each, at most 45 a wall second), handed to a callback that does nothing.
 
-Not a test. The viewers' own work runs in another process (bench_viewer_interleaved measures a
-whole run with it); this is the share that stays on the loop's thread, where a few microseconds
+Not a test. The viewers' own work runs in another process (bench_viewer_steps measures the loop's
+steps with it); this is the share that stays on the loop's thread, where a few microseconds
 per physics step or per state add up: an action steps physics ~5000 times and takes ~120 states.
 Each round moves the arm of a static-medium scene out and back (two 1.5-s trajectories) once per
 setting, in an order shuffled anew each round (seeded), back to back with no pause (a pause lets

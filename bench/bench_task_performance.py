@@ -42,6 +42,11 @@ def scenario_names(spec: str) -> list[str]:
     return names
 
 
+def summary_of(result) -> dict:
+    """The evaluation's figures without its per-trial rows: the results file keeps summaries."""
+    return {key: value for key, value in result.as_dict().items() if key != "per_trial"}
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--checkpoint", action="append", metavar="LABEL=PATH",
@@ -74,7 +79,7 @@ def main() -> int:
                        "max_pushes": policy.max_pushes, "keep_in": policy.keep_in}
             row = {"label": label, "checkpoint": str(checkpoint), "mask": policy.config.mask,
                    "policy_options": options, "commit": commit,
-                   "seed": args.seed, **result.as_dict(), "wall_s": round(time.perf_counter() - started, 1)}
+                   "seed": args.seed, **summary_of(result), "wall_s": round(time.perf_counter() - started, 1)}
             with file_lock(args.out):  # other processes may have added rows meanwhile
                 results = json.loads(args.out.read_text()) if args.out.exists() else results
                 results["results"] = [r for r in results["results"]

@@ -3,8 +3,8 @@ trainers in one process (same settings and seed, one torch thread, as the shippe
 trained) take their steps in turn, one publishing to the recorder and one silent, in an order drawn
 anew for every step.
 
-Not a test. bench_train_record_overhead compares whole runs of 30 steps, seconds apart, and this
-machine's speed drifts by more than the 5 % target (issue 5) over seconds. Here a pair is the two
+Not a test. Whole runs compared (30 steps, seconds apart) said little: this machine's speed drifts
+by more than the 5 % target (issue 5) over seconds. Here a pair is the two
 trainers' step k (the policy's decision, the env step, the learner's update, the checkpoint
 written), back to back. The trainers stay identical: each has the process's global random states
 (torch, numpy, random) of its own, swapped in around its steps, and a pair whose log rows differ is
@@ -13,7 +13,8 @@ reported and ends the bench. Silent means: no bus (nothing published) and the si
 it overlaps the next step. Both trainers step inside viewer.placement's off_sinks_cpus, as `twin
 train --record` does. The two share one heap (see bench_viewer_steps). Figures: the median of the
 pairs' step-time ratios with a bootstrap 90 % interval, the ratio of the arms' totals, and the same
-for the trainer thread's CPU. Results in bench/results/train_record_steps.json, every run kept.
+for the trainer thread's CPU. Results in bench/results/train_record_steps.json: every run's figures
+(not its samples).
 
     MUJOCO_GL=egl .venv/bin/python bench/bench_train_record_steps.py [--pairs 100] [--seed N] [--aa]
 """
@@ -34,8 +35,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
-from bench_viewer_interleaved import GatedBus, side_threads_cpu_s, stopped  # noqa: E402
-from bench_viewer_steps import CHILD_GONE, figures_of  # noqa: E402
+from bench_viewer_steps import CHILD_GONE, GatedBus, figures_of, side_threads_cpu_s, stopped  # noqa: E402
 from benchlib import RESULTS_DIR, file_lock, provenance, source_commit, stat_cpu_s  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
@@ -132,7 +132,7 @@ def main() -> int:
     entry = {"seed": args.seed, "pairs": len(pairs), "diverged_at_step": diverged, "aa": args.aa,
              "scenario": settings.scenario, "torch_threads": 1, "figures": figures,
              "meets_target": max(wall["median_overhead"], wall["total_overhead"]) < 0.05,
-             "steps": pairs, "commit": commit, **provenance(),
+             "commit": commit, **provenance(),
              "time_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     with file_lock(RESULTS):
         results = json.loads(RESULTS.read_text()) if RESULTS.exists() else {"runs": []}

@@ -2,9 +2,9 @@
 simulated cells in one `twin run` process take the same primitive in turn, one cell feeding the
 sinks and one silent, in an order drawn anew for every primitive.
 
-Not a test. bench_viewer_interleaved pairs whole episodes (~3 s apart), and this machine's speed
-drifts by more than the 5 % target (issue 5) over seconds: one pair's ratio ranges -30 .. +40 %,
-and an A/A check of it (two silent arms, 24 pairs, 2026-12-22) read +6.9 %. Here a pair is two
+Not a test. This machine's speed drifts by more than the 5 % target (issue 5) over seconds: whole
+runs compared, or whole episodes paired (seconds apart: one pair's ratio ranged -30 .. +40 %, an A/A
+check of 24 pairs read +6.9 %), said little. Here a pair is two
 `CellEnv.step` calls of the same primitive (the motion and the observation after it, ~0.4 s each)
 back to back. Both cells are built alike (twin.sim.cell_env, same seed) and stay identical, since
 an episode is a pure function of scenario, seed and primitives: a pair whose outcomes differ is
@@ -15,14 +15,15 @@ in a run (at fb256ec and 392b062 it went out between the pairs, and the forwarde
 whichever cell stepped first: those runs undercount). Each episode's two resets are timed the same
 way. Silent: the bus drops every event, the silent cell's arm builds no joint states, and the sinks'
 child process is stopped (SIGSTOP), so its work on the fed steps' events waits for the next fed
-step, as in a run it overlaps the next action. Watched: a stand-in browser on the sinks' CPU, as in
-bench_viewer_interleaved. `--aa`: both cells silent, what the bench itself reads as overhead.
+step, as in a run it overlaps the next action. Watched: a stand-in browser (its own process, kept to
+the last CPU) reads everything the page would. `--aa`: both cells silent, what the bench itself
+reads as overhead.
 
 What it leaves out: the two cells share one heap, so what the fed cell's retained events do to
-where the silent cell's arrays land (bench_viewer_interleaved keeps that in) is in both arms; and
-the sinks' start. Figures: the median of the pairs' ratios with a bootstrap 90 % interval, the
+where the silent cell's arrays land is in both arms; the decisions (taken once per pair); and the
+sinks' start. Figures: the median of the pairs' ratios with a bootstrap 90 % interval, the
 ratio of the arms' totals, and the same for the loop thread's CPU time, for steps and for resets.
-Results in bench/results/viewer_steps.json, every run kept.
+Results in bench/results/viewer_steps.json: every run's figures (not its samples).
 
     MUJOCO_GL=egl .venv/bin/python bench/bench_viewer_steps.py --sinks recorded|on|watched \\
         [--pairs 200] [--policy heuristic|learned] [--seed N] [--aa]
@@ -36,22 +37,18 @@ import functools
 import json
 import os
 import random
+import signal
 import statistics
+import subprocess
 import sys
 import tempfile
+import threading
 import time
+import urllib.request
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from bench_viewer_interleaved import (  # noqa: E402
-    SINKS,
-    GatedBus,
-    side_threads_cpu_s,
-    stopped,
-    watch_beside_the_sinks,
-)
-from bench_viewer_overhead import run_args  # noqa: E402
 from benchlib import (  # noqa: E402
     RESULTS_DIR,
     bootstrap_median_interval,
@@ -64,14 +61,79 @@ from tqdm import tqdm  # noqa: E402
 
 from twin.atomic import write_json_atomic  # noqa: E402
 from twin.config import load_cell_config  # noqa: E402
-from twin.events import OutcomeEvent  # noqa: E402
+from twin.events import Event, EventBus, OutcomeEvent  # noqa: E402
 from twin.metrics import action_limit  # noqa: E402
 from twin.runtime import RunControl, build_sim_run  # noqa: E402
 from twin.sim.cell_env import sim_cell_env  # noqa: E402
+from viewer.sink import free_port  # noqa: E402
 
 RESULTS = RESULTS_DIR / "viewer_steps.json"
 ARMS = ("fed", "silent")
 CHILD_GONE = "the sinks' process ended during the run: its figures would be wrong"
+# sinks setting -> (Viser viewer, Rerun recording, stand-in browser on the page)
+SINKS = {"recorded": (False, True, False), "on": (True, True, False), "watched": (True, True, True)}
+SIDE_THREADS = ("viewer-forwarder", "viewer-listener")  # the run's own threads that work for the sinks
+
+
+def run_args(scenario: str, seed: int, viewer: bool, record: bool, record_dir: Path, episodes: int,
+             policy: str) -> argparse.Namespace:
+    """The arguments of `twin run --mode sim --json` with the Viser viewer (on a free port) and the
+    recorder (into `record_dir`) on or off."""
+    return argparse.Namespace(
+        mode="sim", cell=None, policy=policy, checkpoint=None, scenario=scenario, episodes=episodes,
+        seed=seed, json=True, viewer="viser" if viewer else "none", viewer_host="127.0.0.1",
+        viewer_port=free_port(), viewer_optional=False,
+        record=str(record_dir / f"run_{time.monotonic_ns()}.rrd") if record else None,
+    )
+
+
+class GatedBus(EventBus):
+    """An EventBus that publishes only while `open`."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.open = True
+
+    def publish(self, event: Event) -> None:
+        if self.open:
+            super().publish(event)
+
+
+def side_threads_cpu_s() -> float:
+    """CPU time so far of this process's SIDE_THREADS (each thread's own CPU clock)."""
+    total = 0.0
+    for thread in threading.enumerate():
+        if thread.name in SIDE_THREADS and thread.ident is not None:
+            with contextlib.suppress(OSError):  # a thread that just ended
+                total += time.clock_gettime(time.pthread_getcpuclockid(thread.ident))
+    return total
+
+
+@contextlib.contextmanager
+def stopped(pid: int):
+    """The process `pid` stopped (SIGSTOP) while the block runs."""
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        yield
+    finally:
+        os.kill(pid, signal.SIGCONT)
+
+
+def watch(port: int, clients: list, timeout: float = 120.0) -> None:
+    """A stand-in browser process on the viewer at `port` (appended to `clients`) once it listens,
+    kept to the last CPU, off the loop's where there are two: a real browser runs on the user's
+    machine (or on cores of its own), and its work is not the viewer's."""
+    deadline = time.monotonic() + timeout
+    while not clients and time.monotonic() < deadline:
+        # an HTTP request, as a browser's first: a bare TCP probe makes the server log a traceback
+        with contextlib.suppress(OSError), urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=0.5):
+            clients.append(subprocess.Popen([sys.executable, "-m", "viewer.stand_in_browser", str(port)]))
+        time.sleep(0.1)
+    if not clients:
+        raise SystemExit(f"the viewer on port {port} did not answer: no stand-in browser")
+    cpus = os.sched_getaffinity(0)
+    if len(cpus) >= 2:
+        os.sched_setaffinity(clients[0].pid, {max(cpus)})
 
 
 class Arms:
@@ -209,7 +271,7 @@ def main() -> int:
         clients: list = []
         try:
             if browser:
-                watch_beside_the_sinks(run_args_.viewer_port, clients)
+                watch(run_args_.viewer_port, clients)
             if args.aa:  # the "fed" cell silent too: no states, nothing published, the child stopped
                 run.runner.env.robot.on_state = None
                 bus.publish = lambda event: None
@@ -227,7 +289,7 @@ def main() -> int:
              "pairs": len(pairs), "diverged_episodes": diverged, "aa": args.aa, "figures": figures,
              "reset_figures": reset_figures,
              "meets_target": max(wall["median_overhead"], wall["total_overhead"]) < 0.05,
-             "steps": pairs, "resets": resets, "commit": commit, **provenance(),
+             "commit": commit, **provenance(),
              "time_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     with file_lock(RESULTS):
         results = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}

@@ -95,32 +95,6 @@ def stat_cpu_s(stat_path: str) -> float:
     return (int(fields[11]) + int(fields[12])) * CLOCK_TICK_S
 
 
-def steal_s(cpus: set[int]) -> float:
-    """Time the hypervisor ran something else while these CPUs of this virtual machine had work
-    (/proc/stat's steal column, summed over `cpus`): a busy neighbour vCPU may cost the loop there."""
-    total = 0
-    with open("/proc/stat") as stat:
-        for line in stat:
-            name, *fields = line.split()
-            if name.startswith("cpu") and name[3:].isdigit() and int(name[3:]) in cpus:
-                total += int(fields[7])
-    return total * CLOCK_TICK_S
-
-
-def viewer_child_stat() -> str | None:
-    """The /proc stat file of this process's viewer sinks' child (viewer.sink_child), if one runs."""
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                cmdline = (entry / "cmdline").read_bytes()
-                ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
-            except (OSError, ValueError, IndexError):
-                continue
-            if ppid == os.getpid() and b"viewer.sink_child" in cmdline:
-                return str(entry / "stat")
-    return None
-
-
 BOOTSTRAP_SAMPLES = 2000
 
 

@@ -3,7 +3,7 @@
 The arm publishes a JointStateEvent up to 45 times a second while a viewer is open (while only
 recording, 25 per simulated second in batches: JointStateColumns, written here in one go). Shipped
 by the forwarder thread, each batch woke that thread and took the GIL from the loop: at 40 sends a
-second ~14 ms CPU per action and ~+10 % wall per action (bench_viewer_overhead, watched). Here the
+second ~14 ms CPU per action and ~+10 % wall per action (whole runs compared, watched). Here the
 publishing thread writes each state into the next slot of a ring in shared memory (a few numpy
 copies) and the sinks' process reads the new slots when it likes. A reader that falls a whole ring
 behind loses the oldest states, never blocks the writer.

@@ -11,7 +11,7 @@ connected: events only note what changed, and `tick` draws the latest of each (j
 `JOINT_RATE_HZ` times a second; the point cloud, heat map and primitive once per observation or
 decision). Viser keeps the scene on the server, so a browser that connects late gets the scene as
 last drawn followed, within a tick, by whatever changed while nobody watched; several can watch at
-once. With nobody watching the viewer costs almost nothing (bench/bench_viewer_overhead.py).
+once. With nobody watching the viewer costs almost nothing (bench/bench_viewer_steps.py, --sinks on).
 """
 
 from __future__ import annotations
@@ -43,6 +43,7 @@ from viewer.primitive_pose import PUSH_LENGTH, GripperPlacer, primitive_tcp_pose
 from viewer.qmaps import QMapChoice, heat_rgba, masks_rgba, qmap_choices, select_scores, spread_sparse
 from viewer.run_state import RunState
 from viewer.sink import Sink, ensure_port_free
+from viewer.viser_guard import ViewerGuard, control_granted, guarded_server
 
 JOINT_RATE_HZ = 36.0  # scene updates per wall second from joint states: the issue's 30, with a margin
 # (a redraw of the moving arm costs the viewer's process ~3 ms of CPU, its sending thread's included)
@@ -96,13 +97,17 @@ class ViserViewer:
     """The scene and panel of the live viewer on a running `viser.ViserServer`."""
 
     def __init__(self, server: viser.ViserServer, config: CellConfig, control: Any = None,
-                 ghost: bool = True) -> None:
+                 ghost: bool = True, guard: ViewerGuard | None = None) -> None:
         """`ghost`: whether the commanded pose's ghost starts shown (real mode: where the controller
         was told to go beside where the arm is; in the simulation it only shows the servo lag, and
-        drawing it 10 times a second costs ~18 % of the redraws' CPU, so it starts hidden there)."""
+        drawing it 10 times a second costs ~18 % of the redraws' CPU, so it starts hidden there).
+        `control`: the run's controls, or None for a page without buttons; `guard`: the server's
+        checks, whose token a connection must have shown for the buttons to act (None: any may)."""
         self.server = server
         self.config = config
         self.control = control
+        self.guard = guard
+        self.refused_clicks = 0  # button clicks from connections without the token
         self.state = RunState()
         self.model: mujoco.MjModel | None = None
         self._last_joint_state: JointStateEvent | None = None
@@ -178,14 +183,14 @@ class ViserViewer:
             self._run_state = gui.add_text("state", "running", disabled=True)
             for label, text in self.state.panel_lines().items():
                 self._fields[label] = gui.add_text(label, text, disabled=True)
-            self.pause_button = gui.add_button("Pause", color="orange")
-            self.resume_button = gui.add_button("Resume", color="green")
-            self.step_button = gui.add_button("Single step")
-            self.stop_button = gui.add_button("Stop", color="red")
-        self.pause_button.on_click(lambda _: self._control("pause"))
-        self.stop_button.on_click(lambda _: self._control("request_stop"))
-        self.resume_button.on_click(lambda _: self._control("resume"))
-        self.step_button.on_click(lambda _: self._control("single_step"))
+            if self.control is not None:  # a page without --viewer-control only watches
+                self.pause_button = gui.add_button("Pause", color="orange")
+                self.resume_button = gui.add_button("Resume", color="green")
+                self.step_button = gui.add_button("Single step")
+                self.stop_button = gui.add_button("Stop", color="red")
+                for button, action in ((self.pause_button, "pause"), (self.stop_button, "request_stop"),
+                                       (self.resume_button, "resume"), (self.step_button, "single_step")):
+                    button.on_click(self._control_callback(action))
         with gui.add_folder("Policy"):
             self._qmap_dropdown = gui.add_dropdown(
                 "Q-map", [c.label for c in self._choices], initial_value=self._choices[0].label
@@ -201,9 +206,17 @@ class ViserViewer:
         for handle in (self._show_points, self._show_ghost, self._show_primitive):
             handle.on_update(lambda _: self._apply_visibility())
 
-    def _control(self, action: str) -> None:
-        if self.control is not None:
+    def _control_callback(self, action: str) -> Any:
+        """A click handler for `action`. Async, so that it runs in the clicking connection's own
+        context on Viser's event loop, where `control_granted` tells whether it showed the token."""
+
+        async def clicked(_: Any) -> None:
+            if self.guard is not None and not control_granted():
+                self.refused_clicks += 1
+                return
             getattr(self.control, action)()
+
+        return clicked
 
     def _mark_qmap_dirty(self) -> None:
         self._pending.add("qmap")
@@ -442,18 +455,27 @@ class ViserSink(Sink):
         announce: bool = True,
         ghost: bool = True,
     ) -> None:
+        """`control` None: a page that only watches; otherwise its buttons act for the page at
+        `self.url`, which carries a random token made for this run (viewer.viser_guard)."""
         ensure_port_free(host, port, "viser viewer")
-        with contextlib.redirect_stdout(io.StringIO()):  # viser prints a banner: we print one line
-            server = viser.ViserServer(host=host, port=port, label="twin", verbose=False)
+        self.guard = ViewerGuard.for_run(host, control=control is not None)
+        server = None
+        try:
+            with guarded_server(self.guard), contextlib.redirect_stdout(io.StringIO()):  # viser prints a
+                server = viser.ViserServer(host=host, port=port, label="twin", verbose=False)  # banner
+        except BaseException:
+            if server is not None:
+                _stop_quietly(server)
+            raise
         if server.get_port() != port:  # someone took the port between the probe and the bind
             _stop_quietly(server)
             raise TwinError(f"viser viewer cannot listen on {host}:{port} (port busy); choose another with "
                             f"--viewer-port")
         self.server = server
-        self.url = f"http://{host}:{port}"
+        self.url = f"http://{host}:{port}{self.guard.page_path()}"
         self._world = world
         try:
-            self.viewer = ViserViewer(server, config, control, ghost=ghost)
+            self.viewer = ViserViewer(server, config, control, ghost=ghost, guard=self.guard)
             model, qpos = drawable_model(world, config)
             self.viewer.set_model(model, qpos)
         except BaseException:
