@@ -3,7 +3,6 @@ and `twin run --mode sim` runs a real episode and prints its summary."""
 
 from __future__ import annotations
 
-import contextlib
 import json
 import threading
 import time
@@ -118,32 +117,6 @@ def test_runner_publishes_every_event_in_order_and_counts_the_trial():
         kinds.append(type(event))
     one_episode = [ObservationEvent] + [DecisionEvent, OutcomeEvent, ObservationEvent] * 4 + [EpisodeEvent]
     assert kinds == one_episode * 2
-
-
-def test_runner_steps_the_env_inside_its_while_stepping_context_and_decides_outside_it():
-    inside: list[bool] = []
-    depth = [0]
-
-    class _Counted(_ScriptedEnv):
-        def step(self, primitive):
-            inside.append(depth[0] == 1)
-            return super().step(primitive)
-
-    class _Policy(_FixedPolicy):
-        def decide(self, heightmaps):
-            inside.append(depth[0] == 0)  # a decision outside: torch's threads start with the loop's mask
-            return super().decide(heightmaps)
-
-    @contextlib.contextmanager
-    def stepping():
-        depth[0] += 1
-        try:
-            yield
-        finally:
-            depth[0] -= 1
-
-    Runner(_Counted(objects=2), _Policy(), while_stepping=stepping).run("any", episodes=1, seed=0)
-    assert len(inside) == 8 and all(inside)
 
 
 def test_runner_waits_while_paused_and_ends_on_stop():

@@ -8,14 +8,12 @@ drop-oldest queues), so they can never slow the arm; they steer the loop only th
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -135,7 +133,6 @@ class Runner:
         control: RunControl | None = None,
         progress: ProgressFn | None = None,
         max_actions: int | None = None,
-        while_stepping: Callable[[], AbstractContextManager[Any]] = contextlib.nullcontext,
         learner: Any = None,
     ) -> None:
         self.env = env
@@ -145,7 +142,6 @@ class Runner:
         self.control = control if control is not None else RunControl()
         self.progress = progress
         self.max_actions = max_actions  # per trial; None: twin.metrics.action_limit of its objects
-        self.while_stepping = while_stepping  # entered around each env.step (viewer.placement)
         self._grasp_results: deque[bool] = deque(maxlen=ROLLING_GRASPS)
 
     def run(self, scenario: Any, episodes: int, seed: int) -> list[TrialRecord]:
@@ -171,8 +167,7 @@ class Runner:
             self._publish_decision(decision, episode)
             if self.learner is not None:
                 self.learner.label_pending(decision)
-            with self.while_stepping():
-                result = self.env.step(decision.primitive)
+            result = self.env.step(decision.primitive)
             self.policy.observe_outcome(decision, result.outcome, result.observation.heightmaps,
                                         terminal=result.done)
             if self.learner is not None:
@@ -266,23 +261,17 @@ def build_sim_run(args: argparse.Namespace, bus: EventBus, control: RunControl) 
     config = load_cell_config(args.cell)
     scenario = get_scenario(args.scenario, config.workspace.bounds)
     viewing = args.viewer != "none" or bool(args.record)
-    if viewing:
-        from viewer.placement import calm_idle_openmp_workers
-
-        calm_idle_openmp_workers()  # before the policy loads torch
     policy_options = {"checkpoint": args.checkpoint} if args.checkpoint else {}
     policy = make_policy(args.policy, **policy_options)
     env = sim_cell_env(config, args.seed, lambda world: publishing_arm(
         world, bus, live=args.viewer != "none", recording=bool(args.record)))
     world = env.world
-    sinks, while_stepping = [], contextlib.nullcontext
+    sinks = []
     if viewing:
-        from viewer.placement import off_sinks_cpus
         from viewer.sinks import start_sinks
 
         sinks = start_sinks(args, bus, control, world)
-        while_stepping = off_sinks_cpus if sinks else while_stepping
-    runner = Runner(env, policy, bus, control, progress=print_progress, while_stepping=while_stepping)
+    runner = Runner(env, policy, bus, control, progress=print_progress)
     return SimRun(runner, scenario, sinks)
 
 

@@ -39,10 +39,8 @@ from twin.events import (
     Subscription,
 )
 from viewer.channel import ChannelSender, ReceiverGone, SharedRing
-from viewer.heap import keep_freed_memory
 from viewer.joint_columns import pack_joint_states
 from viewer.joint_ring import JointStateRing
-from viewer.placement import confine_this_thread, sinks_cpus
 from viewer.sink import Sink, SinkRequest
 
 log = logging.getLogger(__name__)
@@ -129,7 +127,6 @@ class _Forwarder(Sink):
         self.tick_interval = 1.0 / (BATCH_HZ if watched else UNWATCHED_BATCH_HZ)
 
     def _loop(self) -> None:
-        confine_this_thread(sinks_cpus())  # beside the sinks' process (viewer.placement)
         while not self._stop.is_set():
             started = time.monotonic()
             first = self._subscription.get(timeout=PAUSED_POLL_S)
@@ -252,7 +249,6 @@ class SinkProcess:
             self._stop_child(timeout=5.0)
             self._replies.close()
             raise
-        keep_freed_memory()  # the events' arrays now outlive the loop's use of them (viewer.heap)
         # The forwarder before the listener: the listener sets its rate.
         self._forwarder = _Forwarder(self, bus, world, control, self._joint_ring)
         self._listener = threading.Thread(target=self._listen, name="viewer-listener", daemon=True)
@@ -314,7 +310,6 @@ class SinkProcess:
 
     def _listen(self) -> None:
         """Apply the child's replies: buttons to the RunControl, whether anyone watches, sync answers."""
-        confine_this_thread(sinks_cpus())
         while True:
             try:
                 reply = self._replies.recv()

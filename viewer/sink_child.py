@@ -17,9 +17,8 @@ then forwards 10 or 4 times a second), ("synced", n) and ("closed", CPU s). The 
 freed in its own shared header, not by a reply (viewer.channel).
 
 Once started, the child runs at a lower priority (nice +10), so on busy cores the scheduler
-favours the run, and on one CPU only (viewer.placement); it ignores Ctrl-C (the parent closes it
-in order, so the .rrd is finished) and exits when the parent's end of the channel closes: no orphan
-server keeps the port.
+favours the run; it ignores Ctrl-C (the parent closes it in order, so the .rrd is finished) and
+exits when the parent's end of the channel closes: no orphan server keeps the port.
 """
 
 from __future__ import annotations
@@ -39,7 +38,6 @@ from twin.errors import TwinError
 from twin.events import EventBus
 from viewer.channel import ChannelReceiver, SharedRing
 from viewer.joint_ring import JointStateReader, JointStateRing
-from viewer.placement import confine_this_process, sinks_cpus, threads_of_this_process
 from viewer.sinks import open_sinks
 
 CHECK_S = 0.25  # how often the child looks whether its parent is still there and a browser came or went
@@ -101,7 +99,7 @@ def lower_priority(increment: int) -> None:
     """Make every thread of this process `increment` nicer (Linux keeps a nice value per thread;
     threads started later inherit their starter's). Done after start-up, so that a busy machine
     does not hold up the run's start while the viewer imports and binds its port."""
-    for tid in threads_of_this_process():
+    for tid in (int(task) for task in os.listdir("/proc/self/task")):
         with contextlib.suppress(OSError):  # a thread that just ended
             os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + increment))
 
@@ -145,7 +143,6 @@ def main(events_fd: int, replies_fd: int, ring_fd: int, joints_fd: int) -> None:
         return
     replies.send("ready", lines, len(sinks))
     lower_priority(NICENESS)
-    confine_this_process(sinks_cpus())  # the CPU the parent's forwarder keeps to (viewer.placement)
     joint_ring = JointStateRing(joints_fd)
     try:
         _serve(channel, JointStates(joint_ring, bus), bus, sinks, world, control, replies, parent)

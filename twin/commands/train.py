@@ -99,7 +99,6 @@ def run(args: argparse.Namespace) -> int:
     sinks = []
     if args.record:  # in the sinks' own process, as for `twin run`: as a thread here it took the GIL
         from twin.events import EventBus  # from the trainer (+37 % wall per training step)
-        from viewer.placement import off_sinks_cpus
         from viewer.sinks import start_sinks
 
         trainer.bus = EventBus()
@@ -107,8 +106,6 @@ def run(args: argparse.Namespace) -> int:
         sinks = start_sinks(request, trainer.bus, None, trainer.env.world,
                             properties={"command": "twin train", "seed": trainer.settings.seed,
                                         "run_dir": str(trainer.run_dir)})
-        if sinks:
-            trainer.while_stepping = off_sinks_cpus
     try:
         summary = trainer.run(progress=not args.quiet)
     finally:

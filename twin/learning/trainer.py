@@ -16,13 +16,11 @@ action sequence), so the run continues exactly as if it had never stopped.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import platform
 import time
 from collections.abc import Callable
-from contextlib import AbstractContextManager
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -120,8 +118,6 @@ class Trainer:
         self.state = state
         self.observation = None  # heightmaps of the current state, None between episodes
         self.bus = None  # a twin.events.EventBus to publish each step on (`twin train --record`)
-        # entered around each env.step: with a recording, keeps off the sinks' CPU (viewer.placement)
-        self.while_stepping: Callable[[], AbstractContextManager[Any]] = contextlib.nullcontext
 
     @classmethod
     def new(cls, run_dir: Path, make_env: Callable[[TrainSettings], Any], settings: TrainSettings,
@@ -213,8 +209,7 @@ class Trainer:
         self._publish(DecisionEvent(state.step, state.episode, decision.primitive, decision.q_value,
                                     decision.q_maps, decision.masks, decision.epsilon, decision.explored))
         self.learner.label_pending(decision)  # its target needed this state's values
-        with self.while_stepping():
-            result = self.env.step(decision.primitive)
+        result = self.env.step(decision.primitive)
         outcome = result.outcome
         if self.policy.config.lost_object_fails and result.done_reason == DONE_LEFT and outcome.reward:
             # VPG rewards a push for any change, one that sweeps an object off the table included
