@@ -10,8 +10,7 @@ written), back to back. The trainers stay identical: each has the process's glob
 (torch, numpy, random) of its own, swapped in around its steps, and a pair whose log rows differ is
 reported and ends the bench. Silent means: no bus (nothing published) and the sinks' process stopped
 (SIGSTOP), so its work on the recorded steps' events waits for the next recorded step, as in a run
-it overlaps the next step. Both trainers step inside viewer.placement's off_sinks_cpus, as `twin
-train --record` does. The two share one heap (see bench_viewer_steps). Figures: the median of the
+it overlaps the next step. The two share one heap (see bench_viewer_steps). Figures: the median of the
 pairs' step-time ratios with a bootstrap 90 % interval, the ratio of the arms' totals, and the same
 for the trainer thread's CPU. Results in bench/results/train_record_steps.json: every run's figures
 (not its samples).
@@ -43,7 +42,6 @@ from twin.atomic import write_json_atomic  # noqa: E402
 from twin.learning.config import LearningConfig  # noqa: E402
 from twin.learning.simenv import SimTrainingEnv  # noqa: E402
 from twin.learning.trainer import Trainer, TrainSettings  # noqa: E402
-from viewer.placement import off_sinks_cpus  # noqa: E402
 from viewer.sinks import start_sinks  # noqa: E402
 
 RESULTS = RESULTS_DIR / "train_record_steps.json"
@@ -76,7 +74,6 @@ def new_trainer(folder: Path, name: str, settings: TrainSettings) -> tuple[Train
     """A fresh training run as `twin train` starts it (Trainer.new seeds the global states)."""
     trainer = Trainer.new(folder / name, lambda s: SimTrainingEnv(s.cell, s.seed, s.camera_noise), settings,
                           LearningConfig())
-    trainer.while_stepping = off_sinks_cpus
     return trainer, GlobalRandom()
 
 

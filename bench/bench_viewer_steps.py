@@ -211,10 +211,8 @@ def run_pairs(run, silent_env, arms: Arms, pairs: int, seed: int) -> tuple[list[
             decision = runner.policy.decide(observation.heightmaps)
             unpublished.append(functools.partial(runner._publish_decision, decision, episode))
 
-            def step(env, primitive=decision.primitive):
-                with runner.while_stepping():
-                    return env.step(primitive)
-            pair, results = in_turn({arm: functools.partial(step, envs[arm]) for arm in ARMS})
+            pair, results = in_turn({arm: functools.partial(envs[arm].step, decision.primitive)
+                                     for arm in ARMS})
             fed_result = results["fed"]
             runner.control.record_action()
             unpublished += [
