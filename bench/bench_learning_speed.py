@@ -11,7 +11,11 @@ a prior, not learning: its entry says so.
     .venv/bin/python bench/bench_learning_speed.py --set augment=false --masks centre --seeds 0,1,2
 
 Every run is a run folder under --work (checkpointed each step: an interrupted benchmark resumes
-where it stopped). Each finished seed goes into its entry of bench/results/learning_speed.json:
+where it stopped). The runs (trained and learning off, per mask, object count and seed) are
+independent: by default they are Ray tasks on a local Ray started here with as many workers as fit
+the cores (--threads each), `--ray-address ADDR` spreads them over a cluster (docs/distributed.md),
+`--workers 1` (or Ray not installed) runs them one after another here. This process alone writes the
+results, as runs finish. Each finished seed goes into its entry of bench/results/learning_speed.json:
 {"mask", "objects", "preset", "config", "max_steps", "seeds", "steps_to_80" (null: not reached),
 "untrained_grasp_success", "success_0_500", "success_500_1000", "median_steps_to_80", "reached",
 "prior", "commits", "machine"}; curves go to learning_speed_curves.json and are drawn, trained solid
@@ -27,6 +31,7 @@ import json
 import math
 import os
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -36,6 +41,8 @@ import torch  # noqa: E402
 from benchlib import file_lock, provenance, source_commit  # noqa: E402
 
 from twin.atomic import write_json_atomic  # noqa: E402
+from twin.distributed import RaySettings, run_all  # noqa: E402
+from twin.errors import TwinError  # noqa: E402
 from twin.learning.config import PRESETS, LearningConfig, preset  # noqa: E402
 from twin.learning.curves import THRESHOLD, save_curves_by_group, steps_to_threshold  # noqa: E402
 from twin.learning.simenv import SimTrainingEnv  # noqa: E402
@@ -51,6 +58,92 @@ def _load(path: Path, default):
 
 def config_id(config: LearningConfig) -> str:
     return hashlib.sha1(json.dumps(config.to_dict(), sort_keys=True).encode()).hexdigest()[:8]
+
+
+@dataclass(frozen=True)
+class SweepSettings:
+    """One learning-speed sweep: every mask x object count x seed, trained and with learning off."""
+
+    preset: str = "twin"
+    overrides: tuple[tuple[str, object], ...] = ()
+    masks: tuple[str, ...] = ("none", "binary", "centre")
+    objects: tuple[int, ...] = (10,)
+    seeds: tuple[int, ...] = (0, 1, 2)
+    max_steps: int = 2500
+    min_steps: int = 1000
+    untrained_grasps: int = 100
+    work: Path = Path("/tmp/twin-bench-learning")
+    results: Path = RESULTS_DIR
+    progress: bool = True
+
+
+@dataclass(frozen=True)
+class RunJob:
+    """One run of the sweep: a Ray task, or a call on the serial path."""
+
+    work: Path
+    config: LearningConfig
+    objects: int
+    seed: int
+    max_steps: int
+    trained: bool  # False: learning off (lr 0), stopped after untrained_grasps attempts
+    min_steps: int
+    untrained_grasps: int
+    progress: bool
+
+
+def train_job(job: RunJob) -> TrainState:
+    """Train (or resume) one run to its stopping rule; its loop counters are all the results need."""
+    def trained_enough(trainer: Trainer) -> bool:
+        state = trainer.state
+        reached = steps_to_threshold(state.grasp_steps, state.grasp_successes) is not None
+        return state.step >= job.min_steps and reached
+
+    def grasped_enough(trainer: Trainer) -> bool:
+        return len(trainer.state.grasp_successes) >= job.untrained_grasps
+
+    stop_when = trained_enough if job.trained else grasped_enough
+    return run_one(job.work, job.config, job.objects, job.seed, job.max_steps, stop_when, job.progress).state
+
+
+def sweep(settings: SweepSettings, ray: RaySettings) -> list[dict]:
+    """Every run of the sweep (serially or as Ray tasks); each finished (trained, untrained) pair is
+    recorded here as soon as both are in. Returns the entries recorded, in the order they were."""
+    commit = source_commit()
+    settings.work.mkdir(parents=True, exist_ok=True)
+    settings.results.mkdir(parents=True, exist_ok=True)
+    min_steps = min(settings.min_steps, settings.max_steps)
+    jobs: list[RunJob] = []
+    for n in settings.objects:
+        for seed in settings.seeds:
+            for mask in settings.masks:
+                config = preset(settings.preset, **{**dict(settings.overrides), "mask": mask})
+                untrained = dataclasses.replace(config, lr=0.0)
+                for trained in (False, True):  # the serial order of before: learning off first
+                    jobs.append(RunJob(settings.work, config if trained else untrained, n, seed,
+                                       settings.max_steps, trained, min_steps, settings.untrained_grasps,
+                                       settings.progress))
+    finished: dict[tuple[str, int, int, bool], TrainState] = {}
+    recorded: list[dict] = []
+
+    def on_done(job: RunJob, state: TrainState) -> None:
+        finished[(job.config.mask, job.objects, job.seed, job.trained)] = state
+        pair = [finished.get((job.config.mask, job.objects, job.seed, t)) for t in (True, False)]
+        if None in pair:
+            return
+        trained, untrained = pair
+        config = preset(settings.preset, **{**dict(settings.overrides), "mask": job.config.mask})
+        entry = record(settings.results, settings.preset, config, job.objects, job.seed, settings.max_steps,
+                       trained, untrained, commit)
+        recorded.append(entry)
+        index = entry["seeds"].index(job.seed)
+        print(f"{config.mask} mask, {job.objects} objects, seed {job.seed}: steps to 80 % = "
+              f"{entry['steps_to_80'][index]} (ran {trained.step} of max {settings.max_steps}); "
+              f"learning off: grasp success {entry['untrained_grasp_success'][index]:.0%} over "
+              f"{entry['untrained_grasp_attempts'][index]} attempts; threshold {THRESHOLD:.0%}", flush=True)
+
+    run_all(train_job, jobs, ray, on_done)
+    return recorded
 
 
 def run_one(work: Path, config: LearningConfig, objects: int, seed: int, max_steps: int,
@@ -182,41 +275,28 @@ def main() -> int:
                         help="train at least this long, so the 500-1000 window is measured")
     parser.add_argument("--untrained-grasps", type=int, default=100,
                         help="grasp attempts of the learning-off run")
-    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--threads", type=int, default=1, help="torch threads of each run")
+    parser.add_argument("--workers", type=int, help="runs at once (default: as many as fit the cores; "
+                        "1: one after another in this process, no Ray)")
+    parser.add_argument("--ray-address", help="run on this Ray cluster (`ray start --head` prints it)")
     parser.add_argument("--work", type=Path, default=Path("/tmp/twin-bench-learning"))
     parser.add_argument("--results", type=Path, default=RESULTS_DIR)
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args()
-    commit = source_commit()
     torch.set_num_threads(args.threads)
-    overrides = parse_overrides(args.set)
-    args.work.mkdir(parents=True, exist_ok=True)
-    args.results.mkdir(parents=True, exist_ok=True)
-    min_steps = min(args.min_steps, args.max_steps)
-
-    def trained_enough(trainer: Trainer) -> bool:
-        state = trainer.state
-        reached = steps_to_threshold(state.grasp_steps, state.grasp_successes) is not None
-        return state.step >= min_steps and reached
-
-    def grasped_enough(trainer: Trainer) -> bool:
-        return len(trainer.state.grasp_successes) >= args.untrained_grasps
-
-    for n in [int(v) for v in args.objects.split(",")]:
-        for seed in [int(v) for v in args.seeds.split(",")]:
-            for mask in [m.strip() for m in args.masks.split(",")]:
-                config = preset(args.preset, **{**overrides, "mask": mask})
-                untrained = run_one(args.work, dataclasses.replace(config, lr=0.0), n, seed, args.max_steps,
-                                    grasped_enough, not args.quiet)
-                trained = run_one(args.work, config, n, seed, args.max_steps, trained_enough, not args.quiet)
-                entry = record(args.results, args.preset, config, n, seed, args.max_steps, trained.state,
-                               untrained.state, commit)
-                index = entry["seeds"].index(seed)
-                print(f"{mask} mask, {n} objects, seed {seed}: steps to 80 % = {entry['steps_to_80'][index]} "
-                      f"(ran {trained.state.step} of max {args.max_steps}); learning off: grasp success "
-                      f"{entry['untrained_grasp_success'][index]:.0%} over "
-                      f"{entry['untrained_grasp_attempts'][index]} attempts; threshold {THRESHOLD:.0%}",
-                      flush=True)
+    settings = SweepSettings(
+        preset=args.preset, overrides=tuple(parse_overrides(args.set).items()),
+        masks=tuple(m.strip() for m in args.masks.split(",")),
+        objects=tuple(int(v) for v in args.objects.split(",")),
+        seeds=tuple(int(v) for v in args.seeds.split(",")),
+        max_steps=args.max_steps, min_steps=args.min_steps, untrained_grasps=args.untrained_grasps,
+        work=args.work, results=args.results, progress=not args.quiet)
+    try:
+        ray = RaySettings(workers=args.workers, address=args.ray_address, threads_per_run=args.threads)
+        sweep(settings, ray)
+    except TwinError as error:  # Ray asked for but not installed, a bad setting: one line
+        print(f"bench_learning_speed: error: {error}", file=sys.stderr)
+        return 2
     return 0
 
 

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import gc
+import os
 import socket
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 
@@ -31,3 +33,23 @@ def busy_port() -> Iterator[int]:
         holder.bind(("127.0.0.1", 0))
         holder.listen(1)
         yield holder.getsockname()[1]
+
+
+@pytest.fixture(scope="session")
+def local_ray() -> Iterator[object]:
+    """One small local Ray for every test that needs it (starting one costs ~6 s on 2 cores);
+    twin.distributed.connect finds it initialised and keeps it. Its workers import the benchmarks'
+    modules as a benchmark's own driver's would (from the script's folder)."""
+    ray = pytest.importorskip("ray")
+    bench = str(Path(__file__).resolve().parent.parent / "bench")
+    before = os.environ.get("PYTHONPATH")
+    os.environ["PYTHONPATH"] = os.pathsep.join([bench, *([before] if before else [])])
+    try:  # Ray's processes inherit the environment they are started with
+        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    finally:
+        if before is None:
+            os.environ.pop("PYTHONPATH")
+        else:
+            os.environ["PYTHONPATH"] = before
+    yield ray
+    ray.shutdown()

@@ -3,12 +3,16 @@ extra); sweeps give the same figures serially and as Ray tasks on one shared loc
 
 from __future__ import annotations
 
+import json
 import sys
+from pathlib import Path
 
 import pytest
 
 from twin.distributed import RAY_EXTRA, RaySettings, import_ray, parallel_workers, workers_that_fit
 from twin.errors import ConfigError
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "bench"))
 
 
 def test_without_ray_the_default_is_serial_and_asking_for_ray_is_one_line_naming_the_extra(monkeypatch):
@@ -29,3 +33,39 @@ def test_workers_fit_the_cores_counting_each_runs_threads():
     assert workers_that_fit(4, cpus=2) == 1
     with pytest.raises(ConfigError, match="--workers 0"):
         RaySettings(workers=0)
+
+
+def _figures(results: Path) -> tuple[str, str]:
+    """The sweep's entries and curves as JSON text (NaN compares equal as text), minus what
+    describes the process rather than the runs (the machine's load, the commit)."""
+    entries = json.loads((results / "learning_speed.json").read_text())
+    for entry in entries:
+        entry.pop("machine")
+        entry.pop("commits")
+    entries.sort(key=lambda e: e["mask"])
+    for entry in entries:  # Ray records the seeds as their runs finish
+        order = sorted(range(len(entry["seeds"])), key=entry["seeds"].__getitem__)
+        for name, values in entry.items():
+            if isinstance(values, list) and len(values) == len(order) and name != "config":
+                entry[name] = [values[i] for i in order]
+    curves = json.loads((results / "learning_speed_curves.json").read_text())
+    return json.dumps(entries, sort_keys=True), json.dumps(curves, sort_keys=True)
+
+
+@pytest.mark.slow
+def test_a_tiny_learning_speed_sweep_gives_the_same_figures_serially_and_on_ray(tmp_path, local_ray):
+    import bench_learning_speed as bench
+
+    def sweep(name: str, ray: RaySettings) -> tuple[str, str]:
+        settings = bench.SweepSettings(masks=("centre",), objects=(3,), seeds=(0,), max_steps=2,
+                                       min_steps=2, untrained_grasps=1, work=tmp_path / name / "work",
+                                       results=tmp_path / name / "results", progress=False)
+        bench.sweep(settings, ray)
+        return _figures(settings.results)
+
+    serial = sweep("serial", RaySettings(workers=1))
+    on_ray = sweep("ray", RaySettings(workers=2))
+    assert serial == on_ray
+    assert '"seeds": [0]' in serial[0] and '"steps_run": [2]' in serial[0]
+    for name in ("serial", "ray"):  # every run (trained, learning off) kept its own resumable folder
+        assert len(list((tmp_path / name / "work").glob("*/checkpoint.pt"))) == 2
