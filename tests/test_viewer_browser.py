@@ -204,7 +204,7 @@ class ActionLines:
 def test_pause_in_the_page_stops_twin_run_and_single_step_lets_one_action_through(browser):
     """The whole path: `twin run --viewer viser` in a subprocess, its buttons clicked in the page."""
     command = [sys.executable, "-m", "twin.cli", "run", "--scenario", "static-hard", "--episodes", "50",
-               "--viewer", "viser", "--viewer-port", str(free_port())]
+               "--viewer", "viser", "--viewer-control", "--viewer-port", str(free_port())]
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                env=dict(os.environ, MUJOCO_GL="egl"))
     actions = ActionLines(process)

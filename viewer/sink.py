@@ -162,6 +162,8 @@ class SinkRequest:
     host: str = "127.0.0.1"
     port: int = 8080
     optional: bool = False
+    control: bool = False  # the page's Pause / Resume / Single step / Stop (with the run's token)
+    allow_remote: bool = False  # may listen beyond loopback
     record: str | None = None
     cell: str | None = None
     mode: str = "sim"
@@ -174,6 +176,8 @@ class SinkRequest:
         return cls(viewer=getattr(args, "viewer", "none") or "none",
                    host=getattr(args, "viewer_host", "127.0.0.1"), port=getattr(args, "viewer_port", 8080),
                    optional=bool(getattr(args, "viewer_optional", False)),
+                   control=bool(getattr(args, "viewer_control", False)),
+                   allow_remote=bool(getattr(args, "viewer_allow_remote", False)),
                    record=None if record is None else str(record), cell=None if cell is None else str(cell),
                    mode=getattr(args, "mode", "sim"), properties=properties)
 

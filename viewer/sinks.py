@@ -12,6 +12,7 @@ from typing import Any
 from twin.errors import TwinError
 from twin.events import EventBus
 from viewer.sink import Sink, SinkRequest, ensure_port_free
+from viewer.viser_guard import check_bind_host
 
 log = logging.getLogger(__name__)
 
@@ -43,8 +44,8 @@ def open_sinks(
             try:
                 from viewer.viser_viewer import ViserSink
 
-                viser_sink = ViserSink(bus, control, world, config, host=host, port=port, announce=False,
-                                       ghost=request.mode == "real")
+                viser_sink = ViserSink(bus, control if request.control else None, world, config, host=host,
+                                       port=port, announce=False, ghost=request.mode == "real")
                 sinks.append(viser_sink)
                 lines.append(f"viewer: {viser_sink.url}")
             except TwinError as error:
@@ -90,17 +91,19 @@ def show_lines(lines: list[str]) -> None:
 
 def _probe_live_viewer(request: SinkRequest) -> tuple[SinkRequest, list[str]]:
     """Check the live viewer's port here, before a process is started for it: a busy port is the
-    one-line error at once, or with --viewer-optional a warning and no live viewer."""
+    one-line error at once, or with --viewer-optional a warning and no live viewer. A host beyond
+    loopback needs --viewer-allow-remote (and is warned about) whatever --viewer-optional says."""
     name = request.live_viewer_name
     if name is None:
         return request, []
+    remote = check_bind_host(request.host, request.allow_remote)
     try:
         ensure_port_free(request.host, request.port, name)
     except TwinError as error:
         if not request.optional:
             raise
         return replace(request, viewer="none"), [not_started_line(error)]
-    return request, []
+    return request, [] if remote is None else [remote]
 
 
 def start_sinks(args: argparse.Namespace, bus: EventBus, control: Any, world: Any,

@@ -19,7 +19,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     viewing = parser.add_argument_group("viewers (viewer package)")
     viewing.add_argument("--viewer", choices=["none", "viser", "rerun"], default="none")
-    viewing.add_argument("--viewer-host", default="127.0.0.1")
+    viewing.add_argument("--viewer-host", default="127.0.0.1",
+                         help="address to listen on (default 127.0.0.1; others need --viewer-allow-remote)")
+    viewing.add_argument("--viewer-allow-remote", action="store_true",
+                         help="let --viewer-host bind beyond loopback (anyone on the network can watch)")
+    viewing.add_argument("--viewer-control", action="store_true",
+                         help="the page's Pause / Resume / Single step / Stop act (only from the printed "
+                         "URL, which carries a random token for this run)")
     viewing.add_argument("--viewer-port", type=int, default=8080)
     viewing.add_argument("--viewer-optional", action="store_true",
                          help="warn and keep running when the viewer cannot start")
