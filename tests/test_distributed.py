@@ -69,3 +69,31 @@ def test_a_tiny_learning_speed_sweep_gives_the_same_figures_serially_and_on_ray(
     assert '"seeds": [0]' in serial[0] and '"steps_run": [2]' in serial[0]
     for name in ("serial", "ray"):  # every run (trained, learning off) kept its own resumable folder
         assert len(list((tmp_path / name / "work").glob("*/checkpoint.pt"))) == 2
+
+
+def _eval_json(argv: list[str], capsys) -> dict:
+    from twin.cli import main
+
+    assert main(["eval", "--scenario", "static-easy,dynamic-easy", "--trials", "1", "--max-actions", "2",
+                 "--json", *argv]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    for row in result["results"]:
+        row.pop("wall_s")
+    return result
+
+
+@pytest.mark.slow
+def test_twin_eval_over_scenarios_gives_the_same_figures_serially_and_on_ray(capsys, local_ray):
+    serial = _eval_json(["--workers", "1"], capsys)
+    assert _eval_json(["--workers", "2"], capsys) == serial
+    assert [row["scenario"] for row in serial["results"]] == ["static-easy", "dynamic-easy"]
+    assert all(row["actions"] == 2 for row in serial["results"])
+
+
+def test_twin_eval_asking_for_ray_without_it_is_one_line_and_exit_2(monkeypatch, capsys):
+    from twin.cli import main
+
+    monkeypatch.setitem(sys.modules, "ray", None)
+    assert main(["eval", "--scenario", "static-easy,static-hard", "--workers", "2"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "pip install 'twin[ray]'" in err

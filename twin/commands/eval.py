@@ -21,7 +21,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--max-actions", type=int, default=None,
                         help="end a trial after this many actions (default 3 x objects + 10)")
     parser.add_argument("--cell", help="cell config TOML (default: the shipped one)")
-    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads (of each scenario's run)")
+    parser.add_argument("--workers", type=int, help="scenarios evaluated at once, as Ray tasks (default: as "
+                        "many as fit the cores; 1: one after another here, no Ray)")
+    parser.add_argument("--ray-address", help="evaluate on this Ray cluster (docs/distributed.md)")
     parser.add_argument("--no-camera-noise", action="store_true")
     parser.add_argument("--json", action="store_true", help="print the results as one JSON line, last")
     parser.set_defaults(func=run)
@@ -33,8 +36,9 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     from twin.config import load_cell_config
+    from twin.distributed import RaySettings, parallel_workers, run_all
     from twin.learning.agent import load_policy
-    from twin.learning.evaluation import evaluate
+    from twin.learning.evaluation import EvalJob, ScenarioResult, evaluate, evaluate_job
     from twin.learning.learner import Learner
     from twin.learning.observations import ObservationStore
     from twin.learning.simenv import SimTrainingEnv
@@ -52,18 +56,34 @@ def run(args: argparse.Namespace) -> int:
     if checkpoint is not None and checkpoint.is_dir():
         checkpoint = checkpoint / "checkpoint.pt"
     policy = load_policy(checkpoint, mask=args.mask, epsilon=args.epsilon, seed=args.seed)
-    env = SimTrainingEnv(args.cell, args.seed, camera_noise=not args.no_camera_noise)
-    learner = Learner(policy, ObservationStore(None, env.config.workspace.bounds)) if args.learn else None
-    results = []
-    for scenario in scenarios:
-        result = evaluate(env, policy, scenario.name, args.trials, args.seed, args.max_actions,
-                          progress=not args.json, learner=learner)
-        results.append(result)
+    results: dict[str, ScenarioResult] = {}
+
+    def report(result: ScenarioResult) -> None:
+        results[result.scenario] = result
         s = result.summary
-        print(f"{scenario.name}: completion {s.completion:.1%}, grasp success {s.grasp_success:.1%} "
+        print(f"{result.scenario}: completion {s.completion:.1%}, grasp success {s.grasp_success:.1%} "
               f"(sd {s.grasp_success_std:.1%}), action efficiency {s.action_efficiency:.1%} "
-              f"(sd {s.action_efficiency_std:.1%}), {s.trials} trials, {result.wall_s:.0f} s")
+              f"(sd {s.action_efficiency_std:.1%}), {s.trials} trials, {result.wall_s:.0f} s", flush=True)
+
+    if args.learn:  # learning carries over from one scenario to the next: one policy, in order, here
+        env = SimTrainingEnv(args.cell, args.seed, camera_noise=not args.no_camera_noise)
+        learner = Learner(policy, ObservationStore(None, env.config.workspace.bounds))
+        for scenario in scenarios:
+            report(evaluate(env, policy, scenario.name, args.trials, args.seed, args.max_actions,
+                            progress=not args.json, learner=learner))
+    else:  # each scenario from a fresh policy and cell: the same figures serially or as Ray tasks
+        ray = RaySettings(workers=args.workers, address=args.ray_address,
+                          threads_per_run=max(1, args.threads))
+        serial = parallel_workers(ray, len(scenarios)) == 1
+        # absolute paths: a Ray worker need not share this process's working directory
+        where = checkpoint.resolve() if checkpoint is not None else None
+        cell = str(Path(args.cell).resolve()) if args.cell else None
+        jobs = [EvalJob(scenario.name, args.trials, args.seed, where, args.mask, args.epsilon,
+                        args.max_actions, cell, not args.no_camera_noise, progress=serial and not args.json)
+                for scenario in scenarios]
+        run_all(evaluate_job, jobs, ray, lambda _job, result: report(result))
+    ordered = [results[scenario.name] for scenario in scenarios]
     if args.json:
         print(json.dumps({"checkpoint": str(checkpoint or "shipped"), "mask": policy.config.mask,
-                          "seed": args.seed, "results": [r.as_dict() for r in results]}))
+                          "seed": args.seed, "results": [r.as_dict() for r in ordered]}))
     return 0

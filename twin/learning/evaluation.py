@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -51,3 +52,31 @@ def evaluate(env: Any, policy: Any, scenario: str, trials: int, seed: int, max_a
         summary = summarize(records)
         bar.set_postfix(done=f"{summary.completion:.0%}", grasp=f"{summary.grasp_success:.0%}")
     return ScenarioResult(scenario, summarize(records), records, time.perf_counter() - started)
+
+
+@dataclass(frozen=True)
+class EvalJob:
+    """One scenario's trials of one checkpoint: a unit a sweep can run anywhere (a Ray task or here),
+    building its own policy and cell from these settings so its figures do not depend on where it
+    ran or what ran before it."""
+
+    scenario: str
+    trials: int
+    seed: int
+    checkpoint: Path | None = None  # None: the shipped model
+    mask: str | None = None
+    epsilon: float = 0.0
+    max_actions: int | None = None
+    cell: str | None = None
+    camera_noise: bool = True
+    progress: bool = False
+
+
+def evaluate_job(job: EvalJob) -> ScenarioResult:
+    """evaluate() on a fresh greedy policy (load_policy's guards) and a fresh simulated cell."""
+    from twin.learning.agent import load_policy
+    from twin.learning.simenv import SimTrainingEnv
+
+    policy = load_policy(job.checkpoint, mask=job.mask, epsilon=job.epsilon, seed=job.seed)
+    env = SimTrainingEnv(job.cell, job.seed, camera_noise=job.camera_noise)
+    return evaluate(env, policy, job.scenario, job.trials, job.seed, job.max_actions, progress=job.progress)
