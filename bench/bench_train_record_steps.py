@@ -42,6 +42,7 @@ from twin.atomic import write_json_atomic  # noqa: E402
 from twin.learning.config import LearningConfig  # noqa: E402
 from twin.learning.simenv import SimTrainingEnv  # noqa: E402
 from twin.learning.trainer import Trainer, TrainSettings  # noqa: E402
+from viewer.sink import SinkRequest  # noqa: E402
 from viewer.sinks import start_sinks  # noqa: E402
 
 RESULTS = RESULTS_DIR / "train_record_steps.json"
@@ -95,8 +96,8 @@ def main() -> int:
         trainers = dict(zip(ARMS, (new_trainer(folder, arm, settings) for arm in ARMS), strict=True))
         recording_trainer = trainers["recorded"][0]
         bus = GatedBus()
-        request = argparse.Namespace(record=str(folder / "train.rrd"), cell=None)
-        sinks = start_sinks(request, bus, None, recording_trainer.env.world, properties={"command": "bench"})
+        request = SinkRequest(record=str(folder / "train.rrd"), properties={"command": "bench"})
+        sinks = start_sinks(request, bus, None, recording_trainer.env.world)
         recording_trainer.bus = None if args.aa else bus
         child_stat = f"/proc/{sinks[0].pid}/stat"
         try:

@@ -63,28 +63,23 @@ from twin.atomic import write_json_atomic  # noqa: E402
 from twin.config import load_cell_config  # noqa: E402
 from twin.events import Event, EventBus, OutcomeEvent  # noqa: E402
 from twin.metrics import action_limit  # noqa: E402
-from twin.runtime import RunControl, build_sim_run  # noqa: E402
+from twin.runtime import RunControl, RunSettings, build_sim_run  # noqa: E402
 from twin.sim.cell_env import sim_cell_env  # noqa: E402
-from viewer.sink import free_port  # noqa: E402
+from viewer.sink import SinkRequest, free_port  # noqa: E402
+from viewer.sinks import SinkLauncher  # noqa: E402
 
 RESULTS = RESULTS_DIR / "viewer_steps.json"
 ARMS = ("fed", "silent")
 CHILD_GONE = "the sinks' process ended during the run: its figures would be wrong"
-# sinks setting -> (Viser viewer, Rerun recording, stand-in browser on the page)
-SINKS = {"recorded": (False, True, False), "on": (True, True, False), "watched": (True, True, True)}
+# sinks setting -> (Viser viewer, stand-in browser on the page); every setting records
+SINKS = {"recorded": (False, False), "on": (True, False), "watched": (True, True)}
 SIDE_THREADS = ("viewer-forwarder", "viewer-listener")  # the run's own threads that work for the sinks
 
 
-def run_args(scenario: str, seed: int, viewer: bool, record: bool, record_dir: Path, episodes: int,
-             policy: str) -> argparse.Namespace:
-    """The arguments of `twin run --mode sim --json` with the Viser viewer (on a free port) and the
-    recorder (into `record_dir`) on or off."""
-    return argparse.Namespace(
-        mode="sim", cell=None, policy=policy, checkpoint=None, scenario=scenario, episodes=episodes,
-        seed=seed, json=True, viewer="viser" if viewer else "none", viewer_host="127.0.0.1",
-        viewer_port=free_port(), viewer_optional=False,
-        record=str(record_dir / f"run_{time.monotonic_ns()}.rrd") if record else None,
-    )
+def sink_launcher(viewer: bool, record_dir: Path) -> SinkLauncher:
+    """The recorder (into `record_dir`), with the Viser viewer on a free port or without."""
+    return SinkLauncher(SinkRequest(viewer="viser" if viewer else "none", port=free_port(),
+                                    record=str(record_dir / f"run_{time.monotonic_ns()}.rrd")))
 
 
 class GatedBus(EventBus):
@@ -260,16 +255,17 @@ def main() -> int:
     if args.pairs < 10:
         parser.error(f"--pairs {args.pairs}: expected at least 10")
     commit = source_commit()
-    viewer, record, browser = SINKS[args.sinks]
+    viewer, browser = SINKS[args.sinks]
     with tempfile.TemporaryDirectory() as folder:
-        run_args_ = run_args(args.scenario, args.seed, viewer, record, Path(folder), 1, args.policy)
+        settings = RunSettings(policy=args.policy, scenario=args.scenario, seed=args.seed)
+        sinks = sink_launcher(viewer, Path(folder))
         bus = GatedBus()
-        run = build_sim_run(run_args_, bus, RunControl())
-        silent_env = sim_cell_env(load_cell_config(run_args_.cell), args.seed)
+        run = build_sim_run(settings, bus, RunControl(), sinks)
+        silent_env = sim_cell_env(load_cell_config(settings.cell), args.seed)
         clients: list = []
         try:
             if browser:
-                watch(run_args_.viewer_port, clients)
+                watch(sinks.request.port, clients)
             if args.aa:  # the "fed" cell silent too: no states, nothing published, the child stopped
                 run.runner.env.robot.on_state = None
                 bus.publish = lambda event: None

@@ -3,7 +3,6 @@ things: geometry from the twin's model, body poses that agree with the kinematic
 
 from __future__ import annotations
 
-import argparse
 import os
 import threading
 import time
@@ -32,16 +31,13 @@ from viewer.primitive_pose import GripperPlacer
 from viewer.qmaps import QMapChoice, heat_rgba, masks_rgba, select_scores
 from viewer.run_state import RunState
 from viewer.scores import NO_SCORE, TOP_LEVEL, QuantisedScores
-from viewer.sink import Sink, ensure_port_free
+from viewer.sink import Sink, SinkRequest, ensure_port_free
 from viewer.sinks import start_sinks
 from viewer.stand_in_browser import StandInBrowser
 
 
-def _args(**overrides) -> argparse.Namespace:
-    values = dict(viewer="none", viewer_host="127.0.0.1", viewer_port=0, viewer_optional=False, record=None,
-                  cell=None)
-    values.update(overrides)
-    return argparse.Namespace(**values)
+def _request(**overrides) -> SinkRequest:
+    return SinkRequest(**{"port": 0, **overrides})
 
 
 class SlowSink(Sink):
@@ -93,21 +89,21 @@ def test_a_failing_handler_warns_and_the_sink_keeps_going(caplog):
 
 
 def test_no_viewer_and_no_recording_start_nothing():
-    assert start_sinks(_args(), EventBus(), control=None, world=None) == []
+    assert start_sinks(_request(), EventBus(), control=None, world=None) == []
 
 
 def test_a_busy_port_is_a_one_line_error_naming_it(busy_port):
     with pytest.raises(TwinError) as error:
-        start_sinks(_args(viewer="viser", viewer_port=busy_port), EventBus(), control=None, world=None)
+        start_sinks(_request(viewer="viser", port=busy_port), EventBus(), control=None, world=None)
     message = str(error.value)
     assert f"127.0.0.1:{busy_port}" in message and "\n" not in message
     with pytest.raises(TwinError, match=f"rerun web viewer cannot listen on 127.0.0.1:{busy_port}"):
-        start_sinks(_args(viewer="rerun", viewer_port=busy_port), EventBus(), control=None, world=None)
+        start_sinks(_request(viewer="rerun", port=busy_port), EventBus(), control=None, world=None)
 
 
 def test_a_busy_port_with_viewer_optional_warns_and_runs_on(busy_port, capsys):
     bus = EventBus()
-    sinks = start_sinks(_args(viewer="viser", viewer_port=busy_port, viewer_optional=True), bus, None, None)
+    sinks = start_sinks(_request(viewer="viser", port=busy_port, optional=True), bus, None, None)
     assert sinks == []
     assert "warning: viewer not started" in capsys.readouterr().out
     bus.publish(JointStateEvent(time=0.0, measured=np.zeros(6)))  # the loop goes on
@@ -116,8 +112,8 @@ def test_a_busy_port_with_viewer_optional_warns_and_runs_on(busy_port, capsys):
 def test_an_optional_live_rerun_viewer_on_a_busy_port_still_records(busy_port, tmp_path, capsys):
     bus = EventBus()
     record = tmp_path / "run.rrd"
-    args = _args(viewer="rerun", viewer_port=busy_port, viewer_optional=True, record=str(record))
-    sinks = start_sinks(args, bus, None, None)
+    request = _request(viewer="rerun", port=busy_port, optional=True, record=str(record))
+    sinks = start_sinks(request, bus, None, None)
     out = capsys.readouterr().out
     assert len(sinks) == 1 and "warning: viewer not started" in out
     assert f"recording: {record}" in out and "viewer: http" not in out  # recording, no live viewer
@@ -468,10 +464,10 @@ def test_a_new_scene_redraws_only_the_objects():
 def test_the_commanded_ghost_starts_shown_in_real_mode_only(mode, shown):
     """On the real arm the ghost shows where the controller was told to go; in the simulation only
     the servo lag, at ~18 % of the redraws' CPU, so it starts hidden there (the box still shows it)."""
-    from viewer.sink import SinkRequest, free_port
+    from viewer.sink import free_port
     from viewer.sinks import open_sinks
 
-    request = SinkRequest.from_args(_args(viewer="viser", viewer_port=free_port(), mode=mode))
+    request = _request(viewer="viser", port=free_port(), mode=mode)
     assert request.mode == mode
     sinks, _ = open_sinks(request, EventBus(), None, None)
     try:

@@ -6,7 +6,6 @@ serves renders in headless Chromium with its buttons reaching the parent's RunCo
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import os
 import signal
@@ -39,18 +38,15 @@ from twin.runtime import RunControl
 from twin.sim.world import SimWorld
 from twin.types import Outcome, Primitive
 from viewer import sinks as sinks_module
-from viewer.sink import free_port
+from viewer.sink import SinkRequest, free_port
 from viewer.sinks import start_sinks
 
 REPO = Path(__file__).resolve().parents[1]
 browser = pages.browser  # the headless Chromium fixture of the viewer's browser tests
 
 
-def _args(**overrides) -> argparse.Namespace:
-    values = dict(viewer="none", viewer_host="127.0.0.1", viewer_port=free_port(), viewer_optional=False,
-                  record=None, cell=None)
-    values.update(overrides)
-    return argparse.Namespace(**values)
+def _request(**overrides) -> SinkRequest:
+    return SinkRequest(**{"port": free_port(), **overrides})
 
 
 def _child_cmdline(pid: int) -> str:
@@ -84,14 +80,14 @@ def test_a_port_taken_after_the_probe_is_still_a_one_line_error_from_the_child(b
     """The parent's early port probe is skipped: the child's own bind fails and says so, in time."""
     monkeypatch.setattr(sinks_module, "_probe_live_viewer", lambda request: (request, []))
     with pytest.raises(TwinError) as error:
-        start_sinks(_args(viewer="viser", viewer_port=busy_port), EventBus(), RunControl(), None)
+        start_sinks(_request(viewer="viser", port=busy_port), EventBus(), RunControl(), None)
     message = str(error.value)
     assert message.startswith(f"viser viewer cannot listen on 127.0.0.1:{busy_port}") and "\n" not in message
 
 
 def test_a_recording_that_cannot_be_written_fails_at_start(tmp_path):
     with pytest.raises(TwinError, match=r"--record .*run\.rrd: folder .*nope does not exist"):
-        start_sinks(_args(record=str(tmp_path / "nope" / "run.rrd")), EventBus(), None, None)
+        start_sinks(_request(record=str(tmp_path / "nope" / "run.rrd")), EventBus(), None, None)
 
 
 def _index(path: Path) -> set[str]:
@@ -105,7 +101,7 @@ def _recording_a_scene(tmp_path: Path):
     world.reset("static-easy", seed=1)
     record = tmp_path / "run.rrd"
     bus = EventBus()
-    (host,) = start_sinks(_args(record=str(record)), bus, RunControl(), world)
+    (host,) = start_sinks(_request(record=str(record)), bus, RunControl(), world)
     return config, world, record, bus, host
 
 
@@ -129,7 +125,7 @@ def test_the_child_redraws_the_new_scene_after_a_reset(tmp_path):
 def test_a_killed_child_warns_once_and_publishing_stays_fast(capsys):
     bus = EventBus()
     port = free_port()
-    (host,) = start_sinks(_args(viewer="viser", viewer_port=port), bus, RunControl(), None)
+    (host,) = start_sinks(_request(viewer="viser", port=port), bus, RunControl(), None)
     try:
         assert _listening(port)
         os.kill(host.pid, signal.SIGKILL)
@@ -151,7 +147,7 @@ def test_a_stalled_child_neither_blocks_publishing_nor_hangs_close():
     """The child stops reading (SIGSTOP): the ring fills, the forwarder waits, the bus drops the
     oldest events, publishing stays fast, and close() still returns (the child is killed)."""
     bus = EventBus()
-    (host,) = start_sinks(_args(record=None, viewer="viser"), bus, RunControl(), None)
+    (host,) = start_sinks(_request(record=None, viewer="viser"), bus, RunControl(), None)
     os.kill(host.pid, signal.SIGSTOP)
     try:
         maps = [np.full((16, 224, 224), i, np.float32) for i in range(12)]  # 12 x 3.2 MB
@@ -177,12 +173,11 @@ def test_a_stalled_child_neither_blocks_publishing_nor_hangs_close():
 def test_the_child_exits_when_its_parent_is_killed(tmp_path):
     port = free_port()
     script = textwrap.dedent(f"""
-        import argparse, time
+        import time
         from twin.events import EventBus
+        from viewer.sink import SinkRequest
         from viewer.sinks import start_sinks
-        args = argparse.Namespace(viewer="viser", viewer_host="127.0.0.1", viewer_port={port},
-                                  viewer_optional=False, record=None, cell=None)
-        (host,) = start_sinks(args, EventBus(), None, None)
+        (host,) = start_sinks(SinkRequest(viewer="viser", port={port}), EventBus(), None, None)
         print("child", host.pid, flush=True)
         time.sleep(120)
     """)
@@ -244,14 +239,14 @@ def test_joint_states_skip_the_forwarder_and_keep_their_place_among_the_steps(tm
     world = SimWorld(config, seed=1)
     world.reset("static-easy", seed=1)
     record = tmp_path / "run.rrd"
-    args = _args(viewer="viser", record=str(record))
+    request = _request(viewer="viser", record=str(record))
     bus = EventBus()
-    (host,) = start_sinks(args, bus, RunControl(), world)
+    (host,) = start_sinks(request, bus, RunControl(), world)
     park = np.radians(config.robot.park_deg)
     primitive = Primitive("grasp", (0.0, 0.4, -0.36), 0.0)
     sent: list[str] = []
     try:
-        client = StandInBrowser(args.viewer_port)
+        client = StandInBrowser(request.port)
         _wait(lambda: host.watched, 10, "the parent never heard that a browser connected")
         original = host.send
         host.send = lambda message, wait_s=-1: (sent.append(message[0]), original(message, wait_s))
@@ -313,7 +308,7 @@ def test_the_page_served_by_the_child_follows_the_arm_and_its_buttons_reach_the_
     world = SimWorld(config, seed=1)
     world.reset("static-easy", seed=1)
     bus, control = EventBus(), RunControl()
-    (host,) = start_sinks(_args(viewer="viser"), bus, control, world)
+    (host,) = start_sinks(_request(viewer="viser", control=True), bus, control, world)
     url = next(line.split()[1] for line in host.lines if line.startswith("viewer: "))
     try:
         assert host.pid != os.getpid()

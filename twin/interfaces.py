@@ -1,16 +1,19 @@
-"""The two small interfaces behind which sim and real differ: a robot and an RGB-D camera.
+"""The small interfaces the core works through: a robot, an RGB-D camera, and the sinks it is handed.
 
-The MuJoCo arm, the HRSS driver, the HRSDK backend (and the emulator's arm across the wire) implement
-`Robot`; the simulated renderer, the RealSense, a .bag playback and the emulator stream implement
-`Camera`. Everything above them (perception, policy, motion planning, the runtime loop) is shared.
+The MuJoCo arm and the HRSS driver (and the emulator's arm across the wire) implement `Robot`; the
+simulated renderer, the RealSense, a .bag playback and the emulator stream implement `Camera`.
+Everything above them (perception, policy, motion planning, the runtime loop) is shared. The
+viewers and recorders are a `SinkStarter` the commands layer builds and hands to the run
+(viewer.sinks.SinkLauncher is one), so the core never imports the viewer.
 """
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from twin.events import EventBus
 from twin.types import RGBDFrame
 
 
@@ -49,4 +52,32 @@ class Camera(Protocol):
 
     def read(self) -> RGBDFrame:
         """The newest frame. Raises if the camera is gone or its frames stopped coming."""
+        ...
+
+
+class Sink(Protocol):
+    """A viewer or recorder fed from the run's EventBus; the run closes it when it ends."""
+
+    def close(self) -> None:
+        """Stop after the events already published are handled; release servers and files."""
+        ...
+
+
+class SinkStarter(Protocol):
+    """The viewers and recorders a run asked for, started once its world exists."""
+
+    @property
+    def live(self) -> bool:
+        """Someone may watch live: the arm's joint states go at the page's redraw rate."""
+        ...
+
+    @property
+    def recording(self) -> bool:
+        """A recording is made: the arm's joint states go by simulated time."""
+        ...
+
+    def start(self, bus: EventBus, control: Any, world: Any) -> list[Sink]:
+        """Start the sinks on `bus`; `control` is the run's RunControl (the page's buttons) or None,
+        `world` the SimWorld they draw (or None: the robot alone). Raises a one-line TwinError
+        when one cannot start."""
         ...

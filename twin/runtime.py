@@ -7,7 +7,6 @@ drop-oldest queues), so they can never slow the arm; they steer the loop only th
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import threading
@@ -27,6 +26,7 @@ from twin.events import (
     ObservationEvent,
     OutcomeEvent,
 )
+from twin.interfaces import Sink, SinkStarter
 from twin.metrics import ACTION_LIMIT_REASON, TrialRecord, action_limit, summarize
 from twin.policies import Decision, Policy
 
@@ -218,61 +218,63 @@ def print_progress(episode: int, step: int, result: StepResult, trial: TrialReco
     print(line, flush=True)
 
 
+@dataclass(frozen=True)
+class RunSettings:
+    """What `twin run` runs, sim or real alike (the commands layer fills it from the flags)."""
+
+    policy: str = "learned"  # heuristic | learned
+    checkpoint: str | None = None  # the learned policy's (None: the shipped model)
+    cell: str | None = None  # the cell config TOML (None: the shipped twin/data/cell.toml)
+    scenario: str = "static-medium"  # sim only: a name or a twin-arrangement/1 file
+    episodes: int = 1
+    seed: int = 0  # episode i uses seed + i
+
+
 @dataclass
 class SimRun:
     """A simulated cell ready to run: the loop, the scenario it draws from, and the sinks to close."""
 
     runner: Runner
     scenario: Any
-    sinks: list[Any]
+    sinks: list[Sink]
 
     def close(self) -> None:
         for sink in self.sinks:
             sink.close()
 
 
-def run_command(args: argparse.Namespace) -> int:
-    """`twin run`: --mode real goes to twin.real.cell; --mode sim builds the twin and runs it here."""
-    if args.mode == "real":
-        from twin.real.cell import run_real
-
-        return run_real(args)
-    if args.episodes < 1:
-        raise TwinError(f"--episodes {args.episodes}: expected at least 1")
-    run = build_sim_run(args, EventBus(), RunControl())
+def run_sim(settings: RunSettings, sinks: SinkStarter | None = None) -> dict:
+    """`twin run --mode sim`: build the twin, run the episodes, close the sinks; returns the summary."""
+    if settings.episodes < 1:
+        raise TwinError(f"--episodes {settings.episodes}: expected at least 1")
+    run = build_sim_run(settings, EventBus(), RunControl(), sinks)
     started = time.perf_counter()
     try:
-        trials = run.runner.run(run.scenario, args.episodes, args.seed)
+        trials = run.runner.run(run.scenario, settings.episodes, settings.seed)
     finally:
         run.close()
-    print_summary(run_summary(trials, started, "sim", args, run.scenario.name), as_json=args.json)
-    return 0
+    return run_summary(trials, started, "sim", settings, run.scenario.name)
 
 
-def build_sim_run(args: argparse.Namespace, bus: EventBus, control: RunControl) -> SimRun:
-    """The simulated cell that `twin run --mode sim` runs, its events published on `bus` and its
-    sinks (--viewer, --record) started; shared with benchmarks that drive the episodes themselves."""
+def build_sim_run(settings: RunSettings, bus: EventBus, control: RunControl,
+                  sinks: SinkStarter | None = None) -> SimRun:
+    """The simulated cell that `twin run --mode sim` runs, its events published on `bus` and the
+    `sinks` it is handed started on them; shared with benchmarks that drive the episodes themselves."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     from twin.config import load_cell_config
     from twin.policies import make_policy
     from twin.scenarios import get_scenario
     from twin.sim.cell_env import sim_cell_env
 
-    config = load_cell_config(args.cell)
-    scenario = get_scenario(args.scenario, config.workspace.bounds)
-    viewing = args.viewer != "none" or bool(args.record)
-    policy_options = {"checkpoint": args.checkpoint} if args.checkpoint else {}
-    policy = make_policy(args.policy, **policy_options)
-    env = sim_cell_env(config, args.seed, lambda world: publishing_arm(
-        world, bus, live=args.viewer != "none", recording=bool(args.record)))
-    world = env.world
-    sinks = []
-    if viewing:
-        from viewer.sinks import start_sinks
-
-        sinks = start_sinks(args, bus, control, world)
+    config = load_cell_config(settings.cell)
+    scenario = get_scenario(settings.scenario, config.workspace.bounds)
+    policy_options = {"checkpoint": settings.checkpoint} if settings.checkpoint else {}
+    policy = make_policy(settings.policy, **policy_options)
+    live, recording = (sinks.live, sinks.recording) if sinks is not None else (False, False)
+    env = sim_cell_env(config, settings.seed, lambda world: publishing_arm(world, bus, live, recording))
+    started = sinks.start(bus, control, env.world) if sinks is not None else []
     runner = Runner(env, policy, bus, control, progress=print_progress)
-    return SimRun(runner, scenario, sinks)
+    return SimRun(runner, scenario, started)
 
 
 def publishing_arm(world: SimWorld, bus: EventBus, live: bool, recording: bool) -> SimArm:
@@ -291,13 +293,13 @@ def publishing_arm(world: SimWorld, bus: EventBus, live: bool, recording: bool) 
                   state_batch=1 if live else RECORDED_STATE_BATCH)
 
 
-def run_summary(trials: list[TrialRecord], started: float, mode: str, args: argparse.Namespace,
+def run_summary(trials: list[TrialRecord], started: float, mode: str, settings: RunSettings,
                 scenario: str, **extra: Any) -> dict:
     """What `twin run` reports at the end, sim and real alike: the task metrics, the run's settings
     and one row per trial (`extra` adds mode-specific figures)."""
     summary = summarize(trials).as_dict()
-    summary.update(wall_s=time.perf_counter() - started, mode=mode, policy=args.policy, scenario=scenario,
-                   seed=args.seed, episodes=len(trials),
+    summary.update(wall_s=time.perf_counter() - started, mode=mode, policy=settings.policy,
+                   scenario=scenario, seed=settings.seed, episodes=len(trials),
                    per_trial=[{"n_objects": t.n_objects, "actions": t.actions, "grasps": t.grasps,
                                "successful_grasps": t.successful_grasps, "pushes": t.pushes,
                                "completed": t.completed, "reason": t.reason} for t in trials],

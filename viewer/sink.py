@@ -8,7 +8,6 @@ event warns once and keeps going: a viewer must never stop a run. The sinks them
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import logging
 import socket
@@ -154,8 +153,9 @@ def free_port(host: str = "127.0.0.1") -> int:
 
 @dataclass(frozen=True)
 class SinkRequest:
-    """What the user asked to watch (--viewer, --viewer-host/-port, --viewer-optional, --record,
-    --cell) and the run's --mode: plain values, so it can be sent to the sinks' process.
+    """What the user asked to watch and the run's mode, as plain values so that it can be sent to
+    the sinks' process (the commands layer fills it from --viewer, --viewer-host/-port,
+    --viewer-optional, --viewer-control, --viewer-allow-remote, --record, --cell and --mode).
     `properties` go into the recording's description (the command, its seed, ...)."""
 
     viewer: str = "none"
@@ -168,18 +168,6 @@ class SinkRequest:
     cell: str | None = None
     mode: str = "sim"
     properties: dict[str, Any] | None = None
-
-    @classmethod
-    def from_args(cls, args: argparse.Namespace, properties: dict[str, Any] | None = None) -> SinkRequest:
-        record = getattr(args, "record", None)
-        cell = getattr(args, "cell", None)
-        return cls(viewer=getattr(args, "viewer", "none") or "none",
-                   host=getattr(args, "viewer_host", "127.0.0.1"), port=getattr(args, "viewer_port", 8080),
-                   optional=bool(getattr(args, "viewer_optional", False)),
-                   control=bool(getattr(args, "viewer_control", False)),
-                   allow_remote=bool(getattr(args, "viewer_allow_remote", False)),
-                   record=None if record is None else str(record), cell=None if cell is None else str(cell),
-                   mode=getattr(args, "mode", "sim"), properties=properties)
 
     @property
     def wanted(self) -> bool:

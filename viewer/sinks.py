@@ -1,12 +1,12 @@
-"""Starting the viewer sinks (their base is viewer.sink): `start_sinks` (the runtime's entry point)
-runs them in a child process (viewer.process_host) so that they do not compete with the loop for
-the GIL; `open_sinks` builds them in the calling process (the child uses it)."""
+"""Starting the viewer sinks (their base is viewer.sink): `start_sinks` runs them in a child process
+(viewer.process_host) so that they do not compete with the loop for the GIL, and `SinkLauncher` is
+what the commands layer hands the runtime to call it (twin.interfaces.SinkStarter); `open_sinks`
+builds them in the calling process (the child uses it)."""
 
 from __future__ import annotations
 
-import argparse
 import logging
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 from twin.errors import TwinError
@@ -106,19 +106,16 @@ def _probe_live_viewer(request: SinkRequest) -> tuple[SinkRequest, list[str]]:
     return request, [] if remote is None else [remote]
 
 
-def start_sinks(args: argparse.Namespace, bus: EventBus, control: Any, world: Any,
-                properties: dict[str, Any] | None = None) -> list[Any]:
-    """Start the sinks that `args` asks for (--viewer viser|rerun, --record FILE) in a child process
-    and return its handle in a list (empty when nothing runs); each has close(). `properties`
-    describe the run in the recording.
+def start_sinks(request: SinkRequest, bus: EventBus, control: Any, world: Any) -> list[Any]:
+    """Start the sinks that `request` asks for (a viser or rerun viewer, a recording) in a child
+    process and return its handle in a list (empty when nothing runs); each has close().
 
     The sinks work in their own process so that their CPU never competes with the loop for the
     GIL (viewer.process_host). `control` is the run's RunControl (the page's buttons call it
     through the child); `world` is the SimWorld whose model the viewer draws (sent to the child
     whenever it changes), or None (the robot from twin.description). Start-up failures are
-    one-line TwinErrors raised here, or warnings with args.viewer_optional, as before.
+    one-line TwinErrors raised here, or warnings with request.optional.
     """
-    request = SinkRequest.from_args(args, properties)
     if not request.wanted:
         return []
     request, lines = _probe_live_viewer(request)
@@ -133,3 +130,22 @@ def start_sinks(args: argparse.Namespace, bus: EventBus, control: Any, world: An
         process.close()
         return []
     return [process]
+
+
+@dataclass(frozen=True)
+class SinkLauncher:
+    """The sinks a run asked for, started by the runtime once its world exists
+    (twin.interfaces.SinkStarter): the commands layer builds it, so the core never imports us."""
+
+    request: SinkRequest
+
+    @property
+    def live(self) -> bool:
+        return self.request.viewer != "none"
+
+    @property
+    def recording(self) -> bool:
+        return self.request.record is not None
+
+    def start(self, bus: EventBus, control: Any, world: Any) -> list[Any]:
+        return start_sinks(self.request, bus, control, world)

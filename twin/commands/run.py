@@ -3,6 +3,12 @@
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
+
+from twin.errors import ConfigError
+
+if TYPE_CHECKING:
+    from viewer.sinks import SinkLauncher
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -48,6 +54,42 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from twin.runtime import run_command
+    """--mode real goes to twin.real.cell, --mode sim to twin.runtime; both print the summary."""
+    from twin.runtime import RunSettings, print_summary
 
-    return run_command(args)
+    settings = RunSettings(policy=args.policy, checkpoint=args.checkpoint, cell=args.cell,
+                           scenario=args.scenario, episodes=args.episodes, seed=args.seed)
+    if args.mode == "real":
+        from twin.commands.robot import parse_ports
+        from twin.real.cell import RealSettings, run_real
+
+        real = RealSettings(
+            robot=_require(args.robot, "--robot HOST", "the HRSS controller's address"),
+            calibration=_require(args.calibration, "--calibration FILE", "twin calibrate writes one"),
+            ports=parse_ports(args.robot_ports), camera=args.camera, train=args.train, out=args.out,
+            dry_run=args.dry_run, max_speed=args.max_speed, assume_yes=args.yes)
+        summary = run_real(settings, real, sink_launcher(args))
+    else:
+        from twin.runtime import run_sim
+
+        summary = run_sim(settings, sink_launcher(args))
+    print_summary(summary, as_json=args.json)
+    return 0
+
+
+def _require(value: str | None, option: str, why: str) -> str:
+    if not value:
+        raise ConfigError(f"--mode real needs {option} ({why})")
+    return value
+
+
+def sink_launcher(args: argparse.Namespace) -> SinkLauncher | None:
+    """The viewers and recorder the flags ask for, for the runtime to start (None: neither)."""
+    from viewer.sink import SinkRequest
+    from viewer.sinks import SinkLauncher
+
+    request = SinkRequest(viewer=args.viewer, host=args.viewer_host, port=args.viewer_port,
+                          optional=args.viewer_optional, control=args.viewer_control,
+                          allow_remote=args.viewer_allow_remote, record=args.record, cell=args.cell,
+                          mode=args.mode)
+    return SinkLauncher(request) if request.wanted else None

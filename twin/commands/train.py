@@ -99,13 +99,14 @@ def run(args: argparse.Namespace) -> int:
     sinks = []
     if args.record:  # in the sinks' own process, as for `twin run`: as a thread here it took the GIL
         from twin.events import EventBus  # from the trainer (+37 % wall per training step)
+        from viewer.sink import SinkRequest
         from viewer.sinks import start_sinks
 
         trainer.bus = EventBus()
-        request = argparse.Namespace(record=args.record, cell=trainer.settings.cell)  # the run's cell
-        sinks = start_sinks(request, trainer.bus, None, trainer.env.world,
-                            properties={"command": "twin train", "seed": trainer.settings.seed,
-                                        "run_dir": str(trainer.run_dir)})
+        request = SinkRequest(record=args.record, cell=trainer.settings.cell,  # the run's cell
+                              properties={"command": "twin train", "seed": trainer.settings.seed,
+                                          "run_dir": str(trainer.run_dir)})
+        sinks = start_sinks(request, trainer.bus, None, trainer.env.world)
     try:
         summary = trainer.run(progress=not args.quiet)
     finally:

@@ -13,19 +13,24 @@ Only what sits behind the Robot and Camera interfaces differs from sim, plus wha
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import gc
 import os
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from twin.errors import ConfigError, TwinError
-from twin.interfaces import Camera
+from twin.interfaces import Camera, Sink, SinkStarter
+from twin.real.hrss_protocol import DEFAULT_PORTS
 from twin.types import RGBDFrame
+
+if TYPE_CHECKING:
+    from twin.runtime import RunSettings
 
 
 class RunStopped(TwinError):
@@ -192,17 +197,26 @@ class GuardedRobot:
         return 0.001 if self.dry_run else self._robot.gripper_width()
 
 
-def _require(value, option: str, why: str):
-    if not value:
-        raise ConfigError(f"--mode real needs {option} ({why})")
-    return value
+@dataclass(frozen=True)
+class RealSettings:
+    """What `twin run --mode real` needs beyond twin.runtime.RunSettings (the commands layer fills
+    it from the flags)."""
+
+    robot: str  # the HRSS controller's address
+    calibration: str  # the camera-to-base calibration file (twin calibrate writes one)
+    ports: tuple[int, int, int] = DEFAULT_PORTS  # command, event, file
+    camera: str = "realsense"  # see open_camera
+    train: bool = False  # keep training online
+    out: str | None = None  # run folder for train (None: runs/real-<time>)
+    dry_run: bool = False  # everything except sending motion
+    max_speed: float | None = None  # override ratio cap in percent (None: the cell's)
+    assume_yes: bool = False  # do not ask before the first motion
 
 
-def run_real(args: argparse.Namespace) -> int:
-    """Build the real cell from the arguments, run the episodes, stop the arm whatever happens."""
+def run_real(settings: RunSettings, real: RealSettings, sinks: SinkStarter | None = None) -> dict:
+    """Build the real cell, run the episodes, stop the arm whatever happens; returns the summary."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     from calibration.calib_file import load_calibration
-    from twin.commands.robot import parse_ports
     from twin.config import load_cell_config
     from twin.env import CellEnv
     from twin.events import EventBus
@@ -210,54 +224,51 @@ def run_real(args: argparse.Namespace) -> int:
     from twin.real.hrss_robot import HRSSRobot
     from twin.real.mirror import TwinMirror
     from twin.real.preview import TwinPreview
-    from twin.runtime import RunControl, Runner, print_progress, print_summary, run_summary
+    from twin.runtime import RunControl, Runner, print_progress, run_summary
 
-    host = _require(args.robot, "--robot HOST", "the HRSS controller's address")
-    calibration_file = _require(args.calibration, "--calibration FILE", "twin calibrate writes one")
-    calibration = load_calibration(calibration_file)
-    config = load_cell_config(args.cell)
-    if args.episodes < 1:
-        raise ConfigError(f"--episodes {args.episodes}: expected at least 1")
+    host = real.robot
+    calibration = load_calibration(real.calibration)
+    config = load_cell_config(settings.cell)
+    if settings.episodes < 1:
+        raise ConfigError(f"--episodes {settings.episodes}: expected at least 1")
     bus, control = EventBus(), RunControl()
     preview = TwinPreview(config)
     twin_world = preview.world  # the mirror writes the measured joints here; viewers draw it
-    ports = parse_ports(args.robot_ports)
     # the driver feeds the mirror (bound below, before connect() starts the joint poller)
-    robot = HRSSRobot.from_config(host, config, ports, override_pct=args.max_speed,
+    robot = HRSSRobot.from_config(host, config, real.ports, override_pct=real.max_speed,
                                   on_joints=lambda q, measured_at: mirror.push(q, measured_at))
     stop = guard_stop(control, robot.stop)
-    guarded = GuardedRobot(robot, stop, assume_yes=args.yes, dry_run=args.dry_run)
+    guarded = GuardedRobot(robot, stop, assume_yes=real.assume_yes, dry_run=real.dry_run)
     mirror = TwinMirror(twin_world.model, twin_world.data, twin_world.arm_qpos_adr, on_fault=stop.trip,
                         commanded=lambda: guarded.commanded, deviation=guarded.deviation, bus=bus,
                         stale_after_s=config.safety.watchdog_s)
-    camera = CalibratedCamera(open_camera(args.camera, host), calibration)
+    camera = CalibratedCamera(open_camera(real.camera, host), calibration)
 
     def run_preview(plan, heightmaps) -> None:
         preview.update_scene(heightmaps)
         preview.check(plan)
 
-    sinks, started = [], time.perf_counter()
+    started_sinks: list[Sink] = []
+    started = time.perf_counter()
     try:
         # Everything slow comes before connect() starts the joint poller and the watchdog: importing
         # torch alone holds the GIL for 250-510 ms (more under load), starving the poller.
         kinematics = robot.safety.kinematics
         env = CellEnv(guarded, camera, config, kinematics, world=None, camera_pose=calibration.camera_pose,
                       preview=run_preview)
-        options = {"checkpoint": args.checkpoint} if args.checkpoint else {}
-        if args.policy == "learned":
+        options = {"checkpoint": settings.checkpoint} if settings.checkpoint else {}
+        if settings.policy == "learned":
             import torch
 
             torch.set_num_threads(1)  # leave a core to the driver's joint poller and the mirror
-        policy = make_policy(args.policy, **options)
-        if args.viewer != "none" or args.record:
-            from viewer.sinks import start_sinks
-
-            sinks = start_sinks(args, bus, control, twin_world)
+        policy = make_policy(settings.policy, **options)
+        if sinks is not None:
+            started_sinks = sinks.start(bus, control, twin_world)
         online = None
-        if args.train:
+        if real.train:
             from twin.real.online_training import OnlineTraining
 
-            run_dir = Path(args.out) if args.out else Path("runs") / time.strftime("real-%Y%m%d-%H%M%S")
+            run_dir = Path(real.out) if real.out else Path("runs") / time.strftime("real-%Y%m%d-%H%M%S")
             online = OnlineTraining(policy, run_dir, config.workspace.bounds)
             print(f"training online: checkpoints and transitions in {run_dir}", flush=True)
         runner = Runner(env, policy, bus, control, progress=print_progress, learner=online)
@@ -270,9 +281,9 @@ def run_real(args: argparse.Namespace) -> int:
         robot.connect()
         robot.client.on_failure(stop.trip)
         mirror.start()
-        if not args.dry_run:
+        if not real.dry_run:
             robot.enable()
-        trials = runner.run(None, args.episodes, args.seed)
+        trials = runner.run(None, settings.episodes, settings.seed)
         stop.raise_if_tripped()
     except KeyboardInterrupt:
         stop.trip("interrupted (Ctrl-C)")
@@ -282,13 +293,11 @@ def run_real(args: argparse.Namespace) -> int:
         raise RunStopped(stop.reason) from None
     finally:
         mirror.stop()
-        for sink in sinks:
+        for sink in started_sinks:
             sink.close()
         camera.close()
         robot.close()
     stats = mirror.stats()
-    summary = run_summary(trials, started, "real", args, "real", dry_run=bool(args.dry_run),
-                          mirror_rate_hz=stats.rate_hz, mirror_lag_p99_ms=stats.lag_p99_ms,
-                          tracking_error_deg=stats.tracking_error_deg)
-    print_summary(summary, as_json=args.json)
-    return 0
+    return run_summary(trials, started, "real", settings, "real", dry_run=real.dry_run,
+                       mirror_rate_hz=stats.rate_hz, mirror_lag_p99_ms=stats.lag_p99_ms,
+                       tracking_error_deg=stats.tracking_error_deg)
