@@ -74,6 +74,7 @@ CHILD_GONE = "the sinks' process ended during the run: its figures would be wron
 # sinks setting -> (Viser viewer, stand-in browser on the page); every setting records
 SINKS = {"recorded": (False, False), "on": (True, False), "watched": (True, True)}
 SIDE_THREADS = ("viewer-forwarder", "viewer-listener")  # the run's own threads that work for the sinks
+STAND_IN_BROWSER = Path(__file__).resolve().parents[1] / "tests" / "tools" / "stand_in_browser.py"
 
 
 def sink_launcher(viewer: bool, record_dir: Path) -> SinkLauncher:
@@ -122,7 +123,7 @@ def watch(port: int, clients: list, timeout: float = 120.0) -> None:
     while not clients and time.monotonic() < deadline:
         # an HTTP request, as a browser's first: a bare TCP probe makes the server log a traceback
         with contextlib.suppress(OSError), urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=0.5):
-            clients.append(subprocess.Popen([sys.executable, "-m", "viewer.stand_in_browser", str(port)]))
+            clients.append(subprocess.Popen([sys.executable, str(STAND_IN_BROWSER), str(port)]))
         time.sleep(0.1)
     if not clients:
         raise SystemExit(f"the viewer on port {port} did not answer: no stand-in browser")

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from PIL import Image
 from scipy.spatial.transform import Rotation
+from tools.board_views import render_board_view
 
 from calibration.board import BoardSpec, write_board
 from calibration.detect import BoardNotFoundError, detect_board
-from calibration.synthetic import render_board_view
 from calibration.transforms import make_pose, pose_error
 from twin.errors import ConfigError
 from twin.types import CameraIntrinsics

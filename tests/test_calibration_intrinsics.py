@@ -6,12 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
+from tools.board_views import render_board_view
 
 from calibration.analysis import Sample
 from calibration.board import BoardSpec
 from calibration.detect import detect_board
 from calibration.intrinsics import estimate_intrinsics, load_intrinsics, write_intrinsics
-from calibration.synthetic import render_board_view
 from calibration.transforms import make_pose
 from twin.errors import ConfigError, TwinError
 from twin.types import CameraIntrinsics

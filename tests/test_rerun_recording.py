@@ -20,6 +20,7 @@ import pytest
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from rerun.chunk import RrdReader
+from tools.synthetic import SyntheticRun
 
 from twin.config import load_cell_config
 from twin.errors import TwinError
@@ -29,7 +30,6 @@ from twin.types import Outcome, Primitive
 from viewer.rerun_recorder import RerunSink
 from viewer.rerun_server import RERUN_BINARY
 from viewer.sink import free_port
-from viewer.synthetic import SyntheticRun
 
 STEPS = 3
 EXPECTED_STEP_ENTITIES = [

@@ -13,6 +13,8 @@ import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+from tools.stand_in_browser import StandInBrowser
+
 from twin.config import load_cell_config
 from twin.errors import TwinError
 from twin.events import (
@@ -33,7 +35,6 @@ from viewer.run_state import RunState
 from viewer.scores import NO_SCORE, TOP_LEVEL, QuantisedScores
 from viewer.sink import Sink, SinkRequest, ensure_port_free
 from viewer.sinks import start_sinks
-from viewer.stand_in_browser import StandInBrowser
 
 
 def _request(**overrides) -> SinkRequest:

@@ -20,6 +20,7 @@ import pytest
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import cv2
+from tools.synthetic import SyntheticRun, synthetic_decision
 
 from twin.config import load_cell_config
 from twin.events import EventBus, JointStateEvent
@@ -27,7 +28,6 @@ from twin.runtime import RunControl
 from twin.sim.world import SimWorld
 from viewer.process_host import CLOSE_TIMEOUT_S, DRAIN_TIMEOUT_S
 from viewer.sink import free_port
-from viewer.synthetic import SyntheticRun, synthetic_decision
 from viewer.viser_viewer import ViserSink, wait_for_clients
 
 pytestmark = pytest.mark.browser

@@ -233,7 +233,7 @@ def test_joint_states_skip_the_forwarder_and_keep_their_place_among_the_steps(tm
     (each send wakes a thread of the run's process, and the loop pays), the child still gets every
     one through shared memory, and the recording puts each on the step of the step-level event
     published before it."""
-    from viewer.stand_in_browser import StandInBrowser
+    from tools.stand_in_browser import StandInBrowser
 
     config = load_cell_config()
     world = SimWorld(config, seed=1)

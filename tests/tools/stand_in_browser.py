@@ -1,7 +1,7 @@
 """A stand-in for a browser on the Viser viewer: a websocket client that viser counts as connected
 (it reports a camera, as the page does once it has drawn) and that reads everything the server
 sends. For tests and benchmarks that need "someone is watching" without a headless Chromium
-competing for the cores: `python -m viewer.stand_in_browser PORT` runs one until the server stops.
+competing for the cores: `python tests/tools/stand_in_browser.py PORT` runs one until the server stops.
 """
 
 from __future__ import annotations

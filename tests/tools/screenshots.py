@@ -1,8 +1,8 @@
 """Screenshots of both viewers for the README, taken in headless Chromium.
 
-    MUJOCO_GL=egl .venv/bin/python -m viewer.screenshots [docs/images]
+    MUJOCO_GL=egl PYTHONPATH=tests .venv/bin/python -m tools.screenshots [docs/images]
 
-The Viser picture shows a SimWorld scene with the synthetic event stream (viewer/synthetic.py: real
+The Viser picture shows a SimWorld scene with the synthetic event stream (tests/tools/synthetic.py: real
 camera, heightmaps and masks, made-up dense Q-maps, the arm caught mid-motion with its commanded
 ghost); the Rerun picture is `twin view` serving a recording of the same stream.
 """
@@ -18,13 +18,13 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 
+from tools.synthetic import SyntheticRun, synthetic_decision  # noqa: E402
 from twin.config import load_cell_config  # noqa: E402
 from twin.events import EventBus, JointStateEvent  # noqa: E402
 from twin.sim.world import SimWorld  # noqa: E402
 from viewer.rerun_recorder import RerunSink  # noqa: E402
 from viewer.rerun_server import RerunWebServer  # noqa: E402
 from viewer.sink import free_port  # noqa: E402
-from viewer.synthetic import SyntheticRun  # noqa: E402
 from viewer.viser_viewer import ViserSink  # noqa: E402
 
 CHROMIUM = "/usr/bin/chromium"
@@ -40,8 +40,6 @@ def _stream(world: SimWorld, bus: EventBus) -> None:
     run.run(2)
     observation = run.observe()
     bus.publish(observation)
-    from viewer.synthetic import synthetic_decision
-
     decision = synthetic_decision(run.step, 0, observation.heightmaps, run.rng)
     bus.publish(decision)
     reach = run._target_joints(decision.primitive)

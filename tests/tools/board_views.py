@@ -1,7 +1,7 @@
 """Camera images of the board at a known pose, drawn by a homography (no simulator needed).
 
-Used to test detection and the solvers against exact ground truth, and by `twin calibrate
-intrinsics --self-check`-style tests; the MuJoCo rig (calibration.sim_rig) is the realistic path.
+Used to test detection and the solvers against exact ground truth; the MuJoCo rig
+(calibration.sim_rig) is the realistic path.
 """
 
 from __future__ import annotations
