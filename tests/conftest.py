@@ -45,7 +45,7 @@ def local_ray() -> Iterator[object]:
     before = os.environ.get("PYTHONPATH")
     os.environ["PYTHONPATH"] = os.pathsep.join([bench, *([before] if before else [])])
     try:  # Ray's processes inherit the environment they are started with
-        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+        ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
     finally:
         if before is None:
             os.environ.pop("PYTHONPATH")

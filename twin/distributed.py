@@ -17,12 +17,14 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from types import ModuleType
 from typing import Any, TypeVar
 
 from twin.errors import ConfigError
 
 RAY_EXTRA = "pip install 'twin[ray]'"
+AUTH_TOKEN = Path.home() / ".ray" / "auth_token"  # where `ray start` keeps its cluster's token
 
 Job = TypeVar("Job")
 Result = TypeVar("Result")
@@ -45,7 +47,15 @@ class RaySettings:
             raise ConfigError(f"--threads {self.threads_per_run}: expected at least 1")
 
 
+def _token_mode() -> None:
+    """`ray start` turns token authentication on, but a driver sends the token (~/.ray/auth_token)
+    only in token mode, which Ray reads when it is imported: so before the first import."""
+    if "RAY_AUTH_MODE" not in os.environ and (os.environ.get("RAY_AUTH_TOKEN") or AUTH_TOKEN.is_file()):
+        os.environ["RAY_AUTH_MODE"] = "token"
+
+
 def ray_installed() -> bool:
+    _token_mode()
     try:
         import ray  # noqa: F401
     except ImportError:
@@ -55,6 +65,7 @@ def ray_installed() -> bool:
 
 def import_ray() -> ModuleType:
     """The ray module, or a one-line error naming the extra that installs it."""
+    _token_mode()
     try:
         import ray
     except ImportError:
@@ -82,15 +93,20 @@ def parallel_workers(settings: RaySettings, jobs: int) -> int:
 
 def connect(settings: RaySettings, cpus: int | None = None) -> ModuleType:
     """Ray, initialised: joined to `settings.address`, or a local instance of `cpus` CPUs started in
-    this process (already initialised, e.g. by a test fixture: kept as it is)."""
+    this process, even where a `ray start` cluster runs on this machine (already initialised, e.g. by
+    a test fixture: kept as it is)."""
     ray = import_ray()
     if ray.is_initialized():
         return ray
-    if settings.address is not None:
+    if settings.address is None:
+        ray.init(address="local", include_dashboard=False, log_to_driver=True,
+                 num_cpus=cpus or workers_that_fit(settings.threads_per_run) * settings.threads_per_run)
+        return ray
+    try:
         ray.init(address=settings.address, log_to_driver=True)
-    else:
-        ray.init(num_cpus=cpus or workers_that_fit(settings.threads_per_run) * settings.threads_per_run,
-                 include_dashboard=False, log_to_driver=True)
+    except (ConnectionError, ray.exceptions.AuthenticationError) as error:
+        first = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+        raise ConfigError(f"cannot join the Ray cluster at {settings.address}: {first}") from None
     return ray
 
 
