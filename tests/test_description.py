@@ -1,9 +1,11 @@
-"""The generated RA605 + XEG-32 description: files current, facts respected, physics behaves."""
+"""The RA605 + XEG-32 description (robots/ra605/ra605.xml): HIWIN's facts respected, the code's
+constants in agreement with it, Pinocchio's model built from it, physics behaves."""
 
 from __future__ import annotations
 
 import math
 import os
+import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
@@ -14,7 +16,7 @@ import pinocchio as pin  # noqa: E402
 
 from twin import description  # noqa: E402
 
-# The joint table of cell-hardware.md, typed in independently of twin/description.py.
+# The joint table of cell-hardware.md, typed in independently of the MJCF.
 FACTS = {
     "joint_1": ((0, 0, 0.375), (0, 0, 1), (-165, 165)),
     "joint_2": ((0, 0.030, 0), (1, 0, 0), (-125, 85)),
@@ -23,6 +25,7 @@ FACTS = {
     "joint_5": ((0, 0.338, 0), (1, 0, 0), (-115, 115)),
     "joint_6": ((0, 0.0865, 0), (0, 1, 0), (-360, 360)),
 }
+GRIP_FORCE_N = 60.0  # per jaw at force level H (robots/ra605/README.md: an estimate)
 
 
 @pytest.fixture(scope="module")
@@ -30,9 +33,31 @@ def model() -> mujoco.MjModel:
     return mujoco.MjModel.from_xml_path(str(description.SCENE_PATH))
 
 
-def test_committed_files_are_what_the_generator_writes():
-    for path, text in description.generated_files().items():
-        assert path.read_text() == text, f"{path} is stale: run `python -m twin.description`"
+def test_the_code_constants_agree_with_the_mjcf(model):
+    assert tuple(model.joint(i).name for i in range(model.njnt)) == (*description.JOINT_NAMES,
+                                                                       *description.JAW_JOINTS)
+    assert tuple(model.actuator(i).name for i in range(model.nu)) == (*description.ARM_ACTUATORS,
+                                                                       description.GRIPPER_ACTUATOR)
+    np.testing.assert_allclose(model.site("base").pos, [0, 0, description.BASE_HEIGHT])
+    np.testing.assert_allclose(model.body("link_1").pos, [0, 0, description.BASE_HEIGHT])
+    np.testing.assert_allclose(model.site("tcp").pos, [0, description.DEFAULT_TCP_OFFSET, 0])
+    left, right = model.body("jaw_left_link"), model.body("jaw_right_link")
+    assert left.pos[0] - right.pos[0] == pytest.approx(description.JAW_CLOSED_GAP)
+    for jaw in description.JAW_JOINTS:
+        np.testing.assert_allclose(model.joint(jaw).range, [0, description.JAW_TRAVEL])
+    plate = model.geom("jaw_left_link_collision_0")
+    np.testing.assert_allclose(2 * plate.size[[0, 2]], [description.JAW_PLATE_X, description.JAW_PLATE_Z])
+    assert plate.pos[1] + plate.size[1] == pytest.approx(
+        description.DEFAULT_TCP_OFFSET + description.JAW_TIP_BEYOND_TCP)
+
+
+def test_joints_and_actuators_take_their_settings_from_default_classes():
+    root = ET.parse(description.MJCF_PATH).getroot()
+    for element in root.find("worldbody").iter("joint"):
+        assert element.get("class") and not {"damping", "armature"} & set(element.attrib), element.attrib
+    for element in root.find("actuator"):
+        if element.get("joint"):
+            assert element.get("class") and not {"kp", "kv", "forcerange", "ctrlrange"} & set(element.attrib)
 
 
 def test_mjcf_joints_match_the_hiwin_table(model):
@@ -48,18 +73,19 @@ def test_mjcf_joints_match_the_hiwin_table(model):
         assert actuator.forcerange[1] > 0 and actuator.gainprm[0] > 0
 
 
-def test_urdf_joints_match_the_hiwin_table():
-    urdf = pin.buildModelFromUrdf(str(description.URDF_PATH))
+def test_pinocchio_builds_the_same_joints_from_the_mjcf():
+    pinocchio = pin.buildModelFromMJCF(str(description.MJCF_PATH))
     for name, (origin, axis, limits) in FACTS.items():
-        jid = urdf.getJointId(name)
-        np.testing.assert_allclose(urdf.jointPlacements[jid].translation, origin, atol=1e-12)
-        np.testing.assert_allclose(urdf.jointPlacements[jid].rotation, np.eye(3), atol=1e-12)
-        idx = urdf.joints[jid].idx_q
+        jid = pinocchio.getJointId(name)
+        np.testing.assert_allclose(pinocchio.jointPlacements[jid].translation, origin, atol=1e-12)
+        np.testing.assert_allclose(pinocchio.jointPlacements[jid].rotation, np.eye(3), atol=1e-12)
+        idx = pinocchio.joints[jid].idx_q
         np.testing.assert_allclose(
-            np.degrees([urdf.lowerPositionLimit[idx], urdf.upperPositionLimit[idx]]), limits, atol=1e-7
+            np.degrees([pinocchio.lowerPositionLimit[idx], pinocchio.upperPositionLimit[idx]]), limits,
+            atol=1e-7
         )
         # the axis: a unit joint motion rotates about it
-        motion = urdf.joints[jid].shortname()
+        motion = pinocchio.joints[jid].shortname()
         assert motion.endswith("RX" if axis[0] else "RY" if axis[1] else "RZ")
 
 
@@ -165,7 +191,7 @@ def test_jaws_stop_on_an_object_with_the_grip_force():
         if names == {"block", "jaw_left_link_collision_0"}:
             mujoco.mj_contactForce(m, d, i, force)
             squeeze += force[0]
-    assert squeeze == pytest.approx(description.GRIP_FORCE_N, rel=0.1)
+    assert squeeze == pytest.approx(GRIP_FORCE_N, rel=0.1)
 
 
 def test_arm_tracks_a_trajectory_in_physics(model):
@@ -180,22 +206,13 @@ def test_arm_tracks_a_trajectory_in_physics(model):
         shape, rate = 10 * s**3 - 15 * s**4 + 6 * s**5, (30 * s**2 - 60 * s**3 + 30 * s**4) / duration
         return q0 + (q1 - q0) * shape, (q1 - q0) * rate * (t < duration)
 
+    # position servos lag a steady speed v by kv/kp * v: lead the target by as much
+    kp, kv = model.actuator_gainprm[:6, 0], -model.actuator_biasprm[:6, 2]
     worst = 0.0
     while data.time < 2.0:
         q_ref, qdot_ref = reference(data.time + model.opt.timestep)
-        data.ctrl[:6] = description.servo_lead(q_ref, qdot_ref)
+        data.ctrl[:6] = q_ref + kv / kp * qdot_ref
         mujoco.mj_step(model, data)
         worst = max(worst, float(np.max(np.abs(data.qpos[:6] - reference(data.time)[0]))))
     assert math.degrees(worst) < 0.5
     np.testing.assert_allclose(data.qpos[:6], q1, atol=math.radians(0.01))
-
-
-def test_urdf_loads_in_yourdfpy_with_the_mimic_jaw():
-    yourdfpy = pytest.importorskip("yourdfpy")
-    urdf = yourdfpy.URDF.load(str(description.URDF_PATH))
-    assert urdf.actuated_joint_names == [*description.JOINT_NAMES, "jaw_left"]  # jaw_right mimics it
-    urdf.update_cfg(np.radians([0, 0, 0, 0, -90, 0, 0]) + np.r_[np.zeros(6), description.JAW_TRAVEL])
-    tool0 = urdf.get_transform("tool0", "base")
-    np.testing.assert_allclose(tool0[:3, 3], [0, 0.368, 0.2935], atol=1e-12)
-    left, right = urdf.get_transform("jaw_left_link", "tool0"), urdf.get_transform("jaw_right_link", "tool0")
-    assert left[1, 3] - right[1, 3] == pytest.approx(description.jaw_gap(description.JAW_TRAVEL))

@@ -1,8 +1,9 @@
 """Forward/inverse kinematics and Jacobians of the RA605 + XEG-32 with Pinocchio.
 
-The model is built from the same URDF text twin.description writes (so kinematics, MuJoCo and the
-committed files agree), with the jaws locked open. Every pose is a 4x4 transform in the HIWIN
-controller Base frame (0.375 m above base_link, same axes); joints are radians J1..J6.
+The model is built from the robot's MJCF (robots/ra605/ra605.xml, the one the twin simulates) with
+Pinocchio's MJCF parser, the tcp frame moved to the cell's tcp offset and the jaws locked open.
+Every pose is a 4x4 transform in the HIWIN controller Base frame (0.375 m above base_link, same
+axes); joints are radians J1..J6.
 
 IK is damped least squares on the SE(3) log error (Pinocchio's log6/Jlog6), clamping to the joint
 limits at each step. It starts from q_current (the arm's branch: the nearest solution in practice).
@@ -26,14 +27,12 @@ import pinocchio as pin
 from twin.description import (
     BASE_HEIGHT,
     DEFAULT_TCP_OFFSET,
-    JAW_CLOSED_GAP,
     JAW_JOINTS,
     JAW_TRAVEL,
     JOINT_NAMES,
-    Box,
-    Capsule,
-    robot_links,
-    urdf_xml,
+    MJCF_PATH,
+    check_tcp_offset,
+    robot_spec,
 )
 from twin.errors import UnreachableError
 
@@ -63,7 +62,8 @@ class Kinematics:
     ) -> None:
         self.tcp_offset = float(tcp_offset)
         self.max_iterations = max_iterations
-        full = pin.buildModelFromXML(urdf_xml(self.tcp_offset))
+        check_tcp_offset(self.tcp_offset)
+        full = _model_from_mjcf(self.tcp_offset)
         q_open = pin.neutral(full)
         for name in JAW_JOINTS:
             q_open[full.joints[full.getJointId(name)].idx_q] = JAW_TRAVEL
@@ -77,7 +77,7 @@ class Kinematics:
         self.joint_names = JOINT_NAMES
         missing = [name for name in FRAMES if not self.model.existFrame(name)]
         if missing:
-            raise RuntimeError(f"the URDF lacks frames {missing}")
+            raise RuntimeError(f"the MJCF lacks frames {missing}")
         self._frame_ids = {name: self.model.getFrameId(name) for name in FRAMES}
         placements = [self.model.jointPlacements[j].translation for j in range(1, 7)]
         self._shoulder_offset = float(placements[1][1])  # joint_2 sits 30 mm forward of the J1 axis
@@ -299,26 +299,42 @@ class Kinematics:
 
     def _build_link_points(self) -> None:
         """Per joint (link_1..link_6; the gripper rides on link_6): capsule end centres with their
-        radii, and box corners, in the joint's frame. The jaws are taken fully open."""
+        radii, and box corners, in the joint's frame, from the MJCF's collision geoms (the twin's,
+        for this tcp offset). The jaws are taken fully open."""
+        import mujoco
+
+        model = robot_spec(self.tcp_offset).compile()
+        data = mujoco.MjData(model)
+        for name in JAW_JOINTS:
+            data.qpos[model.joint(name).qposadr[0]] = JAW_TRAVEL
+        mujoco.mj_kinematics(model, data)  # q = 0: every link frame is the joint frame Pinocchio uses
         groups = {
             j: {"ends": [], "radii": [], "corners": [], "end_names": [], "corner_names": []}
             for j in range(1, 7)
         }
-        for link in robot_links(self.tcp_offset):
-            if link.parent is None:
-                continue  # base_link is bolted to the table
-            group = groups[int(link.name[-1]) if link.name.startswith("link_") else 6]
-            offset = np.zeros(3)
-            if link.name.startswith("jaw_"):
-                offset[0] = link.joint.axis[0] * (JAW_CLOSED_GAP / 2 + JAW_TRAVEL)
-            for shape in link.collision:
-                if isinstance(shape, Capsule):
-                    group["ends"] += [np.array(shape.p0) + offset, np.array(shape.p1) + offset]
-                    group["radii"] += [shape.radius, shape.radius]
-                    group["end_names"] += [link.name] * 12
-                elif isinstance(shape, Box):
-                    group["corners"] += list(shape.center + offset + _BOX_CORNERS * shape.half)
-                    group["corner_names"] += [link.name] * 8
+        for geom in range(model.ngeom):
+            if not (model.geom_contype[geom] or model.geom_conaffinity[geom]):
+                continue  # drawn only
+            body = model.body(model.geom_bodyid[geom]).name
+            if body == "base_link":
+                continue  # bolted to the table
+            j = int(body[-1]) if body.startswith("link_") else 6
+            group = groups[j]
+            frame = model.body(f"link_{j}").id
+            frame_rot = data.xmat[frame].reshape(3, 3)
+            rot = frame_rot.T @ data.geom_xmat[geom].reshape(3, 3)
+            pos = frame_rot.T @ (data.geom_xpos[geom] - data.xpos[frame])
+            size = model.geom_size[geom]
+            if model.geom_type[geom] == mujoco.mjtGeom.mjGEOM_CAPSULE:
+                # MuJoCo's capsule z runs from fromto's second point to its first
+                group["ends"] += [pos + rot[:, 2] * size[1], pos - rot[:, 2] * size[1]]
+                group["radii"] += [size[0], size[0]]
+                group["end_names"] += [body] * 12
+            elif model.geom_type[geom] == mujoco.mjtGeom.mjGEOM_BOX:
+                group["corners"] += list(pos + (_BOX_CORNERS * size) @ rot.T)
+                group["corner_names"] += [body] * 8
+            else:
+                raise RuntimeError(f"{body}: a collision geom that is neither a capsule nor a box")
         self._link_groups = []
         names: list[str] = []
         for j, group in groups.items():
@@ -351,3 +367,17 @@ class Kinematics:
         points = np.vstack(out)
         points[:, 2] -= BASE_HEIGHT
         return points
+
+
+def _model_from_mjcf(tcp_offset: float) -> pin.Model:
+    """Pinocchio's model of the MJCF, with the Base frame (Pinocchio reads no site of the body
+    welded to the world) and the tcp frame `tcp_offset` along tool0's z."""
+    model = pin.buildModelFromMJCF(str(MJCF_PATH))
+    base_link = model.getFrameId("base_link")
+    model.addFrame(pin.Frame("base", 0, base_link, pin.SE3(np.eye(3), np.array([0.0, 0.0, BASE_HEIGHT])),
+                             pin.FrameType.OP_FRAME))
+    tcp = model.frames[model.getFrameId("tcp")]
+    tool0 = model.frames[model.getFrameId("tool0")].placement
+    tcp.placement = tool0 * pin.SE3(np.eye(3), np.array([0.0, 0.0, tcp_offset]))
+    model.frames[model.getFrameId("tcp")] = tcp
+    return model
