@@ -35,7 +35,7 @@ import numpy as np
 
 from calibration.board import BoardSpec
 from twin.atomic import write_json_atomic
-from twin.errors import ConfigError
+from twin.errors import ConfigError, read_text_input
 from twin.types import CameraIntrinsics
 
 CALIBRATION_VERSION = 1
@@ -181,10 +181,8 @@ def load_calibration(path: str | Path) -> Calibration:
     """Read and validate a calibration file; any problem is one ConfigError naming file and field."""
     path = Path(path)
     try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"calibration file {path} does not exist") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        data = json.loads(read_text_input(path, "calibration file"))
+    except json.JSONDecodeError as error:
         raise ConfigError(f"calibration file {path} is not valid JSON: {error}") from None
     try:
         if not isinstance(data, dict):

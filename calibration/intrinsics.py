@@ -16,7 +16,7 @@ import numpy as np
 
 from calibration.analysis import Sample
 from calibration.calib_file import intrinsics_to_dict, parse_intrinsics, write_json_atomically
-from twin.errors import ConfigError, TwinError
+from twin.errors import ConfigError, TwinError, read_text_input
 from twin.types import CameraIntrinsics
 
 MIN_INTRINSICS_VIEWS = 6
@@ -60,13 +60,12 @@ def write_intrinsics(intrinsics: CameraIntrinsics, rms_px: float, views: int, pa
 def load_intrinsics(path: str | Path) -> CameraIntrinsics:
     """Read a file written by write_intrinsics; ConfigError naming the file and field otherwise."""
     path = Path(path)
+    text = read_text_input(path, "intrinsics file")
     try:
-        data = json.loads(path.read_text())
+        data = json.loads(text)
         if not isinstance(data, dict) or "intrinsics" not in data:
             raise ConfigError("missing field 'intrinsics'")
         return parse_intrinsics(data["intrinsics"], "intrinsics")
-    except FileNotFoundError:
-        raise ConfigError(f"intrinsics file {path} does not exist") from None
     except json.JSONDecodeError as error:
         raise ConfigError(f"intrinsics file {path} is not valid JSON: {error}") from None
     except ConfigError as error:

@@ -9,11 +9,11 @@ from calibration.analysis import Analysis
 from calibration.board import BoardSpec
 from calibration.calib_file import Calibration
 from calibration.transforms import pose_error
-from twin.errors import TwinError
+from twin.errors import RuntimeFault
 from twin.types import CameraIntrinsics
 
 
-class CalibrationRefused(TwinError):
+class CalibrationRefused(RuntimeFault):
     """The residuals say the solve cannot be trusted; nothing was written (use --force to keep it)."""
 
 

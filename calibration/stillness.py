@@ -16,14 +16,14 @@ from typing import Protocol
 
 import numpy as np
 
-from twin.errors import TwinError
+from twin.errors import RuntimeFault
 from twin.interfaces import Robot
 
 DEFAULT_WINDOW_S = 0.3
 DEFAULT_TOLERANCE_RAD = np.radians(0.02)
 
 
-class NotStillError(TwinError):
+class NotStillError(RuntimeFault):
     """The arm did not come to rest within the time allowed."""
 
 

@@ -38,7 +38,7 @@ def test_a_calibration_over_the_threshold_is_refused_then_forced(tmp_path, capsy
     out = tmp_path / "cal.json"
     strict = ["calibrate", "--mode", "sim", "--seed", "2", "--poses", "10", "--json", "--out", str(out),
               "--max-residual-mm", "0.001"]
-    assert main(strict) == 2
+    assert main(strict) == 1  # refused at run time: exit 1, bad input is 2
     captured = capsys.readouterr()
     figures = _last_json(captured.out)
     assert figures["accepted"] is False and figures["error_mm"] < 1.0  # good, but not good enough

@@ -91,7 +91,7 @@ def test_fk_refuses_joints_beyond_the_limits(capsys):
 
 def test_bad_tcp_offset_is_a_clear_error(capsys):
     code, _, err = run(capsys, "fk", "--deg", "0", "0", "0", "0", "-90", "0", "--tcp-offset", "2")
-    assert code == 2 and "--tcp-offset: tcp_offset 2.0 m: expected" in err
+    assert code == 2 and "argument --tcp-offset: expected a finite number in 0..0.5, got '2'" in err
 
 
 def test_console_script_takes_negative_numbers_as_typed():

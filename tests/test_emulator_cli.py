@@ -68,7 +68,7 @@ def test_reset_clears_controller_alarms(tmp_path, capsys):
         base = ["robot", "--robot", "127.0.0.1", "--ports", ",".join(map(str, emulator.ports)), "--json"]
         assert main([*base, "status"]) == 0
         assert json.loads(capsys.readouterr().out.splitlines()[-1])["alarms"] == ["Err01-02-03"]
-        assert main([*base, "--yes", "home"]) == 2
+        assert main([*base, "--yes", "home"]) == 1  # a fault of the controller: exit 1
         assert "controller alarm Err01-02-03" in capsys.readouterr().err
         assert main([*base, "reset"]) == 0
         assert json.loads(capsys.readouterr().out.splitlines()[-1])["alarms"] == []
@@ -81,7 +81,7 @@ def test_bad_fault_spec_is_a_one_line_error(capsys):
 
 
 def test_unreachable_controller_is_a_one_line_error(capsys):
-    assert main(["robot", "--robot", "127.0.0.1", "--ports", "1,2,3", "status"]) == 2
+    assert main(["robot", "--robot", "127.0.0.1", "--ports", "1,2,3", "status"]) == 1  # runtime fault
     assert "cannot connect to the controller at 127.0.0.1:1" in capsys.readouterr().err
 
 

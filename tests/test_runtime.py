@@ -206,7 +206,7 @@ def test_twin_run_sim_prints_progress_and_a_json_summary(capsys):
     ("argv", "message"),
     [
         (["--scenario", "static-impossible"], "static-impossible"),
-        (["--episodes", "0"], "--episodes 0: expected at least 1"),
+        (["--episodes", "0"], "argument --episodes: expected an integer >= 1, got '0'"),
         (["--policy", "clairvoyant"], "unknown policy 'clairvoyant'"),
     ],
 )

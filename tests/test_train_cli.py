@@ -13,17 +13,17 @@ from twin.cli import main
     [
         (["train", "--mask", "square", "--out", "{tmp}/r"], "--mask: invalid choice: 'square'"),
         (["train", "--backbone", "resnet", "--out", "{tmp}/r"], "--backbone: invalid choice: 'resnet'"),
-        (["train", "--objects", "40", "--out", "{tmp}/r"], "--objects 40: expected 1..16"),
-        (["train", "--lr", "nan", "--out", "{tmp}/r"], "lr nan: expected a finite number >= 0"),
+        (["train", "--objects", "40", "--out", "{tmp}/r"], "--objects: expected an integer in 1..16"),
+        (["train", "--lr", "nan", "--out", "{tmp}/r"], "argument --lr: expected a finite number, got 'nan'"),
         (["train", "--lr", "-1", "--out", "{tmp}/r"], "lr -1.0: expected a finite number >= 0"),
         (["train", "--replay-batch", "0", "--out", "{tmp}/r"], "replay_batch 0: expected 1..256"),
         (["train", "--preset", "vpg", "--out", "{tmp}/r"], "--preset: invalid choice: 'vpg'"),
-        (["train", "--steps", "0", "--out", "{tmp}/r"], "--steps 0: expected a positive"),
+        (["train", "--steps", "0", "--out", "{tmp}/r"], "--steps: expected an integer >= 1, got '0'"),
         (["train"], "--out RUN_DIR is required"),
         (["train", "--resume", "{tmp}/nothing"], "checkpoint {tmp}/nothing/checkpoint.pt does not exist"),
         (["train", "--scenario", "bogus", "--out", "{tmp}/r"], "unknown scenario"),
         (["eval", "--checkpoint", "{tmp}/none.pt", "--trials", "1"], "{tmp}/none.pt does not exist"),
-        (["eval", "--trials", "0"], "--trials 0: expected at least 1"),
+        (["eval", "--trials", "0"], "--trials: expected an integer >= 1, got '0'"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, argv, message):

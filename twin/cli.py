@@ -46,16 +46,29 @@ def main(argv: list[str] | None = None) -> int:
         return stop.code if isinstance(stop.code, int) else 2
     try:
         return int(args.func(args) or 0)
-    except TwinError as error:
+    except TwinError as error:  # bad input (2) or a fault at run time (RuntimeFault: 1)
         print(f"twin {args.command}: error: {error}", file=sys.stderr)
-        return 2
+        return error.exit_code
+    except OSError as error:  # a full disk, a read-only folder, ...: the system's fault, one line
+        if isinstance(error, BrokenPipeError):
+            return _reader_left()
+        print(f"twin {args.command}: error: {_os_error_line(error)}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(f"twin {args.command}: interrupted", file=sys.stderr)
         return 130
-    except BrokenPipeError:  # `twin scenarios | head`: the reader left; say nothing more
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 141
 
+
+def _reader_left() -> int:
+    """`twin scenarios | head`: the reader left; say nothing more."""
+    os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    return 141
+
+
+def _os_error_line(error: OSError) -> str:
+    """"runs/x/run.json: Read-only file system", not the errno's repr and a traceback."""
+    what = error.strerror or str(error) or type(error).__name__
+    return what if error.filename is None else f"{error.filename}: {what}"
 
 if __name__ == "__main__":
     sys.exit(main())

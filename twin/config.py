@@ -19,7 +19,7 @@ from typing import Any, get_type_hints
 import numpy as np
 
 from twin import DATA_DIR
-from twin.errors import ConfigError
+from twin.errors import ConfigError, read_text_input
 from twin.types import CameraIntrinsics, Workspace
 
 DEFAULT_CELL_FILE = DATA_DIR / "cell.toml"
@@ -208,9 +208,7 @@ def load_cell_config(path: str | Path | None = None) -> CellConfig:
     """Read a cell file (the shipped defaults when path is None)."""
     path = Path(path) if path is not None else DEFAULT_CELL_FILE
     try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"cell file {path} does not exist") from None
+        data = tomllib.loads(read_text_input(path, "cell file"))
     except tomllib.TOMLDecodeError as error:
         raise ConfigError(f"cell file {path} is not valid TOML: {error}") from None
     try:

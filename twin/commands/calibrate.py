@@ -14,6 +14,8 @@ import json
 import sys
 import time
 
+from twin.argtypes import PERCENT, POSITIVE, SEED, integer
+
 ACTIONS = ("run", "board", "intrinsics", "verify")
 
 
@@ -41,8 +43,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--mode", choices=["sim", "real"], default="sim")
     parser.add_argument("--cell", help="cell config TOML (default: the shipped twin/data/cell.toml)")
-    parser.add_argument("--seed", type=int, default=0, help="twin scene and pose-plan seed")
-    parser.add_argument("--poses", type=int, default=25, help="number of calibration poses (default 25)")
+    parser.add_argument("--seed", type=SEED, default=0, help="twin scene and pose-plan seed")
+    parser.add_argument("--poses", type=integer(8, 500), default=25,
+                        help="number of calibration poses (default 25)")
     parser.add_argument(
         "--out",
         help="output file: the calibration JSON (run), board PNG/PDF (board), intrinsics JSON (intrinsics)",
@@ -55,19 +58,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--json", action="store_true", help="print the figures as one JSON object, last")
     parser.add_argument("--force", action="store_true", help="save a calibration even over the thresholds")
-    parser.add_argument("--max-residual-mm", type=float, default=2.0, help="median per-pose residual limit")
-    parser.add_argument("--max-residual-deg", type=float, default=0.3, help="median rotation residual limit")
+    parser.add_argument("--max-residual-mm", type=POSITIVE, default=2.0,
+                        help="median per-pose residual limit")
+    parser.add_argument("--max-residual-deg", type=POSITIVE, default=0.3,
+                        help="median rotation residual limit")
     board = parser.add_argument_group("board")
     board.add_argument("--squares", type=_board_size, default=(8, 6), metavar="CxR", help="default 8x6")
-    board.add_argument("--square-mm", type=float, default=16.0)
-    board.add_argument("--marker-mm", type=float, default=12.0)
+    board.add_argument("--square-mm", type=POSITIVE, default=16.0)
+    board.add_argument("--marker-mm", type=POSITIVE, default=12.0)
     board.add_argument("--dictionary", default="DICT_4X4_50")
-    board.add_argument("--dpi", type=int, default=600, help="board image resolution")
+    board.add_argument("--dpi", type=integer(72, 2400), default=600, help="board image resolution")
     real = parser.add_argument_group("real mode")
     real.add_argument("--robot", metavar="HOST", help="HRSS controller address")
     real.add_argument("--robot-ports", default="1503,1504,1505", metavar="CMD,EVENT,FILE")
     real.add_argument("--camera", default="realsense", help="realsense[:SERIAL] | bag:FILE | emulator[:PORT]")
-    real.add_argument("--max-speed", type=float, default=None, metavar="PCT", help="override ratio percent")
+    real.add_argument("--max-speed", type=PERCENT, default=None, metavar="PCT", help="override ratio percent")
     real.add_argument("--yes", action="store_true", help="do not ask before the first motion")
     parser.set_defaults(func=run)
 
@@ -97,10 +102,13 @@ def _emit(args: argparse.Namespace, figures: dict, text: str = "") -> None:
 
 def run(args: argparse.Namespace) -> int:
     from twin.config import load_cell_config
-    from twin.errors import TwinError
+    from twin.errors import ConfigError
 
-    if args.poses < 8:
-        raise TwinError(f"--poses {args.poses}: expected at least 8")
+    unused = args.action in ("board", "intrinsics") or (args.action, args.mode) == ("verify", "sim")
+    if args.intrinsics and unused:  # intrinsics estimates them; board and a sim verify take none
+        raise ConfigError(f"--intrinsics {args.intrinsics}: `twin calibrate {args.action}"
+                          f"{' --mode sim' if args.action == 'verify' else ''}` does not use intrinsics; "
+                          f"they are for `twin calibrate run` and `verify --mode real`")
     config = load_cell_config(args.cell)
     if args.action == "board":
         return _write_board(args)

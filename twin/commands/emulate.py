@@ -13,6 +13,7 @@ import sys
 import time
 from pathlib import Path
 
+from twin.argtypes import PORT_OR_ANY, SEED, integer, number
 from twin.errors import TwinError
 
 HRSS_MODES = {"t1": 0, "aut": 1, "t2": 2, "ext": 3}
@@ -24,14 +25,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--cell", help="cell config TOML (default: the shipped twin/data/cell.toml)")
     parser.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
-    parser.add_argument("--port", type=int, default=1503, help="command port (0 = any free port)")
-    parser.add_argument("--event-port", type=int, default=1504)
-    parser.add_argument("--file-port", type=int, default=1505)
-    parser.add_argument("--camera-port", type=int, default=1506)
+    parser.add_argument("--port", type=PORT_OR_ANY, default=1503, help="command port (0 = any free port)")
+    parser.add_argument("--event-port", type=PORT_OR_ANY, default=1504)
+    parser.add_argument("--file-port", type=PORT_OR_ANY, default=1505)
+    parser.add_argument("--camera-port", type=PORT_OR_ANY, default=1506)
     parser.add_argument(
         "--scenario", default="static-easy", help="scene of the emulated cell (twin scenarios)"
     )
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=SEED, default=0)
     parser.add_argument(
         "--log", default="emulator-commands.jsonl", help="JSONL log of every command received"
     )
@@ -39,30 +40,32 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--hrss-mode", choices=sorted(HRSS_MODES), default="ext", help="pendant mode (default ext)"
     )
     parser.add_argument(
-        "--operator-level", type=int, help="GetPermissions level that grants operator rights (default: any)"
+        "--operator-level", type=integer(0, 65535),
+        help="GetPermissions level that grants operator rights (default: any)",
     )
     parser.add_argument("--protocol", metavar="FILE", help="TOML overriding HRSS protocol assumptions")
     parser.add_argument("--no-camera", action="store_true", help="no camera stream")
     parser.add_argument("--no-camera-noise", action="store_true", help="exact depth (no D415 noise model)")
     parser.add_argument(
         "--camera-shift",
-        type=float,
+        type=number(-0.5, 0.5),
         nargs=3,
         metavar=("X", "Y", "Z"),
         help="metres the camera sits off the config",
     )
     parser.add_argument(
         "--camera-tilt",
-        type=float,
+        type=number(-45, 45),
         nargs=3,
         metavar=("R", "P", "Y"),
         help="degrees the camera is tilted off it",
     )
-    parser.add_argument("--friction-scale", type=float, help="object friction relative to the twin's")
+    parser.add_argument("--friction-scale", type=number(0.1, 10),
+                        help="object friction relative to the twin's")
     parser.add_argument(
         "--fault", action="append", default=[], metavar="SPEC", help="KIND[=VALUE][@N|@motion+S], repeatable"
     )
-    parser.add_argument("--duration", type=float, help="stop after this many seconds")
+    parser.add_argument("--duration", type=number(0), help="stop after this many seconds")
     parser.add_argument("--json", action="store_true", help="print the ports as one JSON line first")
     parser.set_defaults(func=run)
 
@@ -73,12 +76,6 @@ def _settings(args: argparse.Namespace):
     from twin.real.emulator import CellDifferences, EmulatorSettings, Fault
     from twin.real.hrss_protocol import ProtocolAssumptions, load_assumptions
 
-    for name in ("port", "event_port", "file_port", "camera_port"):
-        value = getattr(args, name)
-        if not 0 <= value < 65536:
-            raise TwinError(f"--{name.replace('_', '-')} {value}: expected a port in 0..65535")
-    if args.friction_scale is not None and not 0.1 <= args.friction_scale <= 10:
-        raise TwinError(f"--friction-scale {args.friction_scale}: expected a factor in 0.1..10")
     differences = CellDifferences()
     if args.camera_shift is not None:
         differences = dataclasses.replace(differences, camera_shift_m=tuple(args.camera_shift))

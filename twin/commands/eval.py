@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from twin.errors import ConfigError
+from twin.argtypes import COUNT, PROBABILITY, SEED, THREADS
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -13,17 +13,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--checkpoint", help="checkpoint.pt or run folder (default: the shipped model)")
     parser.add_argument("--scenario", default="static-hard",
                         help="a name (see `twin scenarios`) or a twin-arrangement/1 JSON file; several: a,b")
-    parser.add_argument("--trials", type=int, default=20)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--trials", type=COUNT, default=20)
+    parser.add_argument("--seed", type=SEED, default=0)
     parser.add_argument("--mask", help="override the checkpoint's mask (none|binary|centre|centre-on-object)")
-    parser.add_argument("--epsilon", type=float, default=0.0, help="exploration during evaluation")
+    parser.add_argument("--epsilon", type=PROBABILITY, default=0.0, help="exploration during evaluation")
     parser.add_argument("--learn", action="store_true", help="keep learning during the trials (in memory)")
-    parser.add_argument("--max-actions", type=int, default=None,
+    parser.add_argument("--max-actions", type=COUNT, default=None,
                         help="end a trial after this many actions (default 3 x objects + 10)")
     parser.add_argument("--cell", help="cell config TOML (default: the shipped one)")
-    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads (of each scenario's run)")
-    parser.add_argument("--workers", type=int, help="scenarios evaluated at once, as Ray tasks (default: as "
-                        "many as fit the cores; 1: one after another here, no Ray)")
+    parser.add_argument("--threads", type=THREADS, default=1,
+                        help="torch CPU threads (of each scenario's run)")
+    parser.add_argument("--workers", type=THREADS, help="scenarios evaluated at once, as Ray tasks "
+                        "(default: as many as fit the cores; 1: one after another here, no Ray)")
     parser.add_argument("--ray-address", help="evaluate on this Ray cluster (docs/distributed.md)")
     parser.add_argument("--no-camera-noise", action="store_true")
     parser.add_argument("--json", action="store_true", help="print the results as one JSON line, last")
@@ -44,14 +45,10 @@ def run(args: argparse.Namespace) -> int:
     from twin.learning.simenv import SimTrainingEnv
     from twin.scenarios import get_scenario
 
-    if args.trials < 1:
-        raise ConfigError(f"--trials {args.trials}: expected at least 1")
-    if not 0.0 <= args.epsilon <= 1.0:
-        raise ConfigError(f"--epsilon {args.epsilon}: expected a probability in [0, 1]")
     names = [name.strip() for name in args.scenario.split(",") if name.strip()]
     workspace = load_cell_config(args.cell).workspace.bounds
     scenarios = [get_scenario(name, workspace) for name in names]
-    torch.set_num_threads(max(1, args.threads))
+    torch.set_num_threads(args.threads)
     checkpoint = Path(args.checkpoint) if args.checkpoint else None
     if checkpoint is not None and checkpoint.is_dir():
         checkpoint = checkpoint / "checkpoint.pt"

@@ -12,6 +12,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from twin.argtypes import FINITE, number
 from twin.errors import TwinError
 from twin.poses import matrix_to_xyzabc
 
@@ -27,7 +28,7 @@ def add_common_arguments(parser: argparse.ArgumentParser, default_frame: str) ->
     )
     parser.add_argument(
         "--tcp-offset",
-        type=float,
+        type=number(0, 0.5),
         default=None,
         metavar="M",
         help="flange to the jaw-tip centre in metres (default: the cell file's robot.tcp_offset)",
@@ -68,7 +69,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--deg",
         nargs=6,
-        type=float,
+        type=FINITE,
         required=True,
         metavar=("J1", "J2", "J3", "J4", "J5", "J6"),
         help="joint angles in degrees (negative values as typed: --deg 0 0 0 0 -90 0)",

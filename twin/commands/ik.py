@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 
+from twin.argtypes import FINITE
 from twin.commands.fk import add_common_arguments, joint_vector, make_kinematics
 from twin.errors import TwinError
 from twin.poses import xyzabc_to_matrix
@@ -18,7 +19,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--xyzabc",
         nargs=6,
-        type=float,
+        type=FINITE,
         required=True,
         metavar=("X", "Y", "Z", "A", "B", "C"),
         help="target pose in the Base frame: X Y Z in mm, A B C in deg, R = Rz(C) Ry(B) Rx(A)",
@@ -26,7 +27,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--seed-deg",
         nargs=6,
-        type=float,
+        type=FINITE,
         metavar=("J1", "J2", "J3", "J4", "J5", "J6"),
         help="current joints in degrees: the solution nearest them is returned (default home)",
     )

@@ -12,6 +12,7 @@ import json
 
 import numpy as np
 
+from twin.argtypes import FINITE, PERCENT, integer
 from twin.errors import TwinError
 
 
@@ -24,7 +25,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--cell", help="cell config TOML (default: the shipped twin/data/cell.toml)")
     parser.add_argument(
         "--speed",
-        type=int,
+        type=PERCENT,
         default=None,
         metavar="PCT",
         help="override ratio (default and maximum: the cell's cap)",
@@ -38,11 +39,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     actions.add_parser("home", help="PTP to the cell's home joints")
     move = actions.add_parser("move", help="PTP to absolute joints")
     move.add_argument(
-        "--deg", type=float, nargs=6, required=True, metavar=("J1", "J2", "J3", "J4", "J5", "J6")
+        "--deg", type=FINITE, nargs=6, required=True, metavar=("J1", "J2", "J3", "J4", "J5", "J6")
     )
     jog = actions.add_parser("jog", help="PTP one joint by a relative angle")
-    jog.add_argument("--joint", type=int, required=True, choices=range(1, 7), metavar="N", help="1..6")
-    jog.add_argument("--deg", type=float, required=True, help="relative angle in degrees")
+    jog.add_argument("--joint", type=integer(1, 6), required=True, metavar="N", help="1..6")
+    jog.add_argument("--deg", type=FINITE, required=True, help="relative angle in degrees")
     parser.set_defaults(func=run)
 
 

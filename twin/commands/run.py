@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import TYPE_CHECKING
 
+from twin.argtypes import COUNT, PERCENT, PORT, SEED
 from twin.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -19,8 +20,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--checkpoint", help="policy checkpoint (default: the shipped model)")
     parser.add_argument("--scenario", default="static-medium",
                         help="a name (see `twin scenarios`) or a twin-arrangement/1 JSON file")
-    parser.add_argument("--episodes", type=int, default=1)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--episodes", type=COUNT, default=1)
+    parser.add_argument("--seed", type=SEED, default=0)
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON line, last")
 
     viewing = parser.add_argument_group("viewers (viewer package)")
@@ -32,7 +33,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     viewing.add_argument("--viewer-control", action="store_true",
                          help="the page's Pause / Resume / Single step / Stop act (only from the printed "
                          "URL, which carries a random token for this run)")
-    viewing.add_argument("--viewer-port", type=int, default=8080)
+    viewing.add_argument("--viewer-port", type=PORT, default=8080)
     viewing.add_argument("--viewer-optional", action="store_true",
                          help="warn and keep running when the viewer cannot start")
     viewing.add_argument("--record", metavar="RUN.rrd", help="record a Rerun stream to this file")
@@ -47,7 +48,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     real.add_argument("--train", action="store_true", help="keep training online on the real cell")
     real.add_argument("--out", metavar="RUN_DIR", help="run folder for --train (default runs/real-<time>)")
     real.add_argument("--dry-run", action="store_true", help="do everything except send motion")
-    real.add_argument("--max-speed", type=float, default=None, metavar="PCT",
+    real.add_argument("--max-speed", type=PERCENT, default=None, metavar="PCT",
                       help="override ratio cap in percent (default from the cell's safety table)")
     real.add_argument("--yes", action="store_true", help="do not ask before the first motion")
     parser.set_defaults(func=run)

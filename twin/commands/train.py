@@ -6,6 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
+from twin.argtypes import COUNT, FINITE, PROBABILITY, SEED, THREADS, integer
 from twin.errors import ConfigError
 
 LEARNING_FLAGS = ("backbone", "optimiser", "lr", "epsilon", "epsilon_decay", "replay", "replay_batch",
@@ -16,11 +17,12 @@ LEARNING_FLAGS = ("backbone", "optimiser", "lr", "epsilon", "epsilon_decay", "re
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("train", help="train the push/grasp Q-policy in simulation")
     parser.add_argument("--mask", default="centre", choices=("none", "binary", "centre", "centre-on-object"))
-    parser.add_argument("--objects", type=int, default=10, help="objects per scene (scenario random-N)")
+    parser.add_argument("--objects", type=integer(1, 16), default=10,
+                        help="objects per scene (scenario random-N)")
     parser.add_argument("--scenario", help="train on this scenario (a name or a twin-arrangement/1 JSON "
                         "file) instead of random-N")
-    parser.add_argument("--steps", type=int, help="steps (default 1000; --resume: the run's)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--steps", type=COUNT, help="steps (default 1000; --resume: the run's)")
+    parser.add_argument("--seed", type=SEED, default=0)
     parser.add_argument("--out", metavar="RUN_DIR", help="run folder for checkpoints, log and curve")
     parser.add_argument("--resume", metavar="RUN_DIR", help="continue the run in this folder exactly")
     parser.add_argument("--cell", help="cell config TOML (default: the shipped one)")
@@ -30,12 +32,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     learning = parser.add_argument_group("learning settings (default: the preset's)")
     learning.add_argument("--backbone", choices=("fast", "densenet121"))
     learning.add_argument("--optimiser", choices=("sgd", "adam"))
-    learning.add_argument("--lr", type=float)
-    learning.add_argument("--epsilon", type=float, help="probability of a random primitive")
-    learning.add_argument("--epsilon-decay", type=float, help="per step (VPG's code: 0.9998)")
+    learning.add_argument("--lr", type=FINITE)
+    learning.add_argument("--epsilon", type=PROBABILITY, help="probability of a random primitive")
+    learning.add_argument("--epsilon-decay", type=PROBABILITY, help="per step (VPG's code: 0.9998)")
     learning.add_argument("--replay", action=argparse.BooleanOptionalAction, help="prioritised replay")
-    learning.add_argument("--replay-batch", type=int, help="replayed samples per update (VPG: 1)")
-    learning.add_argument("--replay-updates", type=int, help="replayed updates per executed action (VPG: 1)")
+    learning.add_argument("--replay-batch", type=integer(), help="replayed samples per update (VPG: 1)")
+    learning.add_argument("--replay-updates", type=integer(),
+                          help="replayed updates per executed action (VPG: 1)")
     learning.add_argument("--replay-rule", choices=("vpg", "balanced"),
                           help="vpg: same primitive, opposite outcome; balanced: every primitive and outcome")
     learning.add_argument("--augment", action=argparse.BooleanOptionalAction,
@@ -50,10 +53,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                           help="no reward for an action after which an object left the workspace (not VPG)")
     learning.add_argument("--avoid-repeats", action=argparse.BooleanOptionalAction,
                           help="never retry a failed action on an unchanged scene (not in the paper)")
-    learning.add_argument("--max-pushes", type=int,
+    learning.add_argument("--max-pushes", type=integer(0),
                           help="after this many pushes in a row the next action is a grasp (0: no limit)")
     learning.add_argument("--precision", choices=("auto", "fp32", "bf16"))
-    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    parser.add_argument("--threads", type=THREADS, default=1, help="torch CPU threads")
     parser.add_argument("--no-camera-noise", action="store_true", help="render depth without D415 noise")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument("--record", metavar="RUN.rrd", help="record every step to a Rerun file")
@@ -67,25 +70,17 @@ def run(args: argparse.Namespace) -> int:
     from twin.learning.simenv import SimTrainingEnv
     from twin.learning.trainer import Trainer, TrainSettings
 
-    if args.threads < 1:
-        raise ConfigError(f"--threads {args.threads}: expected at least 1")
     torch.set_num_threads(args.threads)
 
     def make_env(settings: TrainSettings) -> SimTrainingEnv:
         return SimTrainingEnv(settings.cell, settings.seed, settings.camera_noise)
 
     if args.resume:
-        if args.steps is not None and args.steps < 1:
-            raise ConfigError(f"--steps {args.steps}: expected a positive number of steps")
         trainer = Trainer.resume(Path(args.resume), make_env, steps=args.steps)
     else:
         if not args.out:
             raise ConfigError("--out RUN_DIR is required (or --resume RUN_DIR)")
         steps = 1000 if args.steps is None else args.steps
-        if steps < 1:
-            raise ConfigError(f"--steps {steps}: expected a positive number of steps")
-        if not 1 <= args.objects <= 16:
-            raise ConfigError(f"--objects {args.objects}: expected 1..16")
         scenario = args.scenario or f"random-{args.objects}"
         from twin.config import load_cell_config
         from twin.scenarios import get_scenario

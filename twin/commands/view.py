@@ -7,13 +7,14 @@ import argparse
 import signal
 from pathlib import Path
 
+from twin.argtypes import PORT
 from twin.errors import TwinError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("view", help="serve the Rerun web viewer for a recording (.rrd)")
     parser.add_argument("recording", metavar="RUN.rrd", help="a recording made with `twin run --record`")
-    parser.add_argument("--port", type=int, default=9090, help="web viewer port (default 9090)")
+    parser.add_argument("--port", type=PORT, default=9090, help="web viewer port (default 9090)")
     parser.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
     parser.set_defaults(func=view)
 

@@ -35,6 +35,7 @@ import numpy as np
 import torch
 
 from twin import DATA_DIR
+from twin.errors import ConfigError
 from twin.learning.config import LearningConfig
 from twin.learning.device import autocast, pick_device, prepare_model
 from twin.learning.labels import executed_rotations
@@ -208,14 +209,19 @@ def load_policy(checkpoint: str | Path | None = None, mask: str | None = None, e
                 seed: int = 0, device: str | None = None, avoid_repeats: bool = True,
                 max_pushes: int | None = 3, keep_in: bool = True) -> LearnedPolicy:
     """A greedy (epsilon 0 unless asked) policy from a `twin train` checkpoint."""
-    from twin.learning.checkpoint import load_checkpoint
+    from twin.learning.checkpoint import POLICY_KEYS, load_checkpoint
 
-    payload = load_checkpoint(Path(checkpoint) if checkpoint else DEFAULT_MODEL)
+    payload = load_checkpoint(Path(checkpoint) if checkpoint else DEFAULT_MODEL, require=POLICY_KEYS)
     config = LearningConfig.from_dict(payload["config"])
     if mask is not None:
         config = LearningConfig.from_dict({**config.to_dict(), "mask": mask})
     net = config.make_network()
-    net.load_state_dict(payload["model"])
+    try:
+        net.load_state_dict(payload["model"])
+    except (RuntimeError, TypeError, AttributeError) as error:  # torch's message spans many lines
+        first = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+        raise ConfigError(f"checkpoint {checkpoint or DEFAULT_MODEL}: its weights do not fit its config "
+                          f"({first})") from None
     return LearnedPolicy(net, config, np.random.default_rng(seed), pick_device(device), epsilon=epsilon,
                          avoid_repeats=avoid_repeats, max_pushes=max_pushes, keep_in=keep_in)
 

@@ -23,6 +23,7 @@ from twin.atomic import atomic_path
 from twin.errors import ConfigError
 
 CHECKPOINT_FORMAT = 1
+POLICY_KEYS = ("config", "model")  # what a policy is made from: the network's settings and weights
 
 
 def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
@@ -44,7 +45,9 @@ def _plain(value: Any) -> Any:
     return value
 
 
-def load_checkpoint(path: Path) -> dict[str, Any]:
+def load_checkpoint(path: Path, require: tuple[str, ...] = ()) -> dict[str, Any]:
+    """A checkpoint's payload, loaded with weights_only; one ConfigError when it is missing, foreign,
+    unsafe, or lacks a key in `require` (a half-made or hand-made file)."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"checkpoint {path} does not exist")
@@ -54,6 +57,13 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
         raise ConfigError(_unreadable(path, error)) from None
     if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
         raise ConfigError(f"checkpoint {path} is not a twin checkpoint (format {CHECKPOINT_FORMAT})")
+    missing = [key for key in require if key not in payload]
+    if missing:
+        raise ConfigError(f"checkpoint {path} has no {' or '.join(map(repr, missing))} "
+                          f"(expected {', '.join(require)})")
+    if "config" in require and not isinstance(payload["config"], dict):
+        kind = type(payload["config"]).__name__
+        raise ConfigError(f"checkpoint {path}: 'config' is a {kind}, expected a table of settings")
     return payload
 
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import os
 import platform
+import shutil
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
@@ -46,6 +47,7 @@ from twin.types import Primitive, Workspace
 CHECKPOINT = "checkpoint.pt"
 CURVE = "learning_curve.png"
 RUN_INFO = "run.json"
+RESUME_KEYS = ("settings", "config", "model", "learner", "state", "rng")  # what --resume reads
 
 
 @dataclass(frozen=True)
@@ -123,27 +125,35 @@ class Trainer:
     def new(cls, run_dir: Path, make_env: Callable[[TrainSettings], Any], settings: TrainSettings,
             config: LearningConfig) -> Trainer:
         run_dir = Path(run_dir)
+        if run_dir.exists() and not run_dir.is_dir():
+            raise ConfigError(f"--out {run_dir} is a file; expected a run folder (new, or without a run)")
         if (run_dir / CHECKPOINT).exists():
             raise ConfigError(f"{run_dir} already holds a run; use --resume {run_dir} or another --out")
+        outermost_new = next((p for p in reversed((run_dir, *run_dir.parents)) if not p.exists()), None)
         run_dir.mkdir(parents=True, exist_ok=True)
-        torch.manual_seed(settings.seed)
-        np.random.seed(settings.seed % 2**32)
-        import random
+        try:  # a run that cannot start leaves no half-made folder behind
+            torch.manual_seed(settings.seed)
+            np.random.seed(settings.seed % 2**32)
+            import random
 
-        random.seed(settings.seed)
-        env = make_env(settings)
-        policy = training_policy(config.make_network(), config, settings.seed)
-        learner = Learner(policy, ObservationStore(run_dir / "observations", workspace_of(settings)))
-        write_json_atomic(run_dir / RUN_INFO, {"settings": asdict(settings), "config": config.to_dict(),
-                                               "machine": machine_info()})
-        (run_dir / TRANSITIONS).write_text("")
+            random.seed(settings.seed)
+            env = make_env(settings)
+            policy = training_policy(config.make_network(), config, settings.seed)
+            learner = Learner(policy, ObservationStore(run_dir / "observations", workspace_of(settings)))
+            write_json_atomic(run_dir / RUN_INFO, {"settings": asdict(settings), "config": config.to_dict(),
+                                                   "machine": machine_info()})
+            (run_dir / TRANSITIONS).write_text("")
+        except BaseException:
+            if outermost_new is not None:
+                shutil.rmtree(outermost_new, ignore_errors=True)
+            raise
         return cls(run_dir, env, policy, learner, settings, TrainState())
 
     @classmethod
     def resume(cls, run_dir: Path, make_env: Callable[[TrainSettings], Any],
                steps: int | None = None) -> Trainer:
         run_dir = Path(run_dir)
-        payload = load_checkpoint(run_dir / CHECKPOINT)
+        payload = load_checkpoint(run_dir / CHECKPOINT, require=RESUME_KEYS)
         settings = TrainSettings(**payload["settings"])
         if steps is not None:
             settings = TrainSettings(**{**asdict(settings), "steps": steps})

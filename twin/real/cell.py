@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from twin.errors import ConfigError, TwinError
+from twin.errors import ConfigError, RuntimeFault, TwinError
 from twin.interfaces import Camera, Sink, SinkStarter
 from twin.real.hrss_protocol import DEFAULT_PORTS
 from twin.types import RGBDFrame
@@ -33,7 +33,7 @@ if TYPE_CHECKING:
     from twin.runtime import RunSettings
 
 
-class RunStopped(TwinError):
+class RunStopped(RuntimeFault):
     """The run was stopped by a guard; the message is the guard's reason."""
 
 

@@ -16,12 +16,12 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-from twin.errors import TwinError
+from twin.errors import RuntimeFault, TwinError
 from twin.real import hrss_protocol as hp
 from twin.real.hrss_client import HRSSClient
 
 
-class GripperError(TwinError):
+class GripperError(RuntimeFault):
     """The gripper did not do what it was told in time."""
 
 

@@ -22,14 +22,14 @@ from pathlib import Path
 
 import numpy as np
 
-from twin.errors import TwinError
+from twin.errors import RuntimeFault
 from twin.real import hrss_protocol as hp
 from twin.real.hrss_protocol import CommandId, ProtocolAssumptions, Reply
 
 log = logging.getLogger(__name__)
 
 
-class HRSSError(TwinError):
+class HRSSError(RuntimeFault):
     """Anything that went wrong talking to the controller."""
 
 

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from twin.errors import ConfigError
+from twin.errors import ConfigError, RuntimeFault, read_text_input
 
 FRAME_SIZE = 500
 REQUEST_PARAM_WORDS = 249
@@ -284,6 +284,12 @@ def decode_request(frame: bytes) -> tuple[int, tuple[int, ...]]:
     return words[0], words[1:]
 
 
+class MalformedReply(RuntimeFault, ValueError):
+    """A reply from the controller that does not decode (wrong size, a length past the frame): a
+    fault of the link or the controller, one line at the command line (a ValueError for callers
+    that catch those)."""
+
+
 @dataclass(frozen=True)
 class Reply:
     cmd_id: int
@@ -308,7 +314,7 @@ def decode_reply(frame: bytes, size: int = FRAME_SIZE) -> Reply:
     """Decode a reply of `size` bytes (ProtocolAssumptions.reply_size); a shorter assumed size
     leaves the rest of the 500-byte frame at zero."""
     if len(frame) != size:
-        raise ValueError(f"reply frame is {len(frame)} bytes, expected {size}")
+        raise MalformedReply(f"controller reply is {len(frame)} bytes, expected {size}")
     frame = frame + bytes(FRAME_SIZE - size)
     words = struct.unpack(f"<{FRAME_SIZE // 2}H", frame)
     return Reply(words[0], words[1], tuple(words[2:]))
@@ -453,7 +459,7 @@ def parse_alarms(reply: Reply, assumptions: ProtocolAssumptions) -> list[Alarm]:
     """GetErrorCode: count = data[0] / 4, record i at d(4i+1)..d(4i+4); empty means no error."""
     count = reply.data[0] // assumptions.alarm_length_per_record
     if count * 4 > REPLY_DATA_WORDS - 1:
-        raise ValueError(f"alarm count {count} does not fit a reply frame")
+        raise MalformedReply(f"controller reply: alarm count {count} does not fit a reply frame")
     alarms = []
     for i in range(count):
         word3 = reply.data[4 * i + 3]
@@ -466,8 +472,19 @@ def parse_string(reply: Reply) -> str:
     """A response string: data[1] = length, characters from data[2]."""
     length = reply.data[1]
     if length > REPLY_DATA_WORDS - 2:
-        raise ValueError(f"string length {length} exceeds the frame")
-    return words_ascii(reply.data[2 : 2 + length])
+        raise MalformedReply(f"controller reply to {_command_name(reply.cmd_id)}: string length {length} "
+                             f"exceeds the frame ({REPLY_DATA_WORDS - 2} characters at most)")
+    try:
+        return words_ascii(reply.data[2 : 2 + length])
+    except ValueError as error:
+        raise MalformedReply(f"controller reply to {_command_name(reply.cmd_id)}: {error}") from None
+
+
+def _command_name(cmd_id: int) -> str:
+    try:
+        return CommandId(cmd_id).name
+    except ValueError:
+        return f"command 0x{cmd_id:04X}"
 
 
 def string_payload(text: str) -> list[int]:
@@ -532,9 +549,7 @@ def load_assumptions(path: str | Path) -> ProtocolAssumptions:
     user with a real controller corrects a guess without editing code. ConfigError on a bad file."""
     path = Path(path)
     try:
-        table = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"protocol assumptions file {path} does not exist") from None
+        table = tomllib.loads(read_text_input(path, "protocol assumptions file"))
     except tomllib.TOMLDecodeError as error:
         raise ConfigError(f"{path} is not valid TOML: {error}") from None
     fields = {f.name: f for f in dataclasses.fields(ProtocolAssumptions)}
