@@ -1,29 +1,28 @@
 """`twin calibrate --mode real` end to end against the controller emulator on loopback: the routine
 runs through the HRSS driver and the emulator's camera stream and finds the emulator's own camera
-pose (which the twin is not told); nothing moves without confirmation.
-
-The emulator has no option yet to glue the board on its gripper, so these tests add the board body
-to the emulator's SimWorld while it is built, exactly as the twin rig does.
+pose (which the twin is not told); nothing moves without confirmation. The board is the emulator's
+own option (`twin emulate --board`, EmulatorSettings.board); the last test drives both sides
+through the command line, as a technician rehearsing calibration would.
 """
 
 from __future__ import annotations
 
 import json
+import os
+import signal
 import subprocess
 import sys
 
 import numpy as np
 import pytest
 
-from calibration.board import BoardSpec
 from calibration.calib_file import load_calibration
-from calibration.pose_plan import nominal_board_mount
-from calibration.sim_rig import add_board_body
 from calibration.transforms import pose_error
 from twin.config import DEFAULT_CELL_FILE, load_cell_config
 from twin.kinematics import Kinematics
 from twin.real import hrss_protocol as hp
-from twin.real.emulator import Emulator, EmulatorSettings
+from twin.real.emulator import CellDifferences, Emulator, EmulatorSettings
+from twin.real.emulator.cell import EmulatedCell
 
 MOTION_NAMES = {c.name for c in hp.MOTION_COMMANDS}
 
@@ -37,28 +36,21 @@ def fast_cell(tmp_path):
 
 
 @pytest.fixture
-def emulator(fast_cell, tmp_path, monkeypatch):
-    import twin.sim.world as world_module
-
-    board = BoardSpec()
-
-    class WorldWithBoard(world_module.SimWorld):
-        def __init__(self, config, seed=0, extra_spec=None) -> None:
-            super().__init__(
-                config, seed, extra_spec=lambda spec: add_board_body(spec, board, nominal_board_mount(board))
-            )
-
-    monkeypatch.setattr(world_module, "SimWorld", WorldWithBoard)
+def emulator(fast_cell, tmp_path):
     settings = EmulatorSettings(
-        ports=(0, 0, 0), camera_port=0, scenario="random-1", seed=3, log_path=tmp_path / "emulator.jsonl"
+        ports=(0, 0, 0), camera_port=0, scenario="random-1", seed=3, log_path=tmp_path / "emulator.jsonl",
+        board=True,
     )
     emu = Emulator(load_cell_config(fast_cell), settings).start()
-    monkeypatch.undo()
     yield emu
     emu.stop()
 
 
 def _calibrate(emu, fast_cell, *extra: str) -> subprocess.CompletedProcess:
+    return _calibrate_at(emu.ports, emu.camera_port, fast_cell, *extra)
+
+
+def _calibrate_at(ports, camera_port: int, fast_cell, *extra: str) -> subprocess.CompletedProcess:
     command = [
         sys.executable,
         "-m",
@@ -69,9 +61,9 @@ def _calibrate(emu, fast_cell, *extra: str) -> subprocess.CompletedProcess:
         "--robot",
         "127.0.0.1",
         "--robot-ports",
-        ",".join(str(p) for p in emu.ports),
+        ",".join(str(p) for p in ports),
         "--camera",
-        f"emulator:{emu.camera_port}",
+        f"emulator:{camera_port}",
         "--cell",
         str(fast_cell),
         "--max-speed",
@@ -110,3 +102,33 @@ def test_nothing_moves_without_confirmation(emulator, fast_cell) -> None:
         "twin calibrate: error: refusing to move without confirmation: run interactively or pass --yes"
     ), result.stderr
     assert not [r for r in emulator.log_records() if r["name"] in MOTION_NAMES]
+
+
+def test_twin_emulate_board_lets_twin_calibrate_find_the_emulators_camera(fast_cell, tmp_path) -> None:
+    """Both sides from the command line: `twin emulate --board` with its camera well off the
+    configured pose, `twin calibrate --mode real` against it; the calibration finds the emulator's
+    camera within 1 mm and 0.1 degree."""
+    shift, tilt = (0.010, -0.008, 0.006), (1.0, -0.8, 0.6)  # metres, degrees: off the config
+    emulate = [sys.executable, "-m", "twin.cli", "emulate", "--board", "--json", "--cell", str(fast_cell),
+               "--port", "0", "--event-port", "0", "--file-port", "0", "--camera-port", "0",
+               "--scenario", "random-1", "--seed", "3", "--log", str(tmp_path / "emulator.jsonl"),
+               "--camera-shift", *map(str, shift), "--camera-tilt", *map(str, tilt)]
+    server = subprocess.Popen(emulate, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                              env=dict(os.environ, MUJOCO_GL="egl"))
+    try:
+        info = json.loads(server.stdout.readline() or "{}")
+        assert info.get("board") is True, server.stderr.read() if server.poll() is not None else info
+        out = tmp_path / "calibration.json"
+        result = _calibrate_at(info["ports"], info["camera_port"], fast_cell, "--poses", "8", "--yes",
+                               "--json", "--out", str(out))
+    finally:
+        server.send_signal(signal.SIGINT)
+        server.wait(timeout=30)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert json.loads(result.stdout.strip().splitlines()[-1])["accepted"]
+    differences = CellDifferences(camera_shift_m=shift, camera_tilt_deg=tilt)
+    twin_of_the_emulator = EmulatedCell(load_cell_config(fast_cell), "random-1", 3, differences, camera=False)
+    truth = twin_of_the_emulator.world.camera_pose
+    assert pose_error(load_cell_config().camera.pose, truth)[0] > 10.0  # the config is well off ...
+    mm, deg = pose_error(load_calibration(out).camera_pose, truth)
+    assert mm < 1.0 and deg < 0.1, f"calibration off the emulator's camera by {mm:.3f} mm, {deg:.4f} deg"

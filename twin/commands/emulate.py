@@ -46,6 +46,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--protocol", metavar="FILE", help="TOML overriding HRSS protocol assumptions")
     parser.add_argument("--no-camera", action="store_true", help="no camera stream")
     parser.add_argument("--no-camera-noise", action="store_true", help="exact depth (no D415 noise model)")
+    parser.add_argument("--board", action="store_true",
+                        help="mount the ChArUco board of `twin calibrate` (its default board) on the "
+                        "gripper, to rehearse `twin calibrate --mode real` (not for runs: it is in the way)")
     parser.add_argument(
         "--camera-shift",
         type=number(-0.5, 0.5),
@@ -97,6 +100,7 @@ def _settings(args: argparse.Namespace):
         differences=differences,
         faults=tuple(Fault.parse(spec) for spec in args.fault),
         assumptions=load_assumptions(args.protocol) if args.protocol else ProtocolAssumptions(),
+        board=args.board,
     )
 
 
@@ -114,6 +118,7 @@ def run(args: argparse.Namespace) -> int:
             "scenario": settings.scenario,
             "seed": settings.seed,
             "log": str(settings.log_path),
+            "board": settings.board,
         }
         if args.json:
             print(json.dumps(info), flush=True)
@@ -122,7 +127,8 @@ def run(args: argparse.Namespace) -> int:
             print(
                 f"twin emulate: HRSS emulator on {settings.host} ports "
                 f"{'/'.join(map(str, emulator.ports))}{camera}; scenario {settings.scenario} "
-                f"seed {settings.seed}; logging commands to {settings.log_path}",
+                f"seed {settings.seed}{'; calibration board on the gripper' if settings.board else ''}; "
+                f"logging commands to {settings.log_path}",
                 flush=True,
             )
         start = time.monotonic()

@@ -46,6 +46,17 @@ class CellDifferences:
     friction_scale: float = 1.1
 
 
+def _board_on_gripper():
+    """The SimWorld extra_spec that adds the calibration board at its nominal mount on the flange."""
+    from calibration.board import BoardSpec
+    from calibration.pose_plan import nominal_board_mount
+    from calibration.sim_rig import add_board_body
+
+    board = BoardSpec()
+    mount = nominal_board_mount(board)
+    return lambda spec: add_board_body(spec, board, mount)
+
+
 def _quat_from_matrix(rotation: np.ndarray) -> np.ndarray:
     quat = np.zeros(4)
     mujoco.mju_mat2Quat(quat, np.ascontiguousarray(rotation).ravel())
@@ -63,13 +74,17 @@ class EmulatedCell:
         differences: CellDifferences,
         camera: bool = True,
         camera_noise: bool = True,
+        board: bool = False,
     ) -> None:
+        """`board`: mount the ChArUco board `twin calibrate` expects (calibration.board.BoardSpec's
+        defaults) on the gripper at its nominal mount, so `twin calibrate --mode real` can be
+        rehearsed against the emulator; the board's body then rides on the flange like the twin rig's."""
         from twin.scenarios import get_scenario
         from twin.sim.world import SimWorld
 
         self.config = config
         self.differences = differences
-        self.world = SimWorld(config, seed=seed)
+        self.world = SimWorld(config, seed=seed, extra_spec=_board_on_gripper() if board else None)
         self.world.reset(get_scenario(scenario), seed)
         self._apply_differences()
         model, world = self.world.model, self.world

@@ -60,6 +60,7 @@ class EmulatorSettings:
     differences: CellDifferences = field(default_factory=CellDifferences)
     faults: tuple[Fault, ...] = ()
     assumptions: hp.ProtocolAssumptions = field(default_factory=hp.ProtocolAssumptions)
+    board: bool = False  # the ChArUco board of `twin calibrate` (its defaults) on the gripper
 
 
 def _listen(host: str, port: int) -> socket.socket:
@@ -124,7 +125,8 @@ class Emulator:
 
     def _start(self) -> Emulator:
         s = self.settings
-        self.cell = EmulatedCell(self.config, s.scenario, s.seed, s.differences, s.camera, s.camera_noise)
+        self.cell = EmulatedCell(self.config, s.scenario, s.seed, s.differences, s.camera, s.camera_noise,
+                                 board=s.board)
         limits = ArmLimits.from_speeds_deg(self.config.safety.max_joint_speed_deg_s, s.accel_time_s)
         cell = self.cell
         self.controller = EmulatedController(
