@@ -97,3 +97,13 @@ def test_twin_eval_asking_for_ray_without_it_is_one_line_and_exit_2(monkeypatch,
     assert main(["eval", "--scenario", "static-easy,static-hard", "--workers", "2"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "pip install 'twin[ray]'" in err
+
+
+def test_twin_train_with_actors_without_ray_is_one_line_and_makes_no_run(monkeypatch, capsys, tmp_path):
+    from twin.cli import main
+
+    monkeypatch.setitem(sys.modules, "ray", None)
+    assert main(["train", "--actors", "2", "--steps", "3", "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "pip install 'twin[ray]'" in err
+    assert not (tmp_path / "run").exists()

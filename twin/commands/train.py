@@ -56,7 +56,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     learning.add_argument("--max-pushes", type=integer(0),
                           help="after this many pushes in a row the next action is a grasp (0: no limit)")
     learning.add_argument("--precision", choices=("auto", "fp32", "bf16"))
-    parser.add_argument("--threads", type=THREADS, default=1, help="torch CPU threads")
+    parser.add_argument("--threads", type=THREADS, default=1, help="torch CPU threads (of the learner and "
+                        "of each cell)")
+    cells = parser.add_argument_group("several simulated cells feeding one learner (Ray, "
+                                      "docs/distributed.md)")
+    cells.add_argument("--actors", type=COUNT, help="simulated cells acting at once, as Ray actors "
+                       "(default 1: the single loop; --resume: the run's)")
+    cells.add_argument("--broadcast-every", type=COUNT, default=1,
+                       help="learner updates between the weights sent to the cells (default 1)")
+    cells.add_argument("--ray-address", help="run the cells on this Ray cluster (default: a local Ray)")
     parser.add_argument("--no-camera-noise", action="store_true", help="render depth without D415 noise")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument("--record", metavar="RUN.rrd", help="record every step to a Rerun file")
@@ -75,7 +83,22 @@ def run(args: argparse.Namespace) -> int:
     def make_env(settings: TrainSettings) -> SimTrainingEnv:
         return SimTrainingEnv(settings.cell, settings.seed, settings.camera_noise)
 
-    if args.resume:
+    from twin.distributed import RaySettings, import_ray
+    from twin.learning.parallel import ActorSettings, ParallelTrainer, is_parallel_run
+
+    ray = RaySettings(address=args.ray_address, threads_per_run=args.threads)
+    parallel = is_parallel_run(Path(args.resume)) if args.resume else (args.actors or 1) > 1
+    if args.ray_address and not parallel:
+        raise ConfigError("--ray-address runs the cells of --actors N (N > 1) on a cluster")
+    if args.record and parallel:
+        raise ConfigError("--record records one cell: use it with --actors 1")
+    if parallel:
+        import_ray()  # before any run folder is made: a one-line error naming the extra without it
+    if args.resume and parallel:
+        trainer = ParallelTrainer.continue_run(Path(args.resume), ray, steps=args.steps, actors=args.actors)
+    elif args.resume:
+        if (args.actors or 1) > 1:
+            raise ConfigError(f"{args.resume} is a single-cell run: resume it without --actors")
         trainer = Trainer.resume(Path(args.resume), make_env, steps=args.steps)
     else:
         if not args.out:
@@ -90,7 +113,11 @@ def run(args: argparse.Namespace) -> int:
         config = preset(args.preset, mask=args.mask, **given)
         settings = TrainSettings(scenario=scenario, steps=steps, seed=args.seed, cell=args.cell,
                                  camera_noise=not args.no_camera_noise)
-        trainer = Trainer.new(Path(args.out), make_env, settings, config)
+        if parallel:
+            actors = ActorSettings(args.actors, args.broadcast_every)
+            trainer = ParallelTrainer.start(Path(args.out), settings, config, actors, ray)
+        else:
+            trainer = Trainer.new(Path(args.out), make_env, settings, config)
     sinks = []
     if args.record:  # in the sinks' own process, as for `twin run`: as a thread here it took the GIL
         from twin.events import EventBus  # from the trainer (+37 % wall per training step)

@@ -11,6 +11,9 @@ network and epsilon; the loop that owns both calls it (the policy never does).
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
+
 import torch
 
 from twin.learning.agent import LearnedPolicy, action_masks, heightmaps_to_tensors
@@ -46,6 +49,9 @@ class Learner:
         self.recorded = 0
         self.last_loss: float | None = None
         self._last_next: tuple[Heightmaps, int] | None = None
+        # cell -> (pending, last next observation) when several cells feed this learner (`stream`)
+        self._streams: dict[int, tuple[Transition | None, tuple[Heightmaps, int] | None]] = {}
+        self._stream_ids: dict[int, int] = {}
 
     # -- recording -------------------------------------------------------------------------------
     def _obs_id(self, heightmaps: Heightmaps) -> int:
@@ -81,10 +87,38 @@ class Learner:
         state, then train on it (nothing when no action waits)."""
         if self.pending is None:
             return
+        self.label_pending_with(masked_max(next_decision.value_maps, next_decision.masks))
+
+    def label_pending_with(self, future: float) -> None:
+        """Label the previous action with `future`, max Q(s') as the cell that acted on s' computed it
+        (`twin train --actors`: the cell's decision, not this process, made that forward pass)."""
+        if self.pending is None:
+            return
         transition, self.pending = self.pending, None
-        transition.label = target_value(transition.reward, self.config.gamma,
-                                        masked_max(next_decision.value_maps, next_decision.masks))
+        transition.label = target_value(transition.reward, self.config.gamma, future)
         self.learn(transition)
+
+    # -- several cells feeding one learner -------------------------------------------------------
+    @contextlib.contextmanager
+    def stream(self, key: int) -> Iterator[None]:
+        """Within it, the action waiting for its label and the last observation are those of cell
+        `key` (each cell's next decision labels its own previous action); updates are shared."""
+        self.pending, self._last_next = self._streams.pop(key, (None, None))
+        try:
+            yield
+        finally:
+            self._streams[key] = (self.pending, self._last_next)
+            self.pending, self._last_next = None, None
+
+    def stream_observation(self, key: int) -> Heightmaps | None:
+        """The current observation of cell `key` (its last action's outcome; outside `stream`)."""
+        last = self._streams.get(key, (None, None))[1]
+        return None if last is None else last[0]
+
+    def adopt_stream_observation(self, key: int, heightmaps: Heightmaps, obs_id: int) -> None:
+        """After a resume: cell `key`'s current observation is the stored one with this id."""
+        pending = self._streams.get(key, (None, None))[0]
+        self._streams[key] = (pending, (heightmaps, obs_id))
 
     # -- updates ---------------------------------------------------------------------------------
     def learn(self, transition: Transition) -> None:
@@ -166,7 +200,7 @@ class Learner:
 
     # -- checkpointing ---------------------------------------------------------------------------
     def state_dict(self) -> dict:
-        return {
+        state = {
             "optimiser": self.optimiser.state_dict(),
             "replay": self.replay.state_dict(),
             "pending": None if self.pending is None else PrioritisedReplay.row(self.pending),
@@ -176,6 +210,15 @@ class Learner:
             "recorded": self.recorded,
             "epsilon": self.policy.epsilon,
         }
+        if self._streams:  # only with several cells: a single loop's checkpoint is as it was
+            state["streams"] = [[key, None if pending is None else PrioritisedReplay.row(pending),
+                                 None if last is None else last[1]]
+                                for key, (pending, last) in sorted(self._streams.items())]
+        return state
+
+    def stream_observation_ids(self) -> dict[int, int]:
+        """cell -> id of its current observation, as the checkpoint loaded said (for a resume)."""
+        return dict(self._stream_ids)
 
     def load_state_dict(self, state: dict) -> None:
         self.optimiser.load_state_dict(state["optimiser"])
@@ -186,6 +229,10 @@ class Learner:
         self.recorded = state["recorded"]
         self.policy.epsilon = state["epsilon"]
         self._last_next = None
+        self._streams = {int(key): (None if row is None else PrioritisedReplay.from_row(row), None)
+                         for key, row, _ in state.get("streams", [])}
+        self._stream_ids = {int(key): obs_id for key, _, obs_id in state.get("streams", [])
+                            if obs_id is not None}
 
     def adopt_next_observation(self, heightmaps: Heightmaps, obs_id: int) -> None:
         """After a resume: the current observation is the stored one with this id (no re-write)."""
