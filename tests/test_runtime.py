@@ -207,7 +207,7 @@ def test_twin_run_sim_prints_progress_and_a_json_summary(capsys):
     [
         (["--scenario", "static-impossible"], "static-impossible"),
         (["--episodes", "0"], "argument --episodes: expected an integer >= 1, got '0'"),
-        (["--policy", "clairvoyant"], "unknown policy 'clairvoyant'"),
+        (["--policy", "clairvoyant"], "argument --policy: invalid choice: 'clairvoyant'"),
     ],
 )
 def test_twin_run_bad_input_is_one_line_and_exit_2(capsys, argv, message):

@@ -17,6 +17,11 @@ import time
 from twin.argtypes import PERCENT, POSITIVE, SEED, integer
 
 ACTIONS = ("run", "board", "intrinsics", "verify")
+ARUCO_DICTIONARIES = (  # OpenCV's predefined ones (cv2.aruco.DICT_*), listed without importing cv2
+    *(f"DICT_{n}X{n}_{count}" for n in (4, 5, 6, 7) for count in (50, 100, 250, 1000)),
+    "DICT_ARUCO_ORIGINAL", "DICT_APRILTAG_16h5", "DICT_APRILTAG_25h9", "DICT_APRILTAG_36h10",
+    "DICT_APRILTAG_36h11", "DICT_ARUCO_MIP_36h12",
+)
 
 
 def _board_size(text: str) -> tuple[int, int]:
@@ -66,7 +71,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     board.add_argument("--squares", type=_board_size, default=(8, 6), metavar="CxR", help="default 8x6")
     board.add_argument("--square-mm", type=POSITIVE, default=16.0)
     board.add_argument("--marker-mm", type=POSITIVE, default=12.0)
-    board.add_argument("--dictionary", default="DICT_4X4_50")
+    board.add_argument("--dictionary", default="DICT_4X4_50", choices=ARUCO_DICTIONARIES, metavar="DICT",
+                       help="an OpenCV ArUco dictionary (default DICT_4X4_50)")
     board.add_argument("--dpi", type=integer(72, 2400), default=600, help="board image resolution")
     real = parser.add_argument_group("real mode")
     real.add_argument("--robot", metavar="HOST", help="HRSS controller address")

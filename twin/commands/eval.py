@@ -6,6 +6,7 @@ import argparse
 import json
 
 from twin.argtypes import COUNT, PROBABILITY, SEED, THREADS
+from twin.commands.train import MASKS
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -15,7 +16,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="a name (see `twin scenarios`) or a twin-arrangement/1 JSON file; several: a,b")
     parser.add_argument("--trials", type=COUNT, default=20)
     parser.add_argument("--seed", type=SEED, default=0)
-    parser.add_argument("--mask", help="override the checkpoint's mask (none|binary|centre|centre-on-object)")
+    parser.add_argument("--mask", choices=MASKS, help="override the checkpoint's mask")
     parser.add_argument("--epsilon", type=PROBABILITY, default=0.0, help="exploration during evaluation")
     parser.add_argument("--learn", action="store_true", help="keep learning during the trials (in memory)")
     parser.add_argument("--max-actions", type=COUNT, default=None,

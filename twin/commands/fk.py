@@ -9,12 +9,13 @@ import argparse
 import json
 import math
 from collections.abc import Sequence
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from twin.argtypes import FINITE, number
 from twin.errors import TwinError
-from twin.poses import matrix_to_xyzabc
+
+if TYPE_CHECKING:  # numpy, and MuJoCo behind twin.poses, load when the command runs, not for --help
+    import numpy as np
 
 CLI_FRAMES = ("tool0", "flange", "tcp")
 
@@ -52,6 +53,8 @@ def make_kinematics(args: argparse.Namespace):
 
 def joint_vector(kinematics, degrees: Sequence[float], option: str) -> np.ndarray:
     """Joints in radians from degrees typed by a user, refusing any outside the arm's limits."""
+    import numpy as np
+
     q = np.radians(np.asarray(degrees, dtype=float))
     for name, value, lower, upper in zip(
         kinematics.joint_names, q, kinematics.lower, kinematics.upper, strict=True
@@ -79,6 +82,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from twin.poses import matrix_to_xyzabc
+
     kinematics = make_kinematics(args)
     q = joint_vector(kinematics, args.deg, "--deg")
     xyz, abc = matrix_to_xyzabc(kinematics.fk(q, args.frame))

@@ -6,12 +6,9 @@ import argparse
 import json
 import math
 
-import numpy as np
-
 from twin.argtypes import FINITE
 from twin.commands.fk import add_common_arguments, joint_vector, make_kinematics
 from twin.errors import TwinError
-from twin.poses import xyzabc_to_matrix
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -36,6 +33,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import numpy as np  # here, not at import: `twin --help` loads every command module
+
+    from twin.poses import xyzabc_to_matrix
+
     kinematics = make_kinematics(args)
     try:
         target = xyzabc_to_matrix(args.xyzabc[:3], args.xyzabc[3:])

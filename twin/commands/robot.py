@@ -9,34 +9,24 @@ from __future__ import annotations
 
 import argparse
 import json
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from twin.argtypes import FINITE, PERCENT, integer
 from twin.errors import TwinError
 
+if TYPE_CHECKING:  # numpy loads when the command runs, not for `twin --help`
+    import numpy as np
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("robot", help="inspect and move the real arm through its controller")
-    parser.add_argument("--robot", metavar="HOST", required=True, help="HRSS controller address")
-    parser.add_argument(
-        "--ports", default="1503,1504,1505", help="command,event,file ports (default 1503,1504,1505)"
-    )
-    parser.add_argument("--cell", help="cell config TOML (default: the shipped twin/data/cell.toml)")
-    parser.add_argument(
-        "--speed",
-        type=PERCENT,
-        default=None,
-        metavar="PCT",
-        help="override ratio (default and maximum: the cell's cap)",
-    )
-    parser.add_argument("--protocol", metavar="FILE", help="TOML overriding HRSS protocol assumptions")
-    parser.add_argument("--yes", action="store_true", help="do not ask before moving")
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    _shared_options(parser, DEFAULTS)
     actions = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
-    actions.add_parser("status", help="connection, modes, alarms, joints, tool pose (FK and controller)")
-    actions.add_parser("reset", help="clear the controller's alarms (ControllerReset); the arm does not move")
-    actions.add_parser("home", help="PTP to the cell's home joints")
+    status = actions.add_parser("status",
+                                help="connection, modes, alarms, joints, tool pose (FK and controller)")
+    reset = actions.add_parser("reset",
+                               help="clear the controller's alarms (ControllerReset); the arm does not move")
+    home = actions.add_parser("home", help="PTP to the cell's home joints")
     move = actions.add_parser("move", help="PTP to absolute joints")
     move.add_argument(
         "--deg", type=FINITE, nargs=6, required=True, metavar=("J1", "J2", "J3", "J4", "J5", "J6")
@@ -44,7 +34,32 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     jog = actions.add_parser("jog", help="PTP one joint by a relative angle")
     jog.add_argument("--joint", type=integer(1, 6), required=True, metavar="N", help="1..6")
     jog.add_argument("--deg", type=FINITE, required=True, help="relative angle in degrees")
+    for action in (status, reset, home, move, jog):  # before or after the action: both work
+        _shared_options(action, dict.fromkeys(DEFAULTS, argparse.SUPPRESS))
     parser.set_defaults(func=run)
+
+
+DEFAULTS = {"robot": None, "ports": "1503,1504,1505", "cell": None, "speed": None, "protocol": None,
+            "yes": False, "json": False}
+
+
+def _shared_options(parser: argparse.ArgumentParser, defaults: dict) -> None:
+    """The options every action takes. The actions get them too, with SUPPRESSed defaults so that
+    a value given before the action is not reset by the action's parser:
+    `twin robot --robot HOST --json status` and `twin robot status --robot HOST --json` agree."""
+    parser.add_argument("--robot", metavar="HOST", default=defaults["robot"],
+                        help="HRSS controller address (required)")
+    parser.add_argument("--ports", default=defaults["ports"],
+                        help="command,event,file ports (default 1503,1504,1505)")
+    parser.add_argument("--cell", default=defaults["cell"],
+                        help="cell config TOML (default: the shipped twin/data/cell.toml)")
+    parser.add_argument("--speed", type=PERCENT, default=defaults["speed"], metavar="PCT",
+                        help="override ratio (default and maximum: the cell's cap)")
+    parser.add_argument("--protocol", metavar="FILE", default=defaults["protocol"],
+                        help="TOML overriding HRSS protocol assumptions")
+    parser.add_argument("--yes", action="store_true", default=defaults["yes"],
+                        help="do not ask before moving")
+    parser.add_argument("--json", action="store_true", default=defaults["json"], help="print one JSON object")
 
 
 def parse_ports(text: str) -> tuple[int, int, int]:
@@ -65,6 +80,10 @@ def _tool_pose(kinematics, q: np.ndarray) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
+    if not args.robot:  # not argparse's required=True: it may come after the action
+        raise TwinError("--robot HOST is required (the HRSS controller's address)")
+    import numpy as np
+
     from twin.config import load_cell_config
     from twin.real.confirm import confirm_motion
     from twin.real.hrss_robot import HRSSRobot

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import pkgutil
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 from twin.argtypes import COUNT, PERCENT, PORT, SEED
@@ -16,7 +18,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("run", help="run a policy on the simulated or the real cell")
     parser.add_argument("--mode", choices=["sim", "real"], default="sim")
     parser.add_argument("--cell", help="cell config TOML (default: the shipped twin/data/cell.toml)")
-    parser.add_argument("--policy", default="learned", help="heuristic | learned")
+    parser.add_argument("--policy", default="learned", choices=shipped_policies())
     parser.add_argument("--checkpoint", help="policy checkpoint (default: the shipped model)")
     parser.add_argument("--scenario", default="static-medium",
                         help="a name (see `twin scenarios`) or a twin-arrangement/1 JSON file")
@@ -76,6 +78,13 @@ def run(args: argparse.Namespace) -> int:
         summary = run_sim(settings, sink_launcher(args))
     print_summary(summary, as_json=args.json)
     return 0
+
+
+def shipped_policies() -> list[str]:
+    """twin.policies.policy_names(), read off the folder without importing the package (numpy), so
+    that `twin --help` stays fast."""
+    folder = Path(__file__).resolve().parents[1] / "policies"
+    return sorted(info.name for info in pkgutil.iter_modules([str(folder)]) if info.name != "base")
 
 
 def _require(value: str | None, option: str, why: str) -> str:

@@ -9,6 +9,7 @@ from pathlib import Path
 from twin.argtypes import COUNT, FINITE, PROBABILITY, SEED, THREADS, integer
 from twin.errors import ConfigError
 
+MASKS = ("none", "binary", "centre", "centre-on-object")  # twin.learning.config.MASKS, without torch
 LEARNING_FLAGS = ("backbone", "optimiser", "lr", "epsilon", "epsilon_decay", "replay", "replay_batch",
                   "replay_updates", "replay_rule", "augment", "border", "recompute_replay_labels",
                   "clear_jaws", "lost_object_fails", "avoid_repeats", "max_pushes", "precision")
@@ -16,7 +17,7 @@ LEARNING_FLAGS = ("backbone", "optimiser", "lr", "epsilon", "epsilon_decay", "re
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("train", help="train the push/grasp Q-policy in simulation")
-    parser.add_argument("--mask", default="centre", choices=("none", "binary", "centre", "centre-on-object"))
+    parser.add_argument("--mask", default="centre", choices=MASKS)
     parser.add_argument("--objects", type=integer(1, 16), default=10,
                         help="objects per scene (scenario random-N)")
     parser.add_argument("--scenario", help="train on this scenario (a name or a twin-arrangement/1 JSON "
