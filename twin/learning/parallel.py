@@ -32,9 +32,8 @@ from typing import Any
 import numpy as np
 
 from twin.distributed import RaySettings, connect
-from twin.env import DONE_LEFT
 from twin.errors import ConfigError
-from twin.learning.checkpoint import capture_rng_states, load_checkpoint, save_checkpoint
+from twin.learning.checkpoint import load_checkpoint
 from twin.learning.config import LearningConfig
 from twin.learning.labels import masked_max
 from twin.learning.trainer import (
@@ -46,6 +45,7 @@ from twin.learning.trainer import (
     episode_seed,
     primitive_from_dict,
     primitive_to_dict,
+    training_outcome,
     training_policy,
     write_json_atomic,
 )
@@ -106,15 +106,6 @@ def is_parallel_run(run_dir: Path) -> bool:
         return "actors" in json.loads((Path(run_dir) / RUN_INFO).read_text())
     except (OSError, ValueError):
         return False  # no run here, or not ours: the single loop's resume says what is wrong
-
-
-def training_outcome(result: Any, config: LearningConfig) -> Outcome:
-    """The outcome the learner is given (the single loop's rule): with lost_object_fails, no reward
-    for an action after which an object left the workspace."""
-    outcome = result.outcome
-    if config.lost_object_fails and result.done_reason == DONE_LEFT and outcome.reward:
-        outcome = replace(outcome, reward=0.0)
-    return outcome
 
 
 def cell_seed(run_seed: int, index: int) -> int:
@@ -324,16 +315,8 @@ class ParallelTrainer(Trainer):
         return self.actors[cell].step.remote(self.policy.epsilon, weights, version)
 
     # -- persistence -----------------------------------------------------------------------------
-    def save(self) -> None:
+    def checkpoint_payload(self) -> dict[str, Any]:
         """The single loop's checkpoint plus the cells' snapshots (one atomic file)."""
-        save_checkpoint(self.run_dir / CHECKPOINT, {
-            "model": self.policy.net.state_dict(),
-            "config": self.policy.config.to_dict(),
-            "settings": asdict(self.settings),
-            "learner": self.learner.state_dict(),
-            "policy": self.policy.state_dict(),
-            "state": asdict(self.state),
-            "rng": capture_rng_states(self.policy.rng),
-            "actors": {"settings": asdict(self.actor_settings),
-                       "cells": [asdict(snapshot) for snapshot in self.snapshots]},
-        })
+        return {**super().checkpoint_payload(),
+                "actors": {"settings": asdict(self.actor_settings),
+                           "cells": [asdict(snapshot) for snapshot in self.snapshots]}}

@@ -42,7 +42,7 @@ from twin.learning.learner import Learner
 from twin.learning.network import PushGraspNet
 from twin.learning.observations import ObservationStore
 from twin.learning.transitions_log import TRANSITIONS, transition_row
-from twin.types import Primitive, Workspace
+from twin.types import Outcome, Primitive, Workspace
 
 CHECKPOINT = "checkpoint.pt"
 CURVE = "learning_curve.png"
@@ -79,6 +79,16 @@ def episode_seed(run_seed: int, episode: int) -> int:
 def write_json_atomic(path: Path, data: Any) -> None:
     """Indented JSON with no final newline (the format of the committed learning results)."""
     write_text_atomic(path, json.dumps(data, indent=2))
+
+
+def training_outcome(result: Any, config: LearningConfig) -> Outcome:
+    """The outcome the learner is given: with lost_object_fails, no reward for an action after which
+    an object left the workspace (VPG rewards a push for any change, one that sweeps an object off
+    the table included)."""
+    outcome = result.outcome
+    if config.lost_object_fails and result.done_reason == DONE_LEFT and outcome.reward:
+        outcome = replace(outcome, reward=0.0)
+    return outcome
 
 
 def workspace_of(settings: TrainSettings) -> Workspace:
@@ -220,10 +230,7 @@ class Trainer:
                                     decision.q_maps, decision.masks, decision.epsilon, decision.explored))
         self.learner.label_pending(decision)  # its target needed this state's values
         result = self.env.step(decision.primitive)
-        outcome = result.outcome
-        if self.policy.config.lost_object_fails and result.done_reason == DONE_LEFT and outcome.reward:
-            # VPG rewards a push for any change, one that sweeps an object off the table included
-            outcome = replace(outcome, reward=0.0)
+        outcome = training_outcome(result, self.policy.config)
         self.policy.observe_outcome(decision, outcome, result.observation.heightmaps, terminal=result.done)
         transition = self.learner.record(self.observation, decision, outcome, result.observation.heightmaps,
                                          terminal=result.done)
@@ -260,7 +267,11 @@ class Trainer:
 
     # -- persistence -----------------------------------------------------------------------------
     def save(self) -> None:
-        save_checkpoint(self.run_dir / CHECKPOINT, {
+        save_checkpoint(self.run_dir / CHECKPOINT, self.checkpoint_payload())
+
+    def checkpoint_payload(self) -> dict[str, Any]:
+        """What the checkpoint holds (`twin train --actors` adds its cells' snapshots)."""
+        return {
             "model": self.policy.net.state_dict(),
             "config": self.policy.config.to_dict(),
             "settings": asdict(self.settings),
@@ -268,7 +279,7 @@ class Trainer:
             "policy": self.policy.state_dict(),
             "state": asdict(self.state),
             "rng": capture_rng_states(self.policy.rng),
-        })
+        }
 
     def _truncate_log(self, rows: int) -> None:
         path = self.run_dir / TRANSITIONS
