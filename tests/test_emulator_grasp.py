@@ -52,3 +52,41 @@ def test_push_then_grasp_a_cube_in_the_emulated_cell():
         (gap,) = execute(robot, grasp)
         assert gap > GRASP_SUCCESS_GAP  # the jaws stopped on the cube
         assert world.objects_in_bin() == [name]
+
+
+def test_slow_jaws_closing_on_a_cube_stop_on_it_and_report_holding():
+    """At 5 mm/s per jaw the gripper's setpoint needs 3.2 s to travel to "closed", longer than the
+    driver waits; the jaws stop on the cube well before. The emulator reports them stopped once they
+    do (not once the setpoint arrives), and the driver returns the held gap instead of failing with
+    "gripper still moving"."""
+    from twin.real import hrss_protocol as hp
+    from twin.real.gripper import GripperSettings, XEG32Gripper
+
+    config = full_speed_config()
+    settings = EmulatorSettings(ports=(0, 0, 0), camera=False, scenario="random-1", seed=3)
+    with (
+        Emulator(config, settings) as emulator,
+        HRSSRobot.from_config("127.0.0.1", config, emulator.ports, override_pct=100) as robot,
+    ):
+        robot.enable()
+        world = emulator.cell.world
+        (name,) = world.object_names
+        planner = MotionPlanner(robot.safety.kinematics, robot.safety, config)
+        pose = world.object_poses()[name]
+        top = pose[2, 3] + world.objects[name].extents[2] / 2
+        yaw = np.arctan2(pose[1, 0], pose[0, 0])
+        grasp = planner.plan_grasp(pose[0, 3], pose[1, 3], top, yaw + np.pi / 2, robot.joint_positions())
+        slow = XEG32Gripper(robot.client, GripperSettings(speed_mm_s=5))
+        close = next(i for i, s in enumerate(grasp.segments) if not isinstance(s, MoveSegment)
+                     and s.action == "close")
+        for segment in grasp.segments[:close]:
+            if isinstance(segment, MoveSegment):
+                robot.follow_trajectory(segment.times, segment.q)
+            elif segment.action == "open":
+                robot.gripper_open()
+        gap = slow.close(1.0)
+        cell = emulator.cell
+        setpoint = float(cell.world.data.ctrl[cell._gripper])
+        assert gap > GRASP_SUCCESS_GAP  # on the cube
+        assert robot.client.gripper_state()[1] == hp.GripperMotion.STOPPED
+        assert abs(setpoint - cell._jaw_closed) > 1e-3, "the setpoint had arrived: no holding was seen"

@@ -9,6 +9,13 @@ gripper there, e.g. a small HRSS program watching digital outputs, and report th
   state:   d1-d2 int32 jaw gap in micrometres, d3 motion (0 stopped, 1 moving)
 The XEG-32's force levels are L/M/H = 40/70/100 %; a requested force fraction picks the lowest
 level at or above it. The jaw gap once the jaws stop is the grasp sensor (1 mm = closed on nothing).
+
+Jaws closed on an object stop against it while the gripper's own setpoint may still travel, and a
+controller may keep reporting "moving" then (a position ramp that has not reached "closed"). So a
+motion also ends when the jaw gap, having moved, holds within `still_mm` for `still_s`: at the
+slowest speed the XEG-32 takes (1 mm/s per jaw) the gap changes 0.6 mm in 0.3 s, so jaws still
+moving are never taken for jaws holding something; only a gap that keeps changing past
+`timeout_s` is "still moving", and one that never changed is "did not move".
 """
 
 from __future__ import annotations
@@ -31,6 +38,8 @@ class GripperSettings:
     speed_mm_s: int = 40  # the XEG-32 moves at 1..80 mm/s
     timeout_s: float = 3.0  # a full 32 mm stroke at 40 mm/s takes 0.8 s
     poll_s: float = 0.02
+    still_mm: float = 0.2  # a gap that changes less than this ...
+    still_s: float = 0.3  # ... for this long, after it moved, has stopped (on an object, say)
 
 
 def force_level_pct(force: float, levels: tuple[int, ...]) -> int:
@@ -60,15 +69,24 @@ class XEG32Gripper:
         return width
 
     def _move(self, action: hp.GripperAction, force_pct: int) -> None:
-        self.client.gripper_command(action, force_pct, self.settings.speed_mm_s)
-        deadline = time.monotonic() + self.settings.timeout_s
+        settings = self.settings
+        start_width, _ = self.client.gripper_state()
+        self.client.gripper_command(action, force_pct, settings.speed_mm_s)
+        deadline = time.monotonic() + settings.timeout_s
+        moved = False
+        held_width, held_since = start_width, time.monotonic()
         while True:
-            time.sleep(self.settings.poll_s)
+            time.sleep(settings.poll_s)
             width, motion = self.client.gripper_state()
             if motion == hp.GripperMotion.STOPPED:
                 return
-            if time.monotonic() > deadline:
-                raise GripperError(
-                    f"gripper still moving {self.settings.timeout_s} s after {action.name.lower()} "
-                    f"(jaw gap {width * 1000:.1f} mm)"
-                )
+            now = time.monotonic()
+            moved = moved or abs(width - start_width) * 1000 > settings.still_mm
+            if abs(width - held_width) * 1000 > settings.still_mm:
+                held_width, held_since = width, now
+            elif moved and now - held_since >= settings.still_s:
+                return  # the jaws moved, then stopped: on an object, though the controller says moving
+            if now > deadline:
+                verb = "still moving" if moved else "did not move"
+                raise GripperError(f"gripper {verb} {settings.timeout_s} s after {action.name.lower()} "
+                                   f"(jaw gap {width * 1000:.1f} mm)")

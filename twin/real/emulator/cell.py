@@ -252,11 +252,12 @@ class EmulatedCell:
         mujoco.mj_step(model, data)
         self._measured = data.qpos[self._arm_qpos].copy()
         self._snapshot_tool_pose()
-        moving = (
-            ramping
-            or data.time - self._gripper_since < 0.05
-            or float(np.max(np.abs(data.qvel[self._jaw_dof]))) > JAW_MOVING_SPEED
-        )
+        # Moving is what the jaws do, not where the setpoint is: jaws closed on an object stop against
+        # it while the setpoint ramps on to "closed", and a gripper reports that as stopped (holding).
+        # The threshold stays under the commanded speed, so slow free jaws still count as moving.
+        jaw_speed = float(np.max(np.abs(data.qvel[self._jaw_dof])))
+        threshold = min(JAW_MOVING_SPEED, 0.5 * self._jaw_rate) if self._jaw_rate > 0 else JAW_MOVING_SPEED
+        moving = data.time - self._gripper_since < 0.05 or jaw_speed > threshold
         if self._gripper_request is None:
             motion = hp.GripperMotion.MOVING if moving else hp.GripperMotion.STOPPED
             self._gripper_snapshot = (self._jaw_gap(), motion)
