@@ -107,7 +107,8 @@ def test_nothing_moves_without_confirmation(emulator, fast_cell) -> None:
 def test_twin_emulate_board_lets_twin_calibrate_find_the_emulators_camera(fast_cell, tmp_path) -> None:
     """Both sides from the command line: `twin emulate --board` with its camera well off the
     configured pose, `twin calibrate --mode real` against it; the calibration finds the emulator's
-    camera within 1 mm and 0.1 degree."""
+    camera within 1 mm and 0.1 degree, and `twin run --mode real --calibration` with it clears a
+    scene on that cell."""
     shift, tilt = (0.010, -0.008, 0.006), (1.0, -0.8, 0.6)  # metres, degrees: off the config
     emulate = [sys.executable, "-m", "twin.cli", "emulate", "--board", "--json", "--cell", str(fast_cell),
                "--port", "0", "--event-port", "0", "--file-port", "0", "--camera-port", "0",
@@ -132,3 +133,20 @@ def test_twin_emulate_board_lets_twin_calibrate_find_the_emulators_camera(fast_c
     assert pose_error(load_cell_config().camera.pose, truth)[0] > 10.0  # the config is well off ...
     mm, deg = pose_error(load_calibration(out).camera_pose, truth)
     assert mm < 1.0 and deg < 0.1, f"calibration off the emulator's camera by {mm:.3f} mm, {deg:.4f} deg"
+
+    # ... and with that file the policy clears a scene on the same cell (the board taken off)
+    settings = EmulatorSettings(ports=(0, 0, 0), camera_port=0, scenario="static-easy", seed=1,
+                                log_path=tmp_path / "run-emulator.jsonl", differences=differences)
+    cell = Emulator(load_cell_config(fast_cell), settings).start()
+    try:
+        run = subprocess.run(
+            [sys.executable, "-m", "twin.cli", "run", "--mode", "real", "--robot", "127.0.0.1",
+             "--robot-ports", ",".join(map(str, cell.ports)), "--camera", f"emulator:{cell.camera_port}",
+             "--calibration",
+             str(out), "--cell", str(fast_cell), "--max-speed", "100", "--yes", "--json", "--episodes", "1"],
+            capture_output=True, text=True, timeout=240)
+        remaining = cell.cell.world.objects_in_workspace()
+    finally:
+        cell.stop()
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert remaining == [] and json.loads(run.stdout.strip().splitlines()[-1])["completion"] == 1.0
