@@ -107,3 +107,12 @@ def test_twin_train_with_actors_without_ray_is_one_line_and_makes_no_run(monkeyp
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "pip install 'twin[ray]'" in err
     assert not (tmp_path / "run").exists()
+
+
+def test_a_bad_input_in_a_ray_task_is_the_same_one_line_error_after_the_others(local_ray):
+    from twin.distributed import run_all
+
+    done = []
+    with pytest.raises(ConfigError, match="^--workers 0: expected at least 1$"):
+        run_all(RaySettings, [1, 0, 2], RaySettings(workers=2), lambda job, result: done.append(job))
+    assert sorted(done) == [1, 2]  # the other runs' results were still handed over

@@ -21,7 +21,7 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any, TypeVar
 
-from twin.errors import ConfigError
+from twin.errors import ConfigError, TwinError
 
 RAY_EXTRA = "pip install 'twin[ray]'"
 AUTH_TOKEN = Path.home() / ".ray" / "auth_token"  # where `ray start` keeps its cluster's token
@@ -128,7 +128,8 @@ def run_all(fn: Callable[[Job], Result], jobs: Sequence[Job], settings: RaySetti
             on_done(job, fn(job))
         return
     ray = connect(settings, cpus=workers * settings.threads_per_run)
-    task = ray.remote(num_cpus=settings.threads_per_run, max_retries=0)(_call_with_threads)
+    # a worker lost with its machine is retried (Ray's default); a run resumes from its own folder
+    task = ray.remote(num_cpus=settings.threads_per_run)(_call_with_threads)
     pending = {task.remote(fn, settings.threads_per_run, job): job for job in jobs}
     failure: BaseException | None = None
     while pending:
@@ -136,8 +137,9 @@ def run_all(fn: Callable[[Job], Result], jobs: Sequence[Job], settings: RaySetti
         job = pending.pop(ref)
         try:
             result = ray.get(ref)
-        except ray.exceptions.RayTaskError as error:
-            failure = failure or error.as_instanceof_cause()
+        except ray.exceptions.RayTaskError as error:  # a bad input stays one line; others keep Ray's trace
+            cause = getattr(error, "cause", None)
+            failure = failure or (cause if isinstance(cause, TwinError) else error.as_instanceof_cause())
             continue
         on_done(job, result)
     if failure is not None:
