@@ -229,3 +229,21 @@ def test_twin_run_refuses_a_remote_viewer_host_without_the_flag():
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and "--viewer-host 0.0.0.0: binds beyond loopback" in lines[0], result.stderr
+
+
+def test_an_ipv6_loopback_viewer_prints_a_url_a_browser_opens():
+    import socket as sockets
+
+    if not sockets.has_ipv6:
+        pytest.skip("no IPv6 here")
+    try:
+        sink = ViserSink(EventBus(), Controls(), None, load_cell_config(), host="::1", port=free_port(),
+                         announce=False)
+    except TwinError as error:
+        pytest.skip(f"cannot listen on ::1 here: {error}")
+    try:
+        assert sink.url.startswith("http://[::1]:") and sink.url.endswith(sink.guard.page_path())
+        with urllib.request.urlopen(sink.url, timeout=10) as reply:
+            assert reply.status == 200
+    finally:
+        sink.close()

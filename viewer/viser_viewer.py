@@ -472,7 +472,8 @@ class ViserSink(Sink):
             raise TwinError(f"viser viewer cannot listen on {host}:{port} (port busy); choose another with "
                             f"--viewer-port")
         self.server = server
-        self.url = f"http://{host}:{port}{self.guard.page_path()}"
+        shown = f"[{host}]" if ":" in host else host  # an IPv6 address in a URL takes brackets
+        self.url = f"http://{shown}:{port}{self.guard.page_path()}"
         self._world = world
         try:
             self.viewer = ViserViewer(server, config, control, ghost=ghost, guard=self.guard)
