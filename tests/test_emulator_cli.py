@@ -101,3 +101,22 @@ def test_protocol_file_changes_the_wire_layout_on_both_sides(tmp_path, capsys):
         assert status["joints_deg"][5] == pytest.approx(10.0, abs=0.25)
         (ptp,) = [r for r in emulator.log_records() if r["name"] == "PTP_JOINT_WITH_VELOCITY"]
         assert ptp["args"]["acc_time_s"] == pytest.approx(0.3) and not ptp["args"]["smoothing"]
+
+
+def test_twin_emulate_says_when_its_cell_falls_behind_real_time(capsys, monkeypatch):
+    """A starved physics thread (a busy CPU) makes the emulated arm slower than a real one: the
+    command says so on stderr rather than pass it off as the cell's speed."""
+    import twin.real.emulator as emulator_module
+
+    class Starved(emulator_module.Emulator):
+        def __enter__(self):
+            entered = super().__enter__()
+            self.cell.lag_s = 0.6  # as if the physics thread had dropped 0.6 s of simulated time
+            return entered
+
+    monkeypatch.setattr(emulator_module, "Emulator", Starved)
+    assert main(["emulate", "--port", "0", "--event-port", "0", "--file-port", "0", "--no-camera",
+                 "--duration", "0.6", "--log", os.devnull]) == 0
+    warnings = [line for line in capsys.readouterr().err.splitlines() if "behind real time" in line]
+    assert warnings == ["twin emulate: warning: the emulated cell is 0.60 s behind real time (a busy CPU); "
+                        "its arm and gripper move slower than a real cell's"]

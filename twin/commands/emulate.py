@@ -132,12 +132,29 @@ def run(args: argparse.Namespace) -> int:
                 flush=True,
             )
         start = time.monotonic()
+        told_lag = 0.0
         while args.duration is None or time.monotonic() - start < args.duration:
             if emulator.cell.failure is not None:
                 raise TwinError(f"emulator stopped: {emulator.cell.failure}")
+            told_lag = _say_if_behind(emulator.cell.lag_s, told_lag)
             if sys.stderr.isatty():
                 print(f"\r{emulator.status_line()}", end="", file=sys.stderr, flush=True)
             time.sleep(0.5)
         if sys.stderr.isatty():
             print(file=sys.stderr)
     return 0
+
+
+LAG_WARNING_S = 0.25  # another warning once the cell fell this much further behind
+
+
+def _say_if_behind(lag_s: float, told_s: float) -> float:
+    """Warn on stderr when the emulated cell fell behind real time (a busy CPU: its physics could
+    not keep pace, so its arm and gripper ran slower than a real cell's), once per LAG_WARNING_S
+    more; returns the lag told so far."""
+    if lag_s - told_s < LAG_WARNING_S:
+        return told_s
+    start = "\n" if sys.stderr.isatty() else ""
+    print(f"{start}twin emulate: warning: the emulated cell is {lag_s:.2f} s behind real time (a busy CPU); "
+          f"its arm and gripper move slower than a real cell's", file=sys.stderr, flush=True)
+    return lag_s
