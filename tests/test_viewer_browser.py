@@ -1,6 +1,7 @@
 """The Viser viewer in a real headless Chromium: the twin is drawn and moves with the joint state,
 the Q-map appears after a decision (and its toggle works from the page), browsers that connect late
-see the same scene, and the page's Pause / Single step / Resume buttons gate `twin run`'s loop.
+see the same scene, the page's Pause / Single step / Resume buttons gate `twin run`'s loop, and only
+from the page with the run's token.
 
 Screenshots are saved under test-artifacts/ (git-ignored)."""
 
@@ -182,6 +183,30 @@ def test_the_q_map_appears_after_a_decision_and_late_browsers_see_it(browser, pa
     hidden = _settled_shot(page, "qmap_hidden")
     assert _changed(before, hidden).mean() < 0.25 * changed.mean()
     assert sink.viewer._show_qmap.value is False
+
+
+def test_a_page_opened_without_the_runs_token_cannot_drive_the_run(browser, viewer):
+    """The same viewer opened at its bare address (no token): the buttons are there, a click does
+    nothing; the page at the printed URL (with the token) pauses the run."""
+    sink, _, control = viewer
+    bare = sink.url.rsplit("/", 1)[0] + "/"
+    assert bare != sink.url
+    stranger = _open(browser, bare, "no_token")
+    try:
+        refused = sink.viewer.refused_clicks
+        stranger.get_by_role("button", name="Pause").click()
+        _wait(lambda: sink.viewer.refused_clicks > refused, 20, "the click never reached the viewer")
+        assert not control.is_paused, "a page without the token paused the run"
+    finally:
+        stranger.close()
+    operator = _open(browser, sink.url, "with_token")
+    try:
+        operator.get_by_role("button", name="Pause").click()
+        _wait(lambda: control.is_paused, 20, "the page with the token could not pause the run")
+        operator.get_by_role("button", name="Resume").click()
+        _wait(lambda: not control.is_paused, 20, "the page with the token could not resume the run")
+    finally:
+        operator.close()
 
 
 class ActionLines:
