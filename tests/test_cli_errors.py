@@ -222,3 +222,17 @@ def test_a_malformed_reply_is_a_runtime_fault_and_a_value_error():
     assert raised.value.exit_code == 1
     with pytest.raises(hp.MalformedReply, match="controller reply is 499 bytes, expected 500"):
         hp.decode_reply(bytes(499))
+
+
+def test_a_recording_that_cannot_be_used_is_bad_input_and_a_lost_camera_a_fault(tmp_path):
+    pytest.importorskip("pyrealsense2")
+    from twin.real.realsense import CameraSourceError, CameraUnavailableError, RecordingCamera
+
+    with pytest.raises(CameraSourceError, match="does not exist") as missing:
+        RecordingCamera(tmp_path / "none.bag")
+    assert missing.value.exit_code == 2
+    (tmp_path / "notes.bag").write_text("not a recording")
+    with pytest.raises(CameraSourceError, match="cannot play recording") as foreign:
+        RecordingCamera(tmp_path / "notes.bag")
+    assert foreign.value.exit_code == 2
+    assert CameraUnavailableError("no camera frame within 1000 ms").exit_code == 1

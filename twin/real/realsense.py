@@ -15,15 +15,22 @@ from pathlib import Path
 
 import numpy as np
 
-from twin.errors import TwinError
+from twin.errors import RuntimeFault
 from twin.types import CameraIntrinsics, RGBDFrame
 
 _QUEUED_FRAMES = 4  # a played-back recording's frames read ahead of the reader (depth and colour)
 _CLOSE_TIMEOUT_S = 30.0  # a closed recording reads on, dropping frames, to its end: a long one takes time
 
 
-class CameraUnavailableError(TwinError):
-    """The camera is not connected, stopped sending frames, or a recording cannot be read."""
+class CameraUnavailableError(RuntimeFault):
+    """The camera is not connected or stopped sending frames (a fault at run time: exit 1)."""
+
+
+class CameraSourceError(CameraUnavailableError):
+    """The camera asked for cannot be used as given: a recording that does not exist, cannot be
+    played or lacks a stream, or pyrealsense2 not installed (bad input: exit 2)."""
+
+    exit_code = 2
 
 
 def _rs():
@@ -31,8 +38,8 @@ def _rs():
     try:
         import pyrealsense2 as rs
     except ImportError:
-        raise CameraUnavailableError("the RealSense camera needs pyrealsense2, which is not installed; "
-                                     "install the extra: pip install '.[realsense]'") from None
+        raise CameraSourceError("the RealSense camera needs pyrealsense2, which is not installed; "
+                                "install the extra: pip install '.[realsense]'") from None
     return rs
 
 
@@ -131,19 +138,19 @@ class RecordingCamera(_AlignedCamera):
         rs = _rs()
         self._path, self._timeout_s, self._repeat = Path(path), timeout_s, repeat
         if not self._path.is_file():
-            raise CameraUnavailableError(f"recording {self._path} does not exist")
+            raise CameraSourceError(f"recording {self._path} does not exist")
         self._context = rs.context()
         try:
             device = self._context.load_device(str(self._path))
         except RuntimeError as error:
-            raise CameraUnavailableError(f"cannot play recording {self._path}: {error}") from None
+            raise CameraSourceError(f"cannot play recording {self._path}: {error}") from None
         self._device, self._playback = device, device.as_playback()
         self._playback.set_real_time(False)  # before any sensor starts: every frame waits for its reader
         self._sensors = device.query_sensors()
         streams = {p.stream_type(): p for s in self._sensors for p in s.get_stream_profiles()}
         if rs.stream.depth not in streams or rs.stream.color not in streams:
-            raise CameraUnavailableError(f"recording {self._path} lacks a depth or a colour stream "
-                                         f"(has: {sorted(str(t) for t in streams)})")
+            raise CameraSourceError(f"recording {self._path} lacks a depth or a colour stream "
+                                    f"(has: {sorted(str(t) for t in streams)})")
         self._describe(device, streams[rs.stream.color], depth_filters=[])
         self._queued: deque = deque()
         self._ready = threading.Condition()  # guards _queued, _ended, _closing
