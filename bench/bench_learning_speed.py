@@ -231,16 +231,23 @@ def median_steps(steps: list[int | None]) -> float | None:
     return None if math.isinf(median) else median
 
 
+OFF = ", learning off"
+
+
 def draw_curves(path: Path, curves: dict[str, dict]) -> None:
     """One panel per object count, one colour per configuration and mask; learning off dashed."""
     groups: dict[tuple[str, int], list] = {}
     for name, curve in sorted(curves.items()):
         preset_name, cid, mask, objects, _seed, learning = name.split("|")
-        label = f"{mask} ({preset_name} {cid})" + (", learning off" if learning == "untrained" else "")
+        label = f"{mask} ({preset_name} {cid})" + (OFF if learning == "untrained" else "")
         groups.setdefault((label, int(objects)), []).append((curve["grasp_steps"], curve["successes"]))
-    styles = {label: {"linestyle": "--"} for label, _ in groups if label.endswith("learning off")}
-    save_curves_by_group(path, groups, "grasp success while training (bench_learning_speed; a line per seed)",
-                         styles=styles)
+    trained = sorted({label for label, _ in groups if not label.endswith(OFF)})
+    colour = {label: f"C{i}" for i, label in enumerate(trained)}
+    styles = {label: {"linestyle": "--", "color": colour.get(label.removesuffix(OFF), "grey")}
+              for label, _ in groups if label.endswith(OFF)}
+    styles.update({label: {"color": colour[label]} for label in trained})
+    save_curves_by_group(path, groups, "grasp success while training, a line per seed; "
+                         "dashed: the same configuration, learning off", styles=styles)
 
 
 def parse_overrides(pairs: list[str]) -> dict:
