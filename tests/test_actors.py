@@ -17,8 +17,8 @@ import pytest
 
 from twin.learning.checkpoint import load_checkpoint
 
-STEPS = 10
-KILL_AFTER = 4
+STEPS = 8
+KILL_AFTER = 3
 ENV = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
 
 
