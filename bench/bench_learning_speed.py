@@ -113,6 +113,7 @@ def sweep(settings: SweepSettings, ray: RaySettings) -> list[dict]:
     settings.work.mkdir(parents=True, exist_ok=True)
     settings.results.mkdir(parents=True, exist_ok=True)
     min_steps = min(settings.min_steps, settings.max_steps)
+    work = settings.work.resolve()  # a worker on another machine has another working directory
     jobs: list[RunJob] = []
     for n in settings.objects:
         for seed in settings.seeds:
@@ -120,7 +121,7 @@ def sweep(settings: SweepSettings, ray: RaySettings) -> list[dict]:
                 config = preset(settings.preset, **{**dict(settings.overrides), "mask": mask})
                 untrained = dataclasses.replace(config, lr=0.0)
                 for trained in (False, True):  # the serial order of before: learning off first
-                    jobs.append(RunJob(settings.work, config if trained else untrained, n, seed,
+                    jobs.append(RunJob(work, config if trained else untrained, n, seed,
                                        settings.max_steps, trained, min_steps, settings.untrained_grasps,
                                        settings.progress))
     finished: dict[tuple[str, int, int, bool], TrainState] = {}
