@@ -293,7 +293,13 @@ class ParallelTrainer(Trainer):
     def _start_actors(self, ray: Any) -> None:
         remote = ray.remote(num_cpus=self.ray_settings.threads_per_run, max_restarts=0)(CellActor)
         version, weights = self._broadcast(ray)
-        self.actors = [remote.remote(self.settings, self.policy.config, self.actor_settings.actors,
+        # files by absolute path: a cell on another machine does not share this working directory
+        settings = self.settings
+        if settings.cell:
+            settings = replace(settings, cell=str(Path(settings.cell).resolve()))
+        if Path(settings.scenario).is_file():  # an arrangement file
+            settings = replace(settings, scenario=str(Path(settings.scenario).resolve()))
+        self.actors = [remote.remote(settings, self.policy.config, self.actor_settings.actors,
                                      self.ray_settings.threads_per_run, snapshot,
                                      self.learner.stream_observation(snapshot.index), weights, version)
                        for snapshot in self.snapshots]
