@@ -238,17 +238,9 @@ class ParallelTrainer(Trainer):
                     row = self.learn_from(ray.get(ref))
                     now = time.perf_counter()
                     row["wall_s"], last = round(now - last, 4), now  # the learner's time per executed action
-                    log.write(json.dumps(row) + "\n")
-                    log.flush()
-                    self.save()
+                    stop = self.keep_step(row, log, bar, stop_when)
                     self.learner_busy_s += time.perf_counter() - busy
-                    if self.state.step % self.settings.curve_every == 0:
-                        self.save_curve()
-                    bar.update(1)
-                    rate = self.rolling_success()
-                    bar.set_postfix(grasp="-" if rate is None else f"{rate:.0%}",
-                                    eps=f"{self.policy.epsilon:.2f}")
-                    if stop_when is not None and stop_when(self):
+                    if stop:
                         break
                     if self.state.step + len(in_flight) < self.settings.steps:
                         in_flight[self._ask(ray, row["cell"])] = row["cell"]

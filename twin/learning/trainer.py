@@ -24,7 +24,7 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -43,6 +43,9 @@ from twin.learning.network import PushGraspNet
 from twin.learning.observations import ObservationStore
 from twin.learning.transitions_log import TRANSITIONS, transition_row
 from twin.types import Outcome, Primitive, Workspace
+
+if TYPE_CHECKING:
+    from tqdm import tqdm
 
 CHECKPOINT = "checkpoint.pt"
 CURVE = "learning_curve.png"
@@ -197,21 +200,25 @@ class Trainer:
                    desc=f"train {self.policy.config.mask}", unit="step", dynamic_ncols=True)
         with open(self.run_dir / TRANSITIONS, "a") as log:
             while self.state.step < self.settings.steps:
-                row = self.train_step()
-                log.write(json.dumps(row) + "\n")
-                log.flush()
-                self.save()
-                if self.state.step % self.settings.curve_every == 0:
-                    self.save_curve()
-                bar.update(1)
-                rate = self.rolling_success()
-                bar.set_postfix(grasp="-" if rate is None else f"{rate:.0%}",
-                                eps=f"{self.policy.epsilon:.2f}")
-                if stop_when is not None and stop_when(self):
+                if self.keep_step(self.train_step(), log, bar, stop_when):
                     break
         bar.close()
         self.save_curve()
         return self.summary()
+
+    def keep_step(self, row: dict, log: IO[str], bar: tqdm,
+                  stop_when: Callable[[Trainer], bool] | None) -> bool:
+        """After each executed action: its row logged, the checkpoint saved (a crash costs at most
+        this step), the curve now and then, the progress bar; True when `stop_when` ends the run."""
+        log.write(json.dumps(row) + "\n")
+        log.flush()
+        self.save()
+        if self.state.step % self.settings.curve_every == 0:
+            self.save_curve()
+        bar.update(1)
+        rate = self.rolling_success()
+        bar.set_postfix(grasp="-" if rate is None else f"{rate:.0%}", eps=f"{self.policy.epsilon:.2f}")
+        return stop_when is not None and stop_when(self)
 
     def train_step(self) -> dict:
         """One step, in order: observe, decide, label the previous action, act, learn from this one."""
