@@ -30,7 +30,7 @@ class ScriptedGripper:
         return self._gap(t) / 1000.0, hp.GripperMotion.MOVING if moving else hp.GripperMotion.STOPPED
 
 
-SETTINGS = GripperSettings(timeout_s=1.5, poll_s=0.01)
+SETTINGS = GripperSettings(timeout_s=1.5, max_motion_s=2.5, poll_s=0.01)
 
 
 def test_jaws_that_stop_on_an_object_are_holding_though_the_controller_says_moving():
@@ -44,8 +44,19 @@ def test_jaws_that_stop_on_an_object_are_holding_though_the_controller_says_movi
 @pytest.mark.parametrize("mm_per_s", [2.0, 80.0])  # the XEG-32's slowest and fastest, both jaws
 def test_jaws_still_moving_are_never_taken_for_holding(mm_per_s):
     link = ScriptedGripper(lambda t: 33.0 - mm_per_s * t)
-    with pytest.raises(GripperError, match=r"gripper still moving 1.5 s after close \(jaw gap"):
+    with pytest.raises(GripperError, match=r"gripper still moving 2.5 s after close \(jaw gap"):
         XEG32Gripper(link, SETTINGS).close(1.0)
+
+
+def test_jaws_slowed_by_an_object_are_waited_for_past_the_free_stroke_timeout():
+    """The emulated cell's case (static-medium, seed 5, 13th grasp): tips pressing a lying object into
+    the table narrowed the gap at ~7 mm/s, 33 -> 12.8 mm in 3 s; the run used to stop there with
+    "gripper still moving 3.0 s after close". They settle later, and that is a grasp, not a fault."""
+    link = ScriptedGripper(lambda t: max(33.0 - 7.0 * t, 2.0))  # settles at 2 mm after 4.4 s
+    started = time.monotonic()
+    gap = XEG32Gripper(link, GripperSettings(timeout_s=3.0, poll_s=0.01)).close(1.0)
+    assert gap == pytest.approx(0.002)
+    assert 4.4 < time.monotonic() - started < 4.4 + 0.3 + 0.3
 
 
 def test_jaws_that_never_move_are_reported_as_such():

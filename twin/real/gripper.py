@@ -14,8 +14,13 @@ Jaws closed on an object stop against it while the gripper's own setpoint may st
 controller may keep reporting "moving" then (a position ramp that has not reached "closed"). So a
 motion also ends when the jaw gap, having moved, holds within `still_mm` for `still_s`: at the
 slowest speed the XEG-32 takes (1 mm/s per jaw) the gap changes 0.6 mm in 0.3 s, so jaws still
-moving are never taken for jaws holding something; only a gap that keeps changing past
-`timeout_s` is "still moving", and one that never changed is "did not move".
+moving are never taken for jaws holding something. A gap that never changed within `timeout_s` is
+"did not move". Jaws pressed against an object move far slower than commanded: on the emulated cell
+(static-medium, seed 5) jaw tips squeezing an object's sloped upper faces, pressing it into the
+table, narrowed the gap at 6-10 mm/s against the 80 mm/s commanded: one such close settled after
+2.45 s, another was still at 12.8 mm after 3 s and closing, which stopped the run. So jaws still
+moving are waited for up to `max_motion_s`, the full stroke at the XEG-32's slowest speed; only a
+gap that keeps changing past that is "still moving" (no stroke at any speed takes that long).
 """
 
 from __future__ import annotations
@@ -36,7 +41,8 @@ class GripperError(RuntimeFault):
 class GripperSettings:
     force_levels_pct: tuple[int, ...] = (40, 70, 100)  # XEG-32 L / M / H
     speed_mm_s: int = 40  # the XEG-32 moves at 1..80 mm/s
-    timeout_s: float = 3.0  # a full 32 mm stroke at 40 mm/s takes 0.8 s
+    timeout_s: float = 3.0  # jaws not moved by then "did not move" (a free 32 mm stroke at 40 mm/s: 0.8 s)
+    max_motion_s: float = 16.0  # jaws still moving then are "still moving": 32 mm at 1 mm/s a jaw
     poll_s: float = 0.02
     still_mm: float = 0.2  # a gap that changes less than this ...
     still_s: float = 0.3  # ... for this long, after it moved, has stopped (on an object, say)
@@ -72,7 +78,7 @@ class XEG32Gripper:
         settings = self.settings
         start_width, _ = self.client.gripper_state()
         self.client.gripper_command(action, force_pct, settings.speed_mm_s)
-        deadline = time.monotonic() + settings.timeout_s
+        started = time.monotonic()
         moved = False
         held_width, held_since = start_width, time.monotonic()
         while True:
@@ -86,7 +92,10 @@ class XEG32Gripper:
                 held_width, held_since = width, now
             elif moved and now - held_since >= settings.still_s:
                 return  # the jaws moved, then stopped: on an object, though the controller says moving
-            if now > deadline:
+            # jaws that moved and still move are slowed (by an object, say), not faulty, until no
+            # stroke at any speed could take this long
+            limit = settings.max_motion_s if moved else settings.timeout_s
+            if now - started > limit:
                 verb = "still moving" if moved else "did not move"
-                raise GripperError(f"gripper {verb} {settings.timeout_s} s after {action.name.lower()} "
+                raise GripperError(f"gripper {verb} {limit} s after {action.name.lower()} "
                                    f"(jaw gap {width * 1000:.1f} mm)")
