@@ -9,6 +9,7 @@ a prior, not learning: its entry says so.
     .venv/bin/python bench/bench_learning_speed.py --masks centre --objects 10 --seeds 0,1,2
     .venv/bin/python bench/bench_learning_speed.py --preset paper --masks centre --seeds 0
     .venv/bin/python bench/bench_learning_speed.py --set augment=false --masks centre --seeds 0,1,2
+    .venv/bin/python bench/bench_learning_speed.py --table     # the results as the README's table
 
 Every run is a run folder under --work (checkpointed each step: an interrupted benchmark resumes
 where it stopped). The runs (trained and learning off, per mask, object count and seed) are
@@ -270,6 +271,31 @@ def parse_overrides(pairs: list[str]) -> dict:
     return overrides
 
 
+def median_known(values: list[float | None]) -> float | None:
+    known = [v for v in values if v is not None]
+    return float(np.median(known)) if known else None
+
+
+def percent(value: float | None) -> str:
+    return "-" if value is None else f"{100 * value:.0f} %"
+
+
+def markdown_table(entries: list[dict]) -> str:
+    """The results as the Markdown table the README and docs/learning.md show."""
+    lines = ["| preset, mask, objects | seeds | steps to 80 % per seed (max) | median | grasp success, "
+             "steps 0-500 / 500-1000 (median) | learning off: grasp success (median) |",
+             "|---|---|---|---|---|---|"]
+    for e in entries:
+        per_seed = " / ".join("-" if s is None else str(s) for s in e["steps_to_80"])
+        median = "not reached" if e["median_steps_to_80"] is None else f"{e['median_steps_to_80']:.0f}"
+        early, late = (percent(median_known(e[k])) for k in ("success_0_500", "success_500_1000"))
+        prior = ", a prior" if e["prior"] else ""
+        lines.append(f"| {e['preset']}, {e['mask']}, {e['objects']} | {', '.join(map(str, e['seeds']))} | "
+                     f"{per_seed} ({e['max_steps']}) | {median} | {early} / {late} | "
+                     f"{percent(e['median_untrained_grasp_success'])}{prior} |")
+    return "\n".join(lines)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--preset", choices=sorted(PRESETS), default="twin")
@@ -290,7 +316,12 @@ def main() -> int:
     parser.add_argument("--work", type=Path, default=Path("/tmp/twin-bench-learning"))
     parser.add_argument("--results", type=Path, default=RESULTS_DIR)
     parser.add_argument("--quiet", action="store_true")
+    parser.add_argument("--table", action="store_true",
+                        help="print the results file as a Markdown table; run nothing")
     args = parser.parse_args()
+    if args.table:
+        print(markdown_table(_load(args.results / "learning_speed.json", [])))
+        return 0
     torch.set_num_threads(args.threads)
     settings = SweepSettings(
         preset=args.preset, overrides=tuple(parse_overrides(args.set).items()),
