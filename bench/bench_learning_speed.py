@@ -280,6 +280,13 @@ def percent(value: float | None) -> str:
     return "-" if value is None else f"{100 * value:.0f} %"
 
 
+def configuration_name(entry: dict) -> str:
+    """The preset, and each setting the entry's config changes from it (e.g. `twin + augment=False`)."""
+    base = PRESETS[entry["preset"]].to_dict()
+    changed = [f"{k}={v}" for k, v in entry["config"].items() if k != "mask" and base.get(k) != v]
+    return " + ".join([entry["preset"], *changed])
+
+
 def markdown_table(entries: list[dict]) -> str:
     """The results as the Markdown table the README and docs/learning.md show."""
     lines = ["| preset, mask, objects | seeds | steps to 80 % per seed (max) | median | grasp success, "
@@ -290,7 +297,8 @@ def markdown_table(entries: list[dict]) -> str:
         median = "not reached" if e["median_steps_to_80"] is None else f"{e['median_steps_to_80']:.0f}"
         early, late = (percent(median_known(e[k])) for k in ("success_0_500", "success_500_1000"))
         prior = ", a prior" if e["prior"] else ""
-        lines.append(f"| {e['preset']}, {e['mask']}, {e['objects']} | {', '.join(map(str, e['seeds']))} | "
+        seeds = ", ".join(map(str, e["seeds"]))
+        lines.append(f"| {configuration_name(e)}, {e['mask']}, {e['objects']} | {seeds} | "
                      f"{per_seed} ({e['max_steps']}) | {median} | {early} / {late} | "
                      f"{percent(e['median_untrained_grasp_success'])}{prior} |")
     return "\n".join(lines)
