@@ -56,9 +56,9 @@ def test_push_then_grasp_a_cube_in_the_emulated_cell():
 
 def test_slow_jaws_closing_on_a_cube_stop_on_it_and_report_holding():
     """At 5 mm/s per jaw the gripper's setpoint needs 3.2 s to travel to "closed", longer than the
-    driver's 3 s for jaws that never move; the jaws stop on the cube well before. The emulator reports them stopped once they
-    do (not once the setpoint arrives), and the driver returns the held gap instead of failing with
-    "gripper still moving"."""
+    driver's 3 s for jaws that never move; the jaws stop on the cube well before. The emulator
+    reports them stopped once they do (not once the setpoint arrives), and the driver returns the
+    held gap instead of failing with "gripper still moving"."""
     from twin.real import hrss_protocol as hp
     from twin.real.gripper import GripperSettings, XEG32Gripper
 
