@@ -1,8 +1,9 @@
 """Every injected fault ends the driver's call within a second with a clear error, the arm stops, and
 a dead link never reads as joints (let alone all-zero joints)."""
 
-import _thread
 import contextlib
+import os
+import signal
 import threading
 import time
 
@@ -152,7 +153,9 @@ def test_stop_from_another_thread_aborts_within_half_a_second(emulator, robot):
 def test_ctrl_c_during_motion_aborts_it(emulator, robot):
     times, positions = long_swing(robot)
     seen = len(emulator.log_records())
-    timer = threading.Timer(0.4, _thread.interrupt_main)  # what Ctrl-C does to the main thread
+    # Ctrl-C itself: a real SIGINT, which also wakes a main thread blocked in a wait
+    # (_thread.interrupt_main only sets a flag that a blocked wait does not see)
+    timer = threading.Timer(0.4, os.kill, (os.getpid(), signal.SIGINT))
     timer.start()
     with pytest.raises(KeyboardInterrupt):
         robot.follow_trajectory(times, positions)
