@@ -114,11 +114,14 @@ def test_twin_emulate_board_lets_twin_calibrate_find_the_emulators_camera(fast_c
                "--port", "0", "--event-port", "0", "--file-port", "0", "--camera-port", "0",
                "--scenario", "random-1", "--seed", "3", "--log", str(tmp_path / "emulator.jsonl"),
                "--camera-shift", *map(str, shift), "--camera-tilt", *map(str, tilt)]
-    server = subprocess.Popen(emulate, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                              env=dict(os.environ, MUJOCO_GL="egl"))
+    # its stderr goes to a file: a pipe nobody reads fills up and blocks the emulator's next warning
+    errors = tmp_path / "emulator.err"
+    with open(errors, "w") as error_file:
+        server = subprocess.Popen(emulate, stdout=subprocess.PIPE, stderr=error_file, text=True,
+                                  env=dict(os.environ, MUJOCO_GL="egl"))
     try:
         info = json.loads(server.stdout.readline() or "{}")
-        assert info.get("board") is True, server.stderr.read() if server.poll() is not None else info
+        assert info.get("board") is True, errors.read_text()[-2000:] if server.poll() is not None else info
         out = tmp_path / "calibration.json"
         result = _calibrate_at(info["ports"], info["camera_port"], fast_cell, "--poses", "8", "--yes",
                                "--json", "--out", str(out))
