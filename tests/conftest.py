@@ -4,11 +4,23 @@ from __future__ import annotations
 
 import gc
 import os
+import signal
 import socket
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Ctrl-C acts in this process and in the commands the tests start, as at a terminal.
+
+    A runner started in the background by a script (`cmd &`, nohup) inherits SIGINT ignored, and so
+    does every process it starts: then `twin run` and `twin emulate` ignored the tests' Ctrl-C and
+    the tests of Ctrl-C in this process saw no KeyboardInterrupt. A handled signal is reset to its
+    default in a started command, so this restores both.
+    """
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture(scope="module", autouse=True)
