@@ -1,6 +1,7 @@
 """Primitives planned by the twin's motion planner and sent through the HRSS driver really push and
 grasp objects in the emulator's own physics (what real mode's end-to-end run relies on)."""
 
+import contextlib
 
 import numpy as np
 from helpers import full_speed_config
@@ -24,7 +25,9 @@ def execute(robot: HRSSRobot, plan) -> list[float]:
     return gaps
 
 
-def test_push_then_grasp_a_cube_in_the_emulated_cell():
+@contextlib.contextmanager
+def one_cube_cell():
+    """The emulated cell with one cube (random-1, seed 3) and the driver on it, enabled."""
     config = full_speed_config()
     settings = EmulatorSettings(ports=(0, 0, 0), camera=False, scenario="random-1", seed=3)
     with (
@@ -34,6 +37,19 @@ def test_push_then_grasp_a_cube_in_the_emulated_cell():
         robot.enable()
         world = emulator.cell.world
         (name,) = world.object_names
+        yield config, emulator, robot, world, name
+
+
+def plan_grasp_across(planner, robot, world, name):
+    """A grasp at the object's centre, jaws across its yaw."""
+    pose = world.object_poses()[name]
+    top = pose[2, 3] + world.objects[name].extents[2] / 2
+    yaw = np.arctan2(pose[1, 0], pose[0, 0])
+    return planner.plan_grasp(pose[0, 3], pose[1, 3], top, yaw + np.pi / 2, robot.joint_positions())
+
+
+def test_push_then_grasp_a_cube_in_the_emulated_cell():
+    with one_cube_cell() as (config, emulator, robot, world, name):
         assert world.objects[name].shape == "cube"
         planner = MotionPlanner(robot.safety.kinematics, robot.safety, config)
         table = config.workspace.table_z
@@ -45,10 +61,7 @@ def test_push_then_grasp_a_cube_in_the_emulated_cell():
         assert after[0] - before[0] > 0.02, (before, after)  # pushed along +x by the closed jaws
         assert abs(after[1] - before[1]) < 0.02
 
-        pose = world.object_poses()[name]
-        top = pose[2, 3] + world.objects[name].extents[2] / 2
-        yaw = np.arctan2(pose[1, 0], pose[0, 0])
-        grasp = planner.plan_grasp(pose[0, 3], pose[1, 3], top, yaw + np.pi / 2, robot.joint_positions())
+        grasp = plan_grasp_across(planner, robot, world, name)
         (gap,) = execute(robot, grasp)
         assert gap > GRASP_SUCCESS_GAP  # the jaws stopped on the cube
         assert world.objects_in_bin() == [name]
@@ -62,20 +75,9 @@ def test_slow_jaws_closing_on_a_cube_stop_on_it_and_report_holding():
     from twin.real import hrss_protocol as hp
     from twin.real.gripper import GripperSettings, XEG32Gripper
 
-    config = full_speed_config()
-    settings = EmulatorSettings(ports=(0, 0, 0), camera=False, scenario="random-1", seed=3)
-    with (
-        Emulator(config, settings) as emulator,
-        HRSSRobot.from_config("127.0.0.1", config, emulator.ports, override_pct=100) as robot,
-    ):
-        robot.enable()
-        world = emulator.cell.world
-        (name,) = world.object_names
+    with one_cube_cell() as (config, emulator, robot, world, name):
         planner = MotionPlanner(robot.safety.kinematics, robot.safety, config)
-        pose = world.object_poses()[name]
-        top = pose[2, 3] + world.objects[name].extents[2] / 2
-        yaw = np.arctan2(pose[1, 0], pose[0, 0])
-        grasp = planner.plan_grasp(pose[0, 3], pose[1, 3], top, yaw + np.pi / 2, robot.joint_positions())
+        grasp = plan_grasp_across(planner, robot, world, name)
         slow = XEG32Gripper(robot.client, GripperSettings(speed_mm_s=5))
         close = next(i for i, s in enumerate(grasp.segments) if not isinstance(s, MoveSegment)
                      and s.action == "close")
