@@ -13,7 +13,14 @@ from twin.config import load_cell_config
 from twin.env import DONE_LEFT
 from twin.learning.agent import choose
 from twin.learning.config import LearningConfig
-from twin.learning.labels import executed_rotations, has_future, huber_at_pixels, masked_max, target_value
+from twin.learning.labels import (
+    bounded,
+    executed_rotations,
+    has_future,
+    huber_at_pixels,
+    masked_max,
+    target_value,
+)
 from twin.learning.replay import PrioritisedReplay, Transition
 from twin.learning.trainer import Trainer, TrainSettings
 from twin.types import Heightmaps, Outcome
@@ -39,6 +46,31 @@ def test_label_on_a_hand_computed_case():
     assert has_future(success=True, terminal=False)
     assert not has_future(success=False, terminal=False)  # nothing changed: VPG gives no future
     assert not has_future(success=True, terminal=True)
+
+
+def test_a_bounded_future_stays_within_what_any_future_is_worth():
+    assert bounded(4.4, 0.5) == 2.0  # rewards <= 1 with gamma 0.5: no future is worth more than 2
+    assert bounded(-0.3, 0.5) == 0.0  # rewards are never negative
+    assert bounded(0.7, 0.5) == pytest.approx(0.7)
+    assert bounded(12.0, 0.9) == pytest.approx(10.0)
+
+
+@pytest.mark.parametrize("bound_target", [False, True])
+def test_bound_target_clips_only_the_bootstrapped_part_of_the_label(tmp_path, bound_target):
+    from twin.learning.learner import Learner
+    from twin.learning.network import PushGraspNet
+    from twin.learning.observations import ObservationStore
+
+    config = LearningConfig(precision="fp32", bound_target=bound_target, replay=False)
+    policy = agent.LearnedPolicy(PushGraspNet(), config, np.random.default_rng(0))
+    env = BarEnv()
+    learner = Learner(policy, ObservationStore(None, env.workspace))
+    heightmaps = env.reset("bar", 0).heightmaps
+    decision = policy.decide(heightmaps)
+    learner.record(heightmaps, decision, Outcome(decision.primitive, True, 0.5), heightmaps, terminal=False)
+    pending = learner.pending
+    learner.label_pending_with(4.4)
+    assert pending.label == pytest.approx(1.5 if bound_target else 0.5 + 0.5 * 4.4)
 
 
 def test_grasp_trains_the_opposite_rotation_too():
@@ -324,6 +356,24 @@ def test_max_pushes_forces_a_grasp_after_that_many_pushes(object_pixel_masks, mo
         moved = Outcome(primitive=decision.primitive, success=True, reward=0.5)
         policy.observe_outcome(decision, moved, observation.heightmaps)
     assert kinds == ["push", "push", "grasp", "push", "push", "grasp"]
+
+
+@pytest.mark.parametrize("keep_in", [False, True])
+def test_keep_in_in_training_takes_no_push_whose_reach_leaves(object_pixel_masks, monkeypatch, keep_in):
+    from twin.learning.agent import push_stays_inside
+    from twin.learning.network import PushGraspNet
+    from twin.learning.trainer import training_policy
+
+    config = LearningConfig(precision="fp32", keep_in=keep_in, epsilon=0.0)
+    policy = training_policy(PushGraspNet(), config, 0)
+    heightmaps = BarEnv().reset("bar", 1).heightmaps
+    inside = push_stays_inside(heightmaps.depth.shape, heightmaps.resolution, 16)
+    towards_the_edge = np.where(inside, 0.0, 1.0)  # Q highest exactly where the reach leaves
+    q = {"push": towards_the_edge, "grasp": np.full_like(towards_the_edge, -1.0)}
+    monkeypatch.setattr(policy, "q_maps", lambda heightmaps: q)
+    push = policy.decide(heightmaps).primitive
+    assert push.kind == "push"
+    assert inside[push.rotation, push.pixel[0], push.pixel[1]] == keep_in
 
 
 def test_push_reach_must_stay_inside_the_workspace():

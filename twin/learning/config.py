@@ -41,6 +41,8 @@ class LearningConfig:
     avoid_repeats: bool = False  # improvement: no failed action again on an unchanged scene (training too)
     max_pushes: int = 0  # improvement: after this many pushes in a row the next action is a grasp (0: never)
     lost_object_fails: bool = False  # improvement: no reward for an action after which an object left
+    keep_in: bool = False  # improvement: no push whose reach leaves the workspace (training too)
+    bound_target: bool = False  # improvement: max Q(s') clipped to what any future can be worth
     precision: str = "auto"
 
     def __post_init__(self) -> None:

@@ -25,6 +25,13 @@ def target_value(reward: float, gamma: float, future_q: float | None) -> float:
     return float(reward) if future_q is None else float(reward) + gamma * float(future_q)
 
 
+def bounded(future_q: float, gamma: float, max_reward: float = 1.0) -> float:
+    """max Q(s') clipped to [0, max_reward / (1 - gamma)], the most any future of rewards in
+    [0, max_reward] is worth: an over-estimate bootstrapped into the label (a grasp Q of 4.4 where 2 is
+    the bound, seen in training) then stays out of every label after it."""
+    return min(max(float(future_q), 0.0), max_reward / (1.0 - gamma))
+
+
 def masked_max(q_maps: dict[str, np.ndarray], masks: dict[str, np.ndarray]) -> float:
     """max over both primitives, all rotations and the allowed pixels of the next state's Q-maps."""
     best = -np.inf

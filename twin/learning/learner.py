@@ -16,11 +16,19 @@ from collections.abc import Iterator
 
 import torch
 
+from twin.env import GRASP_REWARD
 from twin.learning.agent import LearnedPolicy, action_masks, heightmaps_to_tensors
 from twin.learning.augment import Symmetry, random_symmetry
 from twin.learning.config import LearningConfig
 from twin.learning.device import autocast
-from twin.learning.labels import executed_rotations, has_future, huber_at_pixels, masked_max, target_value
+from twin.learning.labels import (
+    bounded,
+    executed_rotations,
+    has_future,
+    huber_at_pixels,
+    masked_max,
+    target_value,
+)
 from twin.learning.network import PRIMITIVES
 from twin.learning.observations import ObservationStore
 from twin.learning.replay import PrioritisedReplay, Transition
@@ -95,7 +103,7 @@ class Learner:
         if self.pending is None:
             return
         transition, self.pending = self.pending, None
-        transition.label = target_value(transition.reward, self.config.gamma, future)
+        transition.label = target_value(transition.reward, self.config.gamma, self._future(future))
         self.learn(transition)
 
     # -- several cells feeding one learner -------------------------------------------------------
@@ -153,8 +161,11 @@ class Learner:
             return sample.label
         next_state = self.store.get(sample.next_id)
         future = masked_max(self.policy.q_maps(next_state), action_masks(next_state, self.config.mask))
-        sample.label = target_value(sample.reward, self.config.gamma, future)
+        sample.label = target_value(sample.reward, self.config.gamma, self._future(future))
         return sample.label
+
+    def _future(self, future: float) -> float:
+        return bounded(future, self.config.gamma, GRASP_REWARD) if self.config.bound_target else future
 
     def backprop(self, transitions: list[Transition], labels: list[float],
                  symmetries: list[Symmetry] | None = None) -> float:

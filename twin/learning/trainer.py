@@ -111,7 +111,7 @@ def primitive_from_dict(row: dict) -> Primitive:
 def training_policy(net: PushGraspNet, config: LearningConfig, seed: int) -> LearnedPolicy:
     """The policy that explores while the run learns, with the guards the config asks for."""
     return LearnedPolicy(net, config, np.random.default_rng(seed), avoid_repeats=config.avoid_repeats,
-                         max_pushes=config.max_pushes or None)
+                         max_pushes=config.max_pushes or None, keep_in=config.keep_in)
 
 
 def machine_info() -> dict:
