@@ -70,6 +70,28 @@ def test_requested_rotations_match_the_full_batch():
     torch.testing.assert_close(some[0], full[0, [3, 11]], atol=1e-5, rtol=1e-4)
 
 
+@pytest.mark.parametrize("border", ["zeros", "table"])
+def test_rows_naming_their_image_equal_rows_that_repeat_it(border):
+    """The learner scores a grasp's image at two rotations from one prepared copy; the maps and the
+    gradient must be those of two separate rows."""
+    torch.manual_seed(2)
+    net = QNetwork("fast", border=border)
+    color, depth = _scene()
+    color, depth = torch.cat([color, color.flip(-1)]), torch.cat([depth, depth.flip(-1)])
+    rotations, images = [3, 11, 5], [0, 0, 1]
+    repeated = net.forward_rows(color[images], depth[images], rotations)
+    repeated[:, 20, 30].sum().backward()
+    expected = [p.grad.clone() for p in net.parameters()]
+    net.zero_grad()
+    named = net.forward_rows(color, depth, rotations, images)
+    named[:, 20, 30].sum().backward()
+    torch.testing.assert_close(named, repeated, atol=0, rtol=0)
+    for grad, want in zip([p.grad for p in net.parameters()], expected, strict=True):
+        torch.testing.assert_close(grad, want, atol=1e-6, rtol=1e-5)
+    with pytest.raises(ValueError, match="3 rotations for 2 rows"):
+        net.forward_rows(color, depth, rotations)
+
+
 def test_densenet121_backbone_builds_and_runs_on_a_small_map():
     torch.manual_seed(0)
     net = QNetwork("densenet121").eval()

@@ -179,7 +179,7 @@ class Learner:
             rows = [i for i, t in enumerate(transitions) if t.kind == kind]
             if not rows:
                 continue
-            colors, depths, rotations, pixels, targets, firsts = [], [], [], [], [], []
+            colors, depths, images, rotations, pixels, targets, firsts = [], [], [], [], [], [], []
             for i in rows:
                 state, pixel, rotation = self.store.get(transitions[i].state_id), transitions[i].pixel, \
                     transitions[i].rotation
@@ -191,13 +191,14 @@ class Learner:
                 color, depth = heightmaps_to_tensors(state, device)
                 firsts.append(len(rotations))
                 for trained in executed_rotations(kind, rotation, num_rotations):
-                    colors.append(color)
-                    depths.append(depth)
+                    images.append(len(colors))
                     rotations.append(trained)
                     pixels.append(pixel)
                     targets.append(labels[i])
+                colors.append(color)
+                depths.append(depth)
             with autocast(device, self.config.precision):
-                q = self.net.nets[kind].forward_rows(torch.cat(colors), torch.cat(depths), rotations)
+                q = self.net.nets[kind].forward_rows(torch.cat(colors), torch.cat(depths), rotations, images)
             loss, predicted = huber_at_pixels(q.float(), pixels, targets)
             losses.append(loss)
             values = predicted.detach().tolist()

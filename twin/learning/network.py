@@ -208,18 +208,25 @@ class QNetwork(nn.Module):
         rotations = list(range(self.num_rotations)) if rotations is None else list(rotations)
         batch = depth.shape[0]
         per_row = torch.arange(batch, device=depth.device).repeat_interleave(len(rotations))
-        q = self.forward_rows(color[per_row], depth[per_row], rotations * batch)
+        q = self._score(*self._prepare(color, depth), per_row, rotations * batch, depth.shape[-1])
         return q.reshape(batch, len(rotations), *q.shape[-2:])
 
     def forward_rows(self, color: torch.Tensor, depth: torch.Tensor,
-                     rotations: Sequence[int]) -> torch.Tensor:
+                     rotations: Sequence[int], images: Sequence[int] | None = None) -> torch.Tensor:
         """One map per row: row i scored at rotation bin rotations[i] -> (N, H, W). The learner's
-        minibatches use it, each sample at its own executed rotation."""
-        batch, _, size, width = depth.shape
-        if size != width:
-            raise ValueError(f"heightmaps must be square, got {size}x{width}")
-        if len(rotations) != batch:
-            raise ValueError(f"{len(rotations)} rotations for {batch} rows; expected one per row")
+        minibatches use it, each sample at its own executed rotation. With `images`, row i is input
+        image images[i] (one image scored at several rotations is prepared once)."""
+        rows = list(range(depth.shape[0])) if images is None else list(images)
+        if len(rotations) != len(rows):
+            raise ValueError(f"{len(rotations)} rotations for {len(rows)} rows; expected one per row")
+        index = torch.tensor(rows, dtype=torch.long, device=depth.device)
+        return self._score(*self._prepare(color, depth), index, rotations, depth.shape[-1])
+
+    def _prepare(self, color: torch.Tensor, depth: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per input image, once: colour relative to the table's (or black), at the trunk's scale,
+        padded to the diagonal -> (maps (B, 4, P, P), background (B, 3, 1, 1))."""
+        if depth.shape[-2] != depth.shape[-1]:
+            raise ValueError(f"heightmaps must be square, got {depth.shape[-2]}x{depth.shape[-1]}")
         stride, scale = self.trunk.stride, self.trunk.input_scale
         background = table_colour(color) if self.border == "table" else torch.zeros_like(color[:, :, :1, :1])
         maps = torch.cat([color - background, depth], 1)  # the border's colour is 0 from here on
@@ -228,7 +235,13 @@ class QNetwork(nn.Module):
         scaled = maps.shape[-1]
         padded = stride * math.ceil(scaled * math.sqrt(2) / stride)
         pad = (padded - scaled) // 2
-        maps = F.pad(maps, (pad, padded - scaled - pad, pad, padded - scaled - pad))
+        return F.pad(maps, (pad, padded - scaled - pad, pad, padded - scaled - pad)), background
+
+    def _score(self, maps: torch.Tensor, background: torch.Tensor, images: torch.Tensor,
+               rotations: Sequence[int], size: int) -> torch.Tensor:
+        """Prepared image images[i] rotated to bin rotations[i], scored, rotated back, cropped to
+        the heightmap -> (N, size, size)."""
+        maps, background = maps[images], background[images]
         angles = torch.tensor([2 * math.pi * k / self.num_rotations for k in rotations],
                               dtype=maps.dtype, device=maps.device)
         maps = rotate_maps(maps, angles)
@@ -239,9 +252,10 @@ class QNetwork(nn.Module):
             depth_n = depth_n.contiguous(memory_format=torch.channels_last)
         q = self.trunk(color_n, depth_n).float()
         q = rotate_maps(q, -angles)
+        scale, padded = self.trunk.input_scale, maps.shape[-1]
         full = round(padded / scale)
         q = F.interpolate(q, size=(full, full), mode="bilinear", align_corners=False)
-        crop = round(pad / scale)
+        crop = round((padded - round(size * scale)) // 2 / scale)
         return q[:, 0, crop:crop + size, crop:crop + size]
 
 
