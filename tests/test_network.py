@@ -23,10 +23,10 @@ def _scene(size: int = 64) -> tuple[torch.Tensor, torch.Tensor]:
     return color, depth
 
 
-@pytest.mark.parametrize("backbone", ["fast"])
-def test_input_rotated_90_degrees_gives_maps_rotated_and_shifted_by_four_bins(backbone):
+@pytest.mark.parametrize(("backbone", "border"), [("fast", "zeros"), ("fast", "extended")])
+def test_input_rotated_90_degrees_gives_maps_rotated_and_shifted_by_four_bins(backbone, border):
     torch.manual_seed(0)
-    net = QNetwork(backbone).eval()
+    net = QNetwork(backbone, border=border).eval()
     color, depth = _scene()
     # Rotating the scene by +90 deg (Base +x -> +y) is rot90 by -1 in [row, col] with row ~ y, col ~ x.
     rotated = [torch.rot90(t, -1, (-2, -1)) for t in (color, depth)]
@@ -90,6 +90,23 @@ def test_rows_naming_their_image_equal_rows_that_repeat_it(border):
         torch.testing.assert_close(grad, want, atol=1e-6, rtol=1e-5)
     with pytest.raises(ValueError, match="3 rotations for 2 rows"):
         net.forward_rows(color, depth, rotations)
+
+
+@pytest.mark.parametrize("border", ["table", "extended"])
+def test_an_empty_table_scores_alike_everywhere_only_with_the_extended_border(border):
+    """Nothing on the table: every pixel is the same scene, so any edge in the Q-map is the trunk's own
+    zero padding, the spot the no-mask policy kept grasping."""
+    torch.manual_seed(3)
+    net = QNetwork("fast", border=border).eval()
+    color = torch.full((1, 3, 64, 64), 0.4)
+    depth = torch.zeros(1, 1, 64, 64)
+    with torch.no_grad():
+        q = net(color, depth)
+    spread = float(q.max() - q.min())
+    if border == "extended":
+        assert spread < 1e-5
+    else:
+        assert spread > 1e-3
 
 
 def test_densenet121_backbone_builds_and_runs_on_a_small_map():

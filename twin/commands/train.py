@@ -45,8 +45,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                           help="vpg: same primitive, opposite outcome; balanced: every primitive and outcome")
     learning.add_argument("--augment", action=argparse.BooleanOptionalAction,
                           help="replayed samples under random symmetries of the square (not in the paper)")
-    learning.add_argument("--border", choices=("zeros", "table"),
-                          help="what the network sees past the map: zeros (VPG) or the table's colour")
+    learning.add_argument("--border", choices=("zeros", "table", "extended"),
+                          help="what the network sees past the map: zeros (VPG), the table's colour, or "
+                          "that with its convolutions padded by the edge (extended)")
     learning.add_argument("--recompute-replay-labels", action=argparse.BooleanOptionalAction,
                           help="relabel replayed samples with the current network (not in the paper)")
     learning.add_argument("--clear-jaws", action=argparse.BooleanOptionalAction,

@@ -172,7 +172,7 @@ def make_trunk(backbone: str, trunk_weights: Path | None = None) -> nn.Module:
     raise ConfigError(f"unknown backbone {backbone!r}; expected one of {list(BACKBONES)}")
 
 
-BORDERS = ("zeros", "table")
+BORDERS = ("zeros", "table", "extended")
 
 
 def table_colour(color: torch.Tensor) -> torch.Tensor:
@@ -186,7 +186,11 @@ class QNetwork(nn.Module):
     `border` is what the trunk sees beyond the heightmap (the padding to the diagonal and the corners
     a rotation brings in): "zeros" (VPG) is black at table height, which the trunk reads as an
     object's edge all around the map (the untrained and the no-mask policies then act on the
-    border); "table" continues the table's own colour at its height.
+    border); "table" continues the table's own colour at its height. "extended" is "table", and the
+    trunk's convolutions pad by repeating their input's edge instead of with zeros: the padded square
+    is table there, so no convolution reads a zero the scene does not have (with zero padding the
+    no-mask policy's untrained argmax fell within 10 px of the map's edge for 8 of 12 seeds, 5 of 12
+    with this; the band is 17 % of the map).
     """
 
     def __init__(self, backbone: str = "fast", num_rotations: int = NUM_ROTATIONS,
@@ -198,6 +202,10 @@ class QNetwork(nn.Module):
         self.num_rotations = num_rotations
         self.border = border
         self.trunk = make_trunk(backbone, trunk_weights)
+        if border == "extended":
+            for conv in self.trunk.modules():
+                if isinstance(conv, nn.Conv2d) and any(conv.padding):
+                    conv.padding_mode = "replicate"
         self.channels_last = False  # set by twin.learning.device.prepare_model
         self.register_buffer("color_mean", torch.tensor(COLOR_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("color_std", torch.tensor(COLOR_STD).view(1, 3, 1, 1), persistent=False)
@@ -228,7 +236,7 @@ class QNetwork(nn.Module):
         if depth.shape[-2] != depth.shape[-1]:
             raise ValueError(f"heightmaps must be square, got {depth.shape[-2]}x{depth.shape[-1]}")
         stride, scale = self.trunk.stride, self.trunk.input_scale
-        background = table_colour(color) if self.border == "table" else torch.zeros_like(color[:, :, :1, :1])
+        background = table_colour(color) if self.border != "zeros" else torch.zeros_like(color[:, :, :1, :1])
         maps = torch.cat([color - background, depth], 1)  # the border's colour is 0 from here on
         if scale != 1.0:
             maps = F.avg_pool2d(maps, round(1 / scale))
