@@ -283,7 +283,8 @@ def percent(value: float | None) -> str:
 def configuration_name(entry: dict) -> str:
     """The preset, and each setting the entry's config changes from it (e.g. `twin + augment=False`)."""
     base = PRESETS[entry["preset"]].to_dict()
-    changed = [f"{k}={v}" for k, v in entry["config"].items() if k != "mask" and base.get(k) != v]
+    config = {**LearningConfig().to_dict(), **entry["config"]}  # a setting added since: its default then
+    changed = [f"{k}={v}" for k, v in config.items() if k != "mask" and base.get(k) != v]
     return " + ".join([entry["preset"], *changed])
 
 
@@ -293,11 +294,12 @@ def markdown_table(entries: list[dict]) -> str:
              "steps 0-500 / 500-1000 (median) | learning off: grasp success (median) |",
              "|---|---|---|---|---|---|"]
     for e in entries:
-        per_seed = " / ".join("-" if s is None else str(s) for s in e["steps_to_80"])
+        order = sorted(range(len(e["seeds"])), key=e["seeds"].__getitem__)
+        per_seed = " / ".join("-" if e["steps_to_80"][i] is None else str(e["steps_to_80"][i]) for i in order)
         median = "not reached" if e["median_steps_to_80"] is None else f"{e['median_steps_to_80']:.0f}"
         early, late = (percent(median_known(e[k])) for k in ("success_0_500", "success_500_1000"))
         prior = ", a prior" if e["prior"] else ""
-        seeds = ", ".join(map(str, e["seeds"]))
+        seeds = ", ".join(str(e["seeds"][i]) for i in order)
         lines.append(f"| {configuration_name(e)}, {e['mask']}, {e['objects']} | {seeds} | "
                      f"{per_seed} ({e['max_steps']}) | {median} | {early} / {late} | "
                      f"{percent(e['median_untrained_grasp_success'])}{prior} |")
