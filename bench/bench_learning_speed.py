@@ -58,7 +58,12 @@ def _load(path: Path, default):
 
 
 def config_id(config: LearningConfig) -> str:
-    return hashlib.sha1(json.dumps(config.to_dict(), sort_keys=True).encode()).hexdigest()[:8]
+    return _raw_config_id(config.to_dict())
+
+
+def _raw_config_id(config: dict) -> str:
+    """The id of a config as it was recorded (one recorded before a setting existed lacks its key)."""
+    return hashlib.sha1(json.dumps(config, sort_keys=True).encode()).hexdigest()[:8]
 
 
 @dataclass(frozen=True)
@@ -222,7 +227,7 @@ def _record_locked(results_dir: Path, preset_name: str, config: LearningConfig, 
             "grasp_steps": state.grasp_steps, "successes": [int(s) for s in state.grasp_successes],
             "steps": state.step}
     write_json_atomic(curves_path, curves)
-    draw_curves(results_dir / "learning_speed.png", curves)
+    draw_curves(results_dir / "learning_speed.png", curves, entries)
     return entry
 
 
@@ -236,15 +241,18 @@ def median_steps(steps: list[int | None]) -> float | None:
 OFF = ", learning off"
 
 
-def draw_curves(path: Path, curves: dict[str, dict]) -> None:
-    """One panel per object count, one colour per configuration and mask; learning off dashed."""
-    groups: dict[tuple[str, int], list] = {}
+def draw_curves(path: Path, curves: dict[str, dict], entries: list[dict]) -> None:
+    """One panel per mask and object count, one colour per configuration, named as in the table;
+    learning off dashed in its configuration's colour."""
+    names = {_raw_config_id(e["config"]): configuration_name(e) for e in entries}
+    groups: dict[tuple[str, str], list] = {}
     for name, curve in sorted(curves.items()):
         preset_name, cid, mask, objects, _seed, learning = name.split("|")
-        label = f"{mask} ({preset_name} {cid})" + (OFF if learning == "untrained" else "")
-        groups.setdefault((label, int(objects)), []).append((curve["grasp_steps"], curve["successes"]))
+        label = names.get(cid, f"{preset_name} {cid}") + (OFF if learning == "untrained" else "")
+        groups.setdefault((label, f"{mask} mask, {objects} objects"), []).append(
+            (curve["grasp_steps"], curve["successes"]))
     trained = sorted({label for label, _ in groups if not label.endswith(OFF)})
-    colour = {label: f"C{i}" for i, label in enumerate(trained)}
+    colour = {label: f"C{i % 10}" for i, label in enumerate(trained)}
     styles = {label: {"linestyle": "--", "color": colour.get(label.removesuffix(OFF), "grey")}
               for label, _ in groups if label.endswith(OFF)}
     styles.update({label: {"color": colour[label]} for label in trained})
@@ -328,9 +336,16 @@ def main() -> int:
     parser.add_argument("--quiet", action="store_true")
     parser.add_argument("--table", action="store_true",
                         help="print the results file as a Markdown table; run nothing")
+    parser.add_argument("--plot", action="store_true",
+                        help="draw learning_speed.png again from the results files; run nothing")
     args = parser.parse_args()
-    if args.table:
-        print(markdown_table(_load(args.results / "learning_speed.json", [])))
+    if args.table or args.plot:
+        entries = _load(args.results / "learning_speed.json", [])
+        if args.plot:
+            curves = _load(args.results / "learning_speed_curves.json", {})
+            draw_curves(args.results / "learning_speed.png", curves, entries)
+        if args.table:
+            print(markdown_table(entries))
         return 0
     torch.set_num_threads(args.threads)
     settings = SweepSettings(

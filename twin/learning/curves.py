@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -84,29 +83,28 @@ def save_learning_curve(path: Path, curves: dict[str, tuple[Sequence[int], Seque
 Run = tuple[Sequence[int], Sequence[bool]]  # (grasp_steps, successes)
 
 
-def save_curves_by_group(path: Path, curves: dict[tuple[str, int], list[Run]], title: str,
+def save_curves_by_group(path: Path, curves: dict[tuple[str, str], list[Run]], title: str,
                          window: int = WINDOW, styles: dict[str, dict] | None = None) -> None:
-    """One panel per count, one colour per label, a thin line per run: curves[(label, count)] is a
-    list of (grasp_steps, successes), e.g. one per seed. One legend entry per label, not per run;
-    styles[label] adds or replaces matplotlib line options (e.g. dashed for learning switched off,
-    the colour of the configuration it is the baseline of)."""
+    """One panel per group, one colour per label, a thin line per run: curves[(label, panel)] is a
+    list of (grasp_steps, successes), e.g. one per seed, drawn in the panel titled `panel`. One
+    legend entry per label, not per run; styles[label] adds or replaces matplotlib line options (e.g.
+    dashed for learning switched off, the colour of the configuration it is the baseline of)."""
     styles = styles or {}
     plt = _pyplot()
-    counts, labels = sorted({n for _, n in curves}), sorted({label for label, _ in curves})
-    lines = {label: {"color": f"C{i}", **styles.get(label, {})} for i, label in enumerate(labels)}
-    legend_rows = math.ceil(len(labels) / 2)
-    figure, axes = plt.subplots(1, len(counts), figsize=(max(7.0, 4 * len(counts)), 3.6 + 0.25 * legend_rows),
+    panels, labels = sorted({panel for _, panel in curves}), sorted({label for label, _ in curves})
+    lines = {label: {"color": f"C{i % 10}", **styles.get(label, {})} for i, label in enumerate(labels)}
+    figure, axes = plt.subplots(1, len(panels), figsize=(max(7.0, 4 * len(panels)), 3.6 + 0.2 * len(labels)),
                                 dpi=100, sharey=True, squeeze=False)
-    for column, (ax, n) in enumerate(zip(axes[0], counts, strict=True)):
-        for (label, objects), runs in sorted(curves.items()):
-            if objects == n:
+    for column, (ax, panel) in enumerate(zip(axes[0], panels, strict=True)):
+        for (label, drawn_in), runs in sorted(curves.items()):
+            if drawn_in == panel:
                 for grasp_steps, successes in runs:
                     _draw_rolling(ax, grasp_steps, successes, window, linewidth=0.9, alpha=0.8,
                                   **lines[label])
         _frame_axes(ax, window, ylabel=column == 0)
-        ax.set_title(f"{n} objects")
+        ax.set_title(panel)
     figure.legend(handles=[plt.Line2D([], [], label=label, **lines[label]) for label in labels],
-                  loc="lower center", ncol=min(len(labels), 2), fontsize=8)
+                  loc="lower center", ncol=1, fontsize=8)
     figure.suptitle(title, fontsize=10)
-    figure.tight_layout(rect=(0, 0.07 * legend_rows, 1, 1))
+    figure.tight_layout(rect=(0, 0.2 * len(labels) / (3.6 + 0.2 * len(labels)), 1, 1))
     _save_figure(plt, figure, path)
