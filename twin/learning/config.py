@@ -90,8 +90,9 @@ class LearningConfig:
 # (docs/learning.md has the ablation behind it). `twin train` starts from `twin` unless told.
 PRESETS: dict[str, LearningConfig] = {
     "paper": LearningConfig(),
-    "twin": LearningConfig(optimiser="adam", lr=1e-3, replay_batch=8, replay_rule="balanced", augment=True,
-                           border="table", epsilon_decay=0.9998, avoid_repeats=True, max_pushes=3),
+    "twin": LearningConfig(optimiser="adam", lr=1e-3, replay_batch=8, replay_updates=2,
+                           replay_rule="balanced", augment=True, border="table", epsilon_decay=0.9998,
+                           avoid_repeats=True, max_pushes=3),
 }
 
 
