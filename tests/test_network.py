@@ -93,20 +93,23 @@ def test_rows_naming_their_image_equal_rows_that_repeat_it(border):
 
 
 @pytest.mark.parametrize("border", ["table", "extended"])
-def test_an_empty_table_scores_alike_everywhere_only_with_the_extended_border(border):
+def test_an_empty_table_scores_alike_away_from_the_corners_only_with_the_extended_border(border):
     """Nothing on the table: every pixel is the same scene, so any edge in the Q-map is the trunk's own
-    zero padding, the spot the no-mask policy kept grasping."""
+    zero padding, the spot the no-mask policy kept grasping. (What remains with "extended": at the
+    map's corners a turned map is rotated back with zeros beyond the padded square.)"""
     torch.manual_seed(3)
     net = QNetwork("fast", border=border).eval()
     color = torch.full((1, 3, 64, 64), 0.4)
     depth = torch.zeros(1, 1, 64, 64)
     with torch.no_grad():
-        q = net(color, depth)
-    spread = float(q.max() - q.min())
+        q = net(color, depth)[0]
+    deviation = (q - q[:, 32, 32, None, None]).abs()
+    interior = float(deviation[:, 8:-8, 8:-8].max())
     if border == "extended":
-        assert spread < 1e-5
+        assert interior < 1e-5
+        assert float(deviation[[0, 4, 8, 12]].max()) < 1e-5  # a quarter turn has no corners to fill
     else:
-        assert spread > 1e-3
+        assert interior > 1e-3
 
 
 def test_densenet121_backbone_builds_and_runs_on_a_small_map():

@@ -190,7 +190,8 @@ class QNetwork(nn.Module):
     trunk's convolutions pad by repeating their input's edge instead of with zeros: the padded square
     is table there, so no convolution reads a zero the scene does not have (with zero padding the
     no-mask policy's untrained argmax fell within 10 px of the map's edge for 8 of 12 seeds, 5 of 12
-    with this; the band is 17 % of the map).
+    with this; the band is 17 % of the map). The map's corners at turns other than quarter turns
+    still blend with zeros where the score map is rotated back.
     """
 
     def __init__(self, backbone: str = "fast", num_rotations: int = NUM_ROTATIONS,
