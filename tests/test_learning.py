@@ -73,6 +73,58 @@ def test_bound_target_clips_only_the_bootstrapped_part_of_the_label(tmp_path, bo
     assert pending.label == pytest.approx(1.5 if bound_target else 0.5 + 0.5 * 4.4)
 
 
+def _bar_learner(**settings):
+    from twin.learning.learner import Learner
+    from twin.learning.network import PushGraspNet
+    from twin.learning.observations import ObservationStore
+
+    torch.manual_seed(0)
+    config = LearningConfig(precision="fp32", **settings)
+    policy = agent.LearnedPolicy(PushGraspNet(), config, np.random.default_rng(0))
+    env = BarEnv()
+    return Learner(policy, ObservationStore(None, env.workspace)), policy, env.reset("bar", 0).heightmaps
+
+
+@pytest.mark.parametrize("learn_while_acting", [False, True])
+def test_a_failed_action_waits_for_the_next_decision_only_while_acting(learn_while_acting):
+    learner, policy, heightmaps = _bar_learner(learn_while_acting=learn_while_acting)
+    decision = policy.decide(heightmaps)
+    learner.record(heightmaps, decision, Outcome(decision.primitive, False, 0.0), heightmaps, terminal=False)
+    assert (learner.pending is not None) == learn_while_acting
+    assert learner.updates == (0 if learn_while_acting else 1)
+    learner.label_pending(policy.decide(heightmaps))
+    assert learner.pending is None and learner.updates == 1
+    assert learner.replay.transitions[0].label == 0.0  # no future: the label is the reward
+
+
+def test_learning_meanwhile_gives_the_weights_of_learning_first():
+    results = []
+    for meanwhile in (False, True):
+        learner, policy, heightmaps = _bar_learner(replay_batch=4, replay_updates=2)
+        for step in range(4):
+            decision = policy.decide(heightmaps)
+            if meanwhile:
+                with learner.learning_meanwhile(decision):
+                    pass  # the arm would move here
+            else:
+                learner.label_pending(decision)
+            learner.record(heightmaps, decision, Outcome(decision.primitive, step % 2 == 0, 0.5), heightmaps,
+                           terminal=False)
+        results.append(torch.cat([p.detach().flatten() for p in policy.net.parameters()]))
+    assert learner.updates == 4
+    torch.testing.assert_close(results[0], results[1], rtol=0, atol=0)
+
+
+def test_an_error_while_acting_waits_for_the_learner_and_is_the_one_raised():
+    learner, policy, heightmaps = _bar_learner()
+    decision = policy.decide(heightmaps)
+    learner.record(heightmaps, decision, Outcome(decision.primitive, True, 0.5), heightmaps, terminal=False)
+    next_decision = policy.decide(heightmaps)
+    with pytest.raises(RuntimeError, match="arm stopped"), learner.learning_meanwhile(next_decision):
+        raise RuntimeError("arm stopped")
+    assert learner.pending is None and learner.updates == 1  # the learning finished all the same
+
+
 def test_grasp_trains_the_opposite_rotation_too():
     assert executed_rotations("grasp", 3, 16) == [3, 11]
     assert executed_rotations("grasp", 12, 16) == [12, 4]

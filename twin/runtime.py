@@ -7,6 +7,7 @@ drop-oldest queues), so they can never slow the arm; they steer the loop only th
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import threading
@@ -165,9 +166,8 @@ class Runner:
                 break
             decision = self.policy.decide(observation.heightmaps)
             self._publish_decision(decision, episode)
-            if self.learner is not None:
-                self.learner.label_pending(decision)
-            result = self.env.step(decision.primitive)
+            with self.learner.learning_meanwhile(decision) if self.learner else contextlib.nullcontext():
+                result = self.env.step(decision.primitive)
             self.policy.observe_outcome(decision, result.outcome, result.observation.heightmaps,
                                         terminal=result.done)
             if self.learner is not None:

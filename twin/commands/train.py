@@ -12,8 +12,8 @@ from twin.errors import ConfigError
 MASKS = ("none", "binary", "centre", "centre-on-object")  # twin.learning.config.MASKS, without torch
 LEARNING_FLAGS = ("backbone", "optimiser", "lr", "epsilon", "epsilon_decay", "replay", "replay_batch",
                   "replay_updates", "replay_rule", "augment", "border", "recompute_replay_labels",
-                  "clear_jaws", "lost_object_fails", "keep_in", "bound_target", "avoid_repeats", "max_pushes",
-                  "precision")
+                  "clear_jaws", "lost_object_fails", "keep_in", "bound_target", "learn_while_acting",
+                  "avoid_repeats", "max_pushes", "precision")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -58,6 +58,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                           help="no push whose reach leaves the workspace, in training too (not in the paper)")
     learning.add_argument("--bound-target", action=argparse.BooleanOptionalAction,
                           help="clip max Q(s') in the label to [0, 1 / (1 - gamma)] (not in the paper)")
+    learning.add_argument("--learn-while-acting", action=argparse.BooleanOptionalAction,
+                          help="learn from every action while the next one runs, as VPG's loop does")
     learning.add_argument("--avoid-repeats", action=argparse.BooleanOptionalAction,
                           help="never retry a failed action on an unchanged scene (not in the paper)")
     learning.add_argument("--max-pushes", type=integer(0),

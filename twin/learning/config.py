@@ -43,6 +43,9 @@ class LearningConfig:
     lost_object_fails: bool = False  # improvement: no reward for an action after which an object left
     keep_in: bool = False  # improvement: no push whose reach leaves the workspace (training too)
     bound_target: bool = False  # improvement: max Q(s') clipped to what any future can be worth
+    # VPG's own loop: every action is learned after the next decision, while the next action runs (so
+    # the learner never holds the arm up); off, an action without a future is learned before it
+    learn_while_acting: bool = False
     precision: str = "auto"
 
     def __post_init__(self) -> None:

@@ -5,14 +5,18 @@ several updates, a balanced draw and the square's symmetries).
 VPG's order is kept so a step needs a single 16-rotation forward pass: the label of an action whose
 outcome has a future, r + gamma * max Q(s'), is computed from the forward pass that the next
 decision makes on s' anyway (`label_pending`, given that decision); actions without a future are
-trained at once (`record`). The learner owns the optimiser and the replay, and moves the policy's
-network and epsilon; the loop that owns both calls it (the policy never does).
+trained at once (`record`), or, with `learn_while_acting`, after the next decision too, as in VPG's
+own loop. `learning_meanwhile` runs that labelling and its updates on the learner's own thread while
+the caller executes the next action (on 2 cores the physics and the backprops then overlap; on the
+real arm the learner never holds it up). The learner owns the optimiser and the replay, and moves
+the policy's network and epsilon; the loop that owns both calls it (the policy never does).
 """
 
 from __future__ import annotations
 
 import contextlib
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 
 import torch
 
@@ -60,6 +64,7 @@ class Learner:
         # cell -> (pending, last next observation) when several cells feed this learner (`stream`)
         self._streams: dict[int, tuple[Transition | None, tuple[Heightmaps, int] | None]] = {}
         self._stream_ids: dict[int, int] = {}
+        self._thread: ThreadPoolExecutor | None = None  # started by the first `learning_meanwhile`
 
     # -- recording -------------------------------------------------------------------------------
     def _obs_id(self, heightmaps: Heightmaps) -> int:
@@ -83,7 +88,7 @@ class Learner:
             success=bool(outcome.success), terminal=bool(terminal), state_id=state_id, next_id=next_id,
             predicted=float(decision.q_value))
         self.recorded += 1
-        if has_future(transition.success, transition.terminal):
+        if self.config.learn_while_acting or has_future(transition.success, transition.terminal):
             self.pending = transition
         else:
             transition.label = target_value(transition.reward, self.config.gamma, None)
@@ -92,19 +97,38 @@ class Learner:
 
     def label_pending(self, next_decision: Decision) -> None:
         """Label the previous action with the best value of the decision just made on its outcome's
-        state, then train on it (nothing when no action waits)."""
+        state (if it has a future), then train on it (nothing when no action waits)."""
         if self.pending is None:
             return
-        self.label_pending_with(masked_max(next_decision.value_maps, next_decision.masks))
+        future = has_future(self.pending.success, self.pending.terminal)
+        self.label_pending_with(masked_max(next_decision.value_maps, next_decision.masks) if future else 0.0)
 
     def label_pending_with(self, future: float) -> None:
         """Label the previous action with `future`, max Q(s') as the cell that acted on s' computed it
-        (`twin train --actors`: the cell's decision, not this process, made that forward pass)."""
+        (`twin train --actors`: the cell's decision, not this process, made that forward pass);
+        `future` is not used for an action without a future."""
         if self.pending is None:
             return
         transition, self.pending = self.pending, None
-        transition.label = target_value(transition.reward, self.config.gamma, self._future(future))
+        bootstrapped = self._future(future) if has_future(transition.success, transition.terminal) else None
+        transition.label = target_value(transition.reward, self.config.gamma, bootstrapped)
         self.learn(transition)
+
+    @contextlib.contextmanager
+    def learning_meanwhile(self, next_decision: Decision) -> Iterator[None]:
+        """`label_pending(next_decision)` on the learner's thread while the body runs in the caller's
+        (which owns the arm's connection and the camera's GL context); both are done on exit.
+        The result is the same as calling it before the body: the body does not touch the network,
+        the replay or the policy's generator."""
+        if self._thread is None:
+            self._thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="learner")
+        learning = self._thread.submit(self.label_pending, next_decision)
+        try:
+            yield
+        finally:
+            error = learning.exception()  # waits; an error of the body goes first
+        if error is not None:
+            raise error
 
     # -- several cells feeding one learner -------------------------------------------------------
     @contextlib.contextmanager

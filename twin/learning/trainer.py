@@ -221,7 +221,8 @@ class Trainer:
         return stop_when is not None and stop_when(self)
 
     def train_step(self) -> dict:
-        """One step, in order: observe, decide, label the previous action, act, learn from this one."""
+        """One step, in order: observe, decide, act while labelling and learning from the previous
+        action, record this one (learned now, or with the next step when its label waits)."""
         started = time.perf_counter()
         state = self.state
         if not state.in_episode:
@@ -235,8 +236,10 @@ class Trainer:
         decision = self.policy.decide(self.observation)
         self._publish(DecisionEvent(state.step, state.episode, decision.primitive, decision.q_value,
                                     decision.q_maps, decision.masks, decision.epsilon, decision.explored))
-        self.learner.label_pending(decision)  # its target needed this state's values
-        result = self.env.step(decision.primitive)
+        # act; meanwhile, on the learner's thread: label the previous action (its target needed this
+        # state's values), backprop, replay
+        with self.learner.learning_meanwhile(decision):
+            result = self.env.step(decision.primitive)
         outcome = training_outcome(result, self.policy.config)
         self.policy.observe_outcome(decision, outcome, result.observation.heightmaps, terminal=result.done)
         transition = self.learner.record(self.observation, decision, outcome, result.observation.heightmaps,

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import time
+from contextlib import AbstractContextManager
 from pathlib import Path
 
 from twin.errors import ConfigError
@@ -40,9 +41,10 @@ class OnlineTraining:
         self.episode = 0
         self._started = time.perf_counter()
 
-    def label_pending(self, decision: Decision) -> None:
+    def learning_meanwhile(self, decision: Decision) -> AbstractContextManager[None]:
+        """The previous action labelled and learned from while the arm executes `decision`."""
         self._started = time.perf_counter()
-        self.learner.label_pending(decision)
+        return self.learner.learning_meanwhile(decision)
 
     def record(self, state: Heightmaps, decision: Decision, outcome: Outcome, next_state: Heightmaps,
                terminal: bool) -> None:
