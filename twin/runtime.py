@@ -166,7 +166,9 @@ class Runner:
                 break
             decision = self.policy.decide(observation.heightmaps)
             self._publish_decision(decision, episode)
-            with self.learner.learning_meanwhile(decision) if self.learner else contextlib.nullcontext():
+            learner = self.learner
+            learning = contextlib.nullcontext() if learner is None else learner.learning_meanwhile(decision)
+            with learning:  # the previous action learned from while the arm executes this one
                 result = self.env.step(decision.primitive)
             self.policy.observe_outcome(decision, result.outcome, result.observation.heightmaps,
                                         terminal=result.done)
