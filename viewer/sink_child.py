@@ -1,7 +1,7 @@
 """The viewer sinks' own process: the existing ViserSink / RerunSink, fed from the parent's channel.
 
-Started as `python -m viewer.sink_child EVENTS REPLIES RING JOINTS` (four inherited descriptors:
-the channel's pipe, the reply pipe, the channel's ring and the joint states' ring). The parent
+Started as `python -m viewer.sink_child EVENTS REPLIES JOINTS` (three inherited descriptors: the
+events' pipe, the reply pipe and the joint states' ring). The parent
 (viewer.process_host) sends ("start", SinkRequest, (MjModel, qpos) or None, has_control) first, then
 ("events", [Event, ...], marks) with runs of joint states packed (viewer.joint_columns),
 ("model", (MjModel, qpos)) when its SimWorld recompiled, ("paused", bool), ("sync", n, timeout) and
@@ -13,8 +13,7 @@ as it had in the run's process; joint states stay packed there, a JointStateColu
 Replies go back on the second pipe:
 ("ready", lines, sink count) or ("failed", one line) once at start, ("control", action) for the
 page's buttons, ("watched", bool) whenever whether anyone may be watching live changes (the parent
-then forwards 10 or 4 times a second), ("synced", n) and ("closed", CPU s). The channel's ring is
-freed in its own shared header, not by a reply (viewer.channel).
+then forwards 10 or 4 times a second), ("synced", n) and ("closed", CPU s).
 
 Once started, the child runs at a lower priority (nice +10), so on busy cores the scheduler
 favours the run; it ignores Ctrl-C (the parent closes it in order, so the .rrd is finished) and
@@ -36,7 +35,6 @@ import numpy as np
 
 from twin.errors import TwinError
 from twin.events import EventBus
-from viewer.channel import ChannelReceiver, SharedRing
 from viewer.joint_ring import JointStateReader, JointStateRing
 from viewer.sinks import open_sinks
 
@@ -119,15 +117,14 @@ class JointStates:
             self._bus.publish(run)
 
 
-def main(events_fd: int, replies_fd: int, ring_fd: int, joints_fd: int) -> None:
-    """Entry point of the child (`python -m viewer.sink_child EVENTS REPLIES RING JOINTS`)."""
+def main(events_fd: int, replies_fd: int, joints_fd: int) -> None:
+    """Entry point of the child (`python -m viewer.sink_child EVENTS REPLIES JOINTS`)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     parent = os.getppid()
     replies = Replies(Connection(replies_fd, readable=False))
-    ring = SharedRing(ring_fd)
-    channel = ChannelReceiver(Connection(events_fd, writable=False), ring)
+    channel = Connection(events_fd, writable=False)
     try:
-        _, request, model, has_control = channel.receive()
+        _, request, model, has_control = channel.recv()
     except (EOFError, OSError):
         return
     world = None if model is None else ReceivedWorld(*model)
@@ -151,11 +148,10 @@ def main(events_fd: int, replies_fd: int, ring_fd: int, joints_fd: int) -> None:
             with contextlib.suppress(Exception):
                 sink.close()
         replies.send("closed", time.process_time())
-        ring.close()
         joint_ring.close()
 
 
-def _serve(channel: ChannelReceiver, states: JointStates, bus: EventBus, sinks: list,
+def _serve(channel: Connection, states: JointStates, bus: EventBus, sinks: list,
            world: ReceivedWorld | None, control: ControlRelay | None, replies: Replies, parent: int) -> None:
     """Hand the parent's messages and joint states to the sinks until it says close, or goes away."""
     watched: bool | None = None  # unknown: the first look tells the parent either way
@@ -173,7 +169,7 @@ def _serve(channel: ChannelReceiver, states: JointStates, bus: EventBus, sinks: 
                 return
             continue
         try:
-            message = channel.receive()
+            message = channel.recv()
         except (EOFError, OSError):
             return
         kind = message[0]
@@ -203,4 +199,4 @@ def _serve(channel: ChannelReceiver, states: JointStates, bus: EventBus, sinks: 
 
 
 if __name__ == "__main__":
-    main(*(int(fd) for fd in sys.argv[1:5]))
+    main(*(int(fd) for fd in sys.argv[1:4]))
