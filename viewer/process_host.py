@@ -3,14 +3,14 @@
 On 2 cores, sink threads inside the run's process took ~70 ms CPU per action and the loop waited
 for the GIL behind them (+25 % wall per action). In a child process they only compete for the
 other core. Here a forwarder thread drains a bounded, drop-oldest bus subscription (the loop only
-publishes, as before) and sends what queued up, a few times a second, as one pickled message down a
-pipe (multiprocessing.connection); the SimWorld's compiled model goes along whenever reset
-recompiled it, and RunControl's paused flag whenever it changes. Joint states, the one stream that
-comes many times a second, skip the forwarder: the publishing thread writes them into a
-viewer.joint_ring (each queued event carries the ring's count, so that the child replays the two
-streams in the order they were published).
-A listener thread applies the page's Pause / Resume / Single step / Stop to the RunControl. A child
-that dies never stops or slows the run: one warning, and events are dropped from then on. The child
+publishes, as before) and ships each event through a viewer.channel (big arrays by shared memory);
+the SimWorld's compiled model goes along whenever reset recompiled it, and RunControl's paused flag
+whenever it changes. Joint states, the one stream that comes many times a second, skip the
+forwarder: the publishing thread writes them into a viewer.joint_ring (each queued event carries
+the ring's count, so that the child replays the two streams in the order they were published).
+A listener thread applies the page's Pause / Resume / Single step / Stop to the RunControl (the
+child frees the channel's ring in shared memory, with no reply to wake it). A child that dies never
+stops or slows the run: one warning, and events are dropped from then on. The child
 (viewer.sink_child) exits when we do.
 """
 
@@ -30,6 +30,7 @@ import numpy as np
 
 from twin.errors import TwinError
 from twin.events import (
+    DecisionEvent,
     Event,
     EventBus,
     JointStateColumns,
@@ -37,6 +38,7 @@ from twin.events import (
     ObservationEvent,
     Subscription,
 )
+from viewer.channel import ChannelSender, ReceiverGone, SharedRing
 from viewer.joint_columns import pack_joint_states
 from viewer.joint_ring import JointStateRing
 from viewer.sink import Sink, SinkRequest
@@ -45,7 +47,6 @@ log = logging.getLogger(__name__)
 
 START_TIMEOUT_S = 120.0  # the child imports viser, rerun and mujoco on a busy 2-core machine
 DRAIN_TIMEOUT_S = 2.0  # for the forwarder to hand over what is queued at close
-SEND_TIMEOUT_S = 1.0  # for the last messages at close, while the forwarder may still be sending
 CLOSE_TIMEOUT_S = 30.0  # for the child to drain its queues and finish the .rrd
 # Forwarder sends per second at most while someone watches live: the arm's joint states take the
 # ring, so what is left (observations, decisions, outcomes: a few an action) can wait 0.1 s.
@@ -53,6 +54,7 @@ BATCH_HZ = 10.0
 UNWATCHED_BATCH_HZ = 4.0  # ... while nobody watches live (only a recording): each send costs the loop
 PAUSED_POLL_S = 0.1  # how soon the page shows that the run was paused, when nothing else happens
 DECISION_WAIT_S = 0.5  # how long an observation may wait for the decision taken on it (see _gather)
+LARGE_EVENTS = (ObservationEvent, DecisionEvent)  # megabytes each: camera frames, Q-maps
 CONTROL_ACTIONS = frozenset({"pause", "resume", "single_step", "request_stop"})
 
 
@@ -168,7 +170,14 @@ class _Forwarder(Sink):
             self._host.send(("model", message))
             self.models_sent += 1  # before the divert sees the model as sent: its stamps match
             self._sent_model = message[0]
-        self._send_events(batch)
+        chunk: list[tuple[int, Event]] = []
+        for marked in batch:  # one image-sized event per message, so that every message fits the ring
+            chunk.append(marked)
+            if isinstance(marked[1], LARGE_EVENTS):
+                self._send_events(chunk)
+                chunk = []
+        if chunk:
+            self._send_events(chunk)
 
     def _send_events(self, chunk: list[tuple[int, Event]]) -> None:
         """("events", items, marks): runs of joint states packed, and for each item the ring's count
@@ -211,19 +220,20 @@ class SinkProcess:
         self._sync_answered = 0
         self._sync_asked = 0
         self.child_cpu_seconds: float | None = None  # the child's own CPU time, known after close
-        self._sending = threading.Lock()  # the forwarder's and close()'s messages, one at a time
+        self._ring = SharedRing.create()
         self._joint_ring = JointStateRing.create()
         events_out, events_in = os.pipe()
         replies_out, replies_in = os.pipe()
         # A fresh interpreter, not a fork (the parent has MuJoCo / EGL / torch state) and not
         # multiprocessing's spawn (which would re-run the caller's main script in the child).
-        fds = (events_out, replies_in, self._joint_ring.fileno)
+        fds = (events_out, replies_in, self._ring.fileno, self._joint_ring.fileno)
         command = [sys.executable, "-m", "viewer.sink_child", *(str(fd) for fd in fds)]
         try:
             self._process = subprocess.Popen(command, stdin=subprocess.DEVNULL, pass_fds=fds)
         except OSError as error:
             for fd in (events_in, replies_out):
                 os.close(fd)
+            self._ring.close()
             self._joint_ring.close()
             raise TwinError(f"viewer process could not start: {error}") from None
         finally:
@@ -231,8 +241,9 @@ class SinkProcess:
             os.close(replies_in)
         self._events = Connection(events_in, readable=False)
         self._replies = Connection(replies_out, writable=False)
+        self._channel = ChannelSender(self._events, self._ring)
         try:
-            self._events.send(("start", request, model_message(world), control is not None))
+            self._channel.send(("start", request, model_message(world), control is not None))
             self.lines, self.sink_count = self._await_start()
         except BaseException:
             self._stop_child(timeout=5.0)
@@ -287,19 +298,15 @@ class SinkProcess:
 
     # ---- while running -------------------------------------------------------------------------
     def send(self, message: Any, wait_s: float = -1) -> None:
-        """Ship one message to the child; once it is gone, or when another send still holds the pipe
-        after `wait_s` seconds (default: as long as it takes), warn once and drop everything."""
+        """Ship one message to the child; once it is gone, warn once and drop everything."""
         if self._gone.is_set():
             return
-        if not self._sending.acquire(timeout=wait_s):
-            self._child_gone()
-            return
         try:
-            self._events.send(message)
-        except OSError:  # broken pipe, or closed here
+            self._channel.send(message, wait_s)
+        except ReceiverGone:
             self._child_gone()
-        finally:
-            self._sending.release()
+        except ValueError as error:  # bigger than the ring: this one message is lost
+            log.warning("viewer: %s not sent: %s", message[0], error)
 
     def _listen(self) -> None:
         """Apply the child's replies: buttons to the RunControl, whether anyone watches, sync answers."""
@@ -324,6 +331,7 @@ class SinkProcess:
     def _child_gone(self) -> None:
         first = not self._gone.is_set()
         self._gone.set()
+        self._ring.abandon()
         with self._synced:
             self._synced.notify_all()
         forwarder = getattr(self, "_forwarder", None)
@@ -359,9 +367,10 @@ class SinkProcess:
         if self._closing:
             return
         self._closing = True
-        self._forwarder.wait_idle(timeout=DRAIN_TIMEOUT_S)  # a child far behind: the rest is dropped
+        if not self._forwarder.wait_idle(timeout=DRAIN_TIMEOUT_S):  # the child is far behind:
+            self._ring.abandon()  # what is still queued here is dropped
         self._forwarder.close()
-        self.send(("close",), wait_s=SEND_TIMEOUT_S)  # the child also ends at EOF: so does closing the pipe
+        self.send(("close",), wait_s=1.0)  # the child also ends at EOF: closing the pipe says it too
         with contextlib.suppress(OSError):
             self._events.close()
         self._stop_child(timeout=timeout)
@@ -381,6 +390,8 @@ class SinkProcess:
                 self._process.kill()
                 self._process.wait(timeout=5.0)
         self._gone.set()
+        self._ring.abandon()
         with contextlib.suppress(OSError):
             self._events.close()
+        self._ring.close()
         self._joint_ring.close()

@@ -1,7 +1,7 @@
 """The viewer sinks' own process: the existing ViserSink / RerunSink, fed from the parent's channel.
 
-Started as `python -m viewer.sink_child EVENTS REPLIES JOINTS` (three inherited descriptors: the
-events' pipe, the reply pipe and the joint states' ring). The parent
+Started as `python -m viewer.sink_child EVENTS REPLIES RING JOINTS` (four inherited descriptors:
+the channel's pipe, the reply pipe, the channel's ring and the joint states' ring). The parent
 (viewer.process_host) sends ("start", SinkRequest, (MjModel, qpos) or None, has_control) first, then
 ("events", [Event, ...], marks) with runs of joint states packed (viewer.joint_columns),
 ("model", (MjModel, qpos)) when its SimWorld recompiled, ("paused", bool), ("sync", n, timeout) and
@@ -13,7 +13,8 @@ as it had in the run's process; joint states stay packed there, a JointStateColu
 Replies go back on the second pipe:
 ("ready", lines, sink count) or ("failed", one line) once at start, ("control", action) for the
 page's buttons, ("watched", bool) whenever whether anyone may be watching live changes (the parent
-then forwards 10 or 4 times a second), ("synced", n) and ("closed", CPU s).
+then forwards 10 or 4 times a second), ("synced", n) and ("closed", CPU s). The channel's ring is
+freed in its own shared header, not by a reply (viewer.channel).
 
 Once started, the child runs at a lower priority (nice +10), so on busy cores the scheduler
 favours the run; it ignores Ctrl-C (the parent closes it in order, so the .rrd is finished) and
@@ -35,6 +36,7 @@ import numpy as np
 
 from twin.errors import TwinError
 from twin.events import EventBus
+from viewer.channel import ChannelReceiver, SharedRing
 from viewer.joint_ring import JointStateReader, JointStateRing
 from viewer.sinks import open_sinks
 
@@ -117,14 +119,15 @@ class JointStates:
             self._bus.publish(run)
 
 
-def main(events_fd: int, replies_fd: int, joints_fd: int) -> None:
-    """Entry point of the child (`python -m viewer.sink_child EVENTS REPLIES JOINTS`)."""
+def main(events_fd: int, replies_fd: int, ring_fd: int, joints_fd: int) -> None:
+    """Entry point of the child (`python -m viewer.sink_child EVENTS REPLIES RING JOINTS`)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     parent = os.getppid()
     replies = Replies(Connection(replies_fd, readable=False))
-    channel = Connection(events_fd, writable=False)
+    ring = SharedRing(ring_fd)
+    channel = ChannelReceiver(Connection(events_fd, writable=False), ring)
     try:
-        _, request, model, has_control = channel.recv()
+        _, request, model, has_control = channel.receive()
     except (EOFError, OSError):
         return
     world = None if model is None else ReceivedWorld(*model)
@@ -148,10 +151,11 @@ def main(events_fd: int, replies_fd: int, joints_fd: int) -> None:
             with contextlib.suppress(Exception):
                 sink.close()
         replies.send("closed", time.process_time())
+        ring.close()
         joint_ring.close()
 
 
-def _serve(channel: Connection, states: JointStates, bus: EventBus, sinks: list,
+def _serve(channel: ChannelReceiver, states: JointStates, bus: EventBus, sinks: list,
            world: ReceivedWorld | None, control: ControlRelay | None, replies: Replies, parent: int) -> None:
     """Hand the parent's messages and joint states to the sinks until it says close, or goes away."""
     watched: bool | None = None  # unknown: the first look tells the parent either way
@@ -169,7 +173,7 @@ def _serve(channel: Connection, states: JointStates, bus: EventBus, sinks: list,
                 return
             continue
         try:
-            message = channel.recv()
+            message = channel.receive()
         except (EOFError, OSError):
             return
         kind = message[0]
@@ -199,4 +203,4 @@ def _serve(channel: Connection, states: JointStates, bus: EventBus, sinks: list,
 
 
 if __name__ == "__main__":
-    main(*(int(fd) for fd in sys.argv[1:4]))
+    main(*(int(fd) for fd in sys.argv[1:5]))
