@@ -55,25 +55,8 @@ def test_a_bounded_future_stays_within_what_any_future_is_worth():
     assert bounded(12.0, 0.9) == pytest.approx(10.0)
 
 
-@pytest.mark.parametrize("bound_target", [False, True])
-def test_bound_target_clips_only_the_bootstrapped_part_of_the_label(tmp_path, bound_target):
-    from twin.learning.learner import Learner
-    from twin.learning.network import PushGraspNet
-    from twin.learning.observations import ObservationStore
-
-    config = LearningConfig(precision="fp32", bound_target=bound_target, replay=False)
-    policy = agent.LearnedPolicy(PushGraspNet(), config, np.random.default_rng(0))
-    env = BarEnv()
-    learner = Learner(policy, ObservationStore(None, env.workspace))
-    heightmaps = env.reset("bar", 0).heightmaps
-    decision = policy.decide(heightmaps)
-    learner.record(heightmaps, decision, Outcome(decision.primitive, True, 0.5), heightmaps, terminal=False)
-    pending = learner.pending
-    learner.label_pending_with(4.4)
-    assert pending.label == pytest.approx(1.5 if bound_target else 0.5 + 0.5 * 4.4)
-
-
 def _bar_learner(**settings):
+    """A learner, its policy and the bar scene's first heightmaps (fp32, seeded)."""
     from twin.learning.learner import Learner
     from twin.learning.network import PushGraspNet
     from twin.learning.observations import ObservationStore
@@ -83,6 +66,16 @@ def _bar_learner(**settings):
     policy = agent.LearnedPolicy(PushGraspNet(), config, np.random.default_rng(0))
     env = BarEnv()
     return Learner(policy, ObservationStore(None, env.workspace)), policy, env.reset("bar", 0).heightmaps
+
+
+@pytest.mark.parametrize("bound_target", [False, True])
+def test_bound_target_clips_only_the_bootstrapped_part_of_the_label(bound_target):
+    learner, policy, heightmaps = _bar_learner(bound_target=bound_target, replay=False)
+    decision = policy.decide(heightmaps)
+    learner.record(heightmaps, decision, Outcome(decision.primitive, True, 0.5), heightmaps, terminal=False)
+    pending = learner.pending
+    learner.label_pending_with(4.4)
+    assert pending.label == pytest.approx(1.5 if bound_target else 0.5 + 0.5 * 4.4)
 
 
 @pytest.mark.parametrize("learn_while_acting", [False, True])
